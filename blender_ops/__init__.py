@@ -1,0 +1,1 @@
+"""bpy work without UI: armatures, retargeting, keyframes, export, model backends, batch."""

@@ -1,1 +1,9 @@
-"""core.graph"""
+"""Semantic graph of a motion description: motion node, action nodes, specific nodes, typed edges."""
+from .clean import MAX_WORDS
+from .parser import parse, parse_many
+from .types import EDGE_INDEX, EDGE_TYPES, ActionNode, Edge, SemanticGraph, SpecificNode
+
+__all__ = [
+    "EDGE_TYPES", "EDGE_INDEX", "MAX_WORDS", "ActionNode", "Edge", "SemanticGraph", "SpecificNode",
+    "parse", "parse_many",
+]

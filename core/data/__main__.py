@@ -1,0 +1,58 @@
+"""python -m core.data {build-bandai, stats}"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .bandai import SourceError
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m core.data", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("build-bandai", help="build a HumanML3D-layout training set from the Bandai-Namco mocap")
+    b.add_argument("--src", required=True, help="folder with bandai-namco.tar.xz and index.csv (or the unpacked dataset)")
+    b.add_argument("--out", required=True, help="output folder")
+    b.add_argument("--limit", type=int, default=None, help="use N clips spread over the index (quick builds)")
+    b.add_argument("--compositions", type=int, default=3000, help="number of multi-action compositions")
+    b.add_argument("--comp-min-actions", type=int, default=2)
+    b.add_argument("--comp-max-actions", type=int, default=4)
+    b.add_argument("--min-frames", type=int, default=10)
+    b.add_argument("--max-frames", type=int, default=196)
+    b.add_argument("--captions-per-clip", type=int, default=4)
+    b.add_argument("--no-mirror", action="store_true", help="leave out the left/right mirrored copies")
+    b.add_argument("--workers", type=int, default=2)
+    b.add_argument("--seed", type=int, default=0)
+    s = sub.add_parser("stats", help="print what a dataset folder holds")
+    s.add_argument("root")
+    a = p.parse_args(argv)
+
+    if a.cmd == "stats":
+        from .stats import folder_stats, format_stats
+
+        print(format_stats(folder_stats(a.root)))
+        return 0
+
+    from .build import BuildSettings, build
+    from .stats import folder_stats, format_stats
+
+    settings = BuildSettings(
+        src=a.src, out=a.out, limit=a.limit, compositions=a.compositions, workers=a.workers, seed=a.seed,
+        min_frames=a.min_frames, max_frames=a.max_frames, mirror=not a.no_mirror,
+        captions_per_clip=a.captions_per_clip, comp_min_actions=a.comp_min_actions, comp_max_actions=a.comp_max_actions,
+    )
+    try:
+        summary = build(settings)
+    except (SourceError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"converted {summary['converted_clips']}/{summary['source_clips']} clips, "
+          f"failed {len(summary['failed_clips'])}, label mismatches {len(summary['label_mismatches'])}")
+    for err in summary["failed_clips"][:10]:
+        print(f"  failed: {err}")
+    print(format_stats(folder_stats(a.out)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

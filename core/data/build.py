@@ -1,0 +1,213 @@
+"""`build-bandai`: the Bandai-Namco mocap -> a HumanML3D-layout training set with compositions.
+
+Steps: stream the BVH clips from the archive (one pass) into 2 worker processes that convert,
+window, mirror, caption and write each clip; split by recording; compose multi-action sequences
+inside each split; write texts (with HumanML3D tokens), actions, splits, Mean/Std, licence,
+README and meta.json. A finished build with the same settings and source is left as it is.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import bandai
+from .card import write_card
+from .compose_set import build_compositions
+from .convert import Item, convert_clip, write_sequence
+from .normalization import RunningMoments
+from .splits import DEFAULT_RATIOS, SPLITS, split_recordings
+from .tokens import tokenize_many
+
+BUILD_VERSION = 1  # bump when the output of the same settings changes
+OUTPUT_DIRS = ("new_joints", "new_joint_vecs", "texts", "actions")
+
+
+@dataclass
+class BuildSettings:
+    src: str
+    out: str
+    limit: int | None = None  # first N clips, evenly spread over the index (for quick builds)
+    compositions: int = 3000
+    workers: int = 2
+    seed: int = 0
+    min_frames: int = 10  # HumanML3D drops < 40; that would lose most raise-hand clips
+    max_frames: int = 196  # longer clips are cut into equal windows of at most this many frames
+    mirror: bool = True  # add left/right mirrored copies (HumanML3D's "M" files), captions swapped
+    captions_per_clip: int = 4
+    comp_min_actions: int = 2
+    comp_max_actions: int = 4
+    overlap: int = 10  # transition frames between composed clips
+    ratios: tuple[float, float, float] = field(default=DEFAULT_RATIOS)
+
+    def cache_key(self) -> dict:
+        """Everything that changes the output (not where it goes, nor how many workers make it)."""
+        d = asdict(self)
+        d.pop("out"), d.pop("workers")
+        d["src"] = str(Path(self.src).resolve())
+        d["ratios"] = list(self.ratios)
+        d["source"] = bandai.source_signature(Path(self.src))
+        d["version"] = BUILD_VERSION
+        return d
+
+
+def select_clips(clips: list[bandai.ClipInfo], limit: int | None) -> list[bandai.ClipInfo]:
+    """All clips, or `limit` of them spread evenly over the index (so a small build mixes contents)."""
+    if limit is None or limit >= len(clips):
+        return clips
+    if limit < 1:
+        raise ValueError(f"--limit must be at least 1, got {limit}")
+    idx = np.linspace(0, len(clips) - 1, limit).round().astype(int)
+    return [clips[i] for i in sorted(set(idx.tolist()))]
+
+
+def is_up_to_date(out: Path, settings: BuildSettings) -> bool:
+    meta = out / "meta.json"
+    if not meta.is_file():
+        return False
+    try:
+        m = json.loads(meta.read_text())
+    except json.JSONDecodeError:
+        return False
+    return bool(m.get("complete")) and m.get("settings") == settings.cache_key()
+
+
+def _jobs(src: Path, clips, settings: dict, labels: dict):
+    for clip, text in bandai.iter_clips(src, clips, labels):
+        fields = asdict(clip)
+        fields["recording"] = clip.recording
+        yield fields, text, settings
+
+
+def convert_all(src: Path, clips, settings: BuildSettings, imap, log) -> tuple[list[Item], list[str], dict]:
+    """Convert every clip through `imap` (a process pool's); returns items, errors, JSON labels."""
+    job_settings = {
+        "out": settings.out,
+        "mirror": settings.mirror,
+        "max_frames": settings.max_frames,
+        "min_frames": settings.min_frames,
+        "seed": settings.seed,
+        "captions_per_clip": settings.captions_per_clip,
+    }
+    labels: dict = {}
+    items: list[Item] = []
+    errors: list[str] = []
+    done = 0
+
+    def collect(res):
+        nonlocal done
+        done += 1
+        items.extend(res["items"])
+        if res["error"]:
+            errors.append(res["error"])
+        if done % 500 == 0:
+            log(f"  converted {done}/{len(clips)} clips")
+
+    for res in imap(convert_clip, _jobs(src, clips, job_settings, labels)):
+        collect(res)
+    items.sort(key=lambda it: it.name)
+    return items, errors, labels
+
+
+def _write_composition(job) -> int:
+    out, name, joints = job
+    return write_sequence(Path(out), name, joints)
+
+
+def build(settings: BuildSettings, log=print) -> dict:
+    """Build (or find up to date) the dataset folder; returns the summary stored in meta.json."""
+    if is_up_to_date(Path(settings.out), settings):
+        summary = json.loads((Path(settings.out) / "meta.json").read_text())["summary"]
+        log(f"{settings.out} is up to date (same settings and source); nothing to do")
+        return summary
+    if settings.workers <= 1:
+        return _build(settings, lambda f, jobs: map(f, jobs), log)
+    ctx = mp.get_context("spawn")  # no fork: torch and spaCy may already hold threads
+    with ctx.Pool(settings.workers) as pool:
+        return _build(settings, lambda f, jobs: pool.imap_unordered(f, jobs, chunksize=4), log)
+
+
+def _build(settings: BuildSettings, imap, log) -> dict:
+    src, out = Path(settings.src), Path(settings.out)
+    if settings.comp_min_actions < 2 or settings.comp_max_actions < settings.comp_min_actions:
+        raise ValueError("compositions need 2 <= comp_min_actions <= comp_max_actions")
+    if settings.min_frames < 2 or settings.max_frames <= settings.min_frames:
+        raise ValueError("need 2 <= min_frames < max_frames")
+    t0 = time.time()
+    all_clips = bandai.read_index(src)
+    clips = select_clips(all_clips, settings.limit)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "meta.json").unlink(missing_ok=True)  # an interrupted build is never taken as finished
+    for d in OUTPUT_DIRS:
+        shutil.rmtree(out / d, ignore_errors=True)
+        (out / d).mkdir()
+    log(f"converting {len(clips)} clips from {src} with {settings.workers} workers")
+    items, errors, labels = convert_all(src, clips, settings, imap, log)
+    t_convert = time.time() - t0
+    found = {it.recording for it in items}
+    mislabelled = [c.name for c in clips if c.name in labels and labels[c.name] != (c.content, c.style)]
+
+    split_of = split_recordings([it.recording for it in items], settings.seed, settings.ratios)
+    by_split: dict[str, list[Item]] = {s: [] for s in SPLITS}
+    for it in items:
+        by_split[split_of[it.recording]].append(it)
+
+    comps: dict[str, list[Item]] = {s: [] for s in SPLITS}
+    if settings.compositions > 0:
+        n_items = sum(len(v) for v in by_split.values())
+        for s in SPLITS:
+            n = round(settings.compositions * len(by_split[s]) / max(n_items, 1))
+            made = build_compositions(by_split[s], n, settings, split_name=s)
+            # features in the pool; the result order does not matter, the names are fixed
+            list(imap(_write_composition, [(str(out), it.name, j) for it, j in made]))
+            comps[s] = [it for it, _ in made]
+    log(f"composed {sum(len(v) for v in comps.values())} sequences")
+    for it in items:
+        it.joints = None  # free the raw joints before the text pass
+
+    everything = [it for s in SPLITS for it in by_split[s] + comps[s]]
+    tokens = tokenize_many([c for it in everything for c in it.captions])
+    for it in everything:
+        lines = [f"{c}#{tokens[c]}#0.0#0.0" for c in it.captions]
+        (out / "texts" / f"{it.name}.txt").write_text("\n".join(lines) + "\n")
+        (out / "actions" / f"{it.name}.json").write_text(json.dumps({"actions": it.actions}))
+    for s in SPLITS:
+        names = sorted(it.name for it in by_split[s] + comps[s])
+        (out / f"{s}.txt").write_text("".join(f"{n}\n" for n in names))
+
+    moments = RunningMoments(263)
+    for it in by_split["train"] + comps["train"]:
+        moments.add(np.load(out / "new_joint_vecs" / f"{it.name}.npy", allow_pickle=False))
+    mean, std = moments.mean_std(grouped=True)
+    np.save(out / "Mean.npy", mean)
+    np.save(out / "Std.npy", std)
+
+    summary = {
+        "source_clips": len(clips),
+        "converted_clips": len({it.recording for it in items}),
+        "failed_clips": errors,
+        "missing_clips": len(clips) - len(found) - len(errors),
+        "label_mismatches": mislabelled,
+        "items": {s: len(by_split[s]) for s in SPLITS},
+        "compositions": {s: len(comps[s]) for s in SPLITS},
+        "train_frames_for_mean_std": moments.n,
+        "seconds": {"convert": round(t_convert, 1), "total": round(time.time() - t0, 1)},
+    }
+    write_card(out, src, settings, summary)
+    meta = {
+        "format": "humanml3d",
+        "fps": 20,
+        "min_frames": settings.min_frames,
+        "max_frames": settings.max_frames,
+        "settings": settings.cache_key(),
+        "summary": summary,
+        "complete": True,
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    log(f"built {out} in {summary['seconds']['total']} s")
+    return summary

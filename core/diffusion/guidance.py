@@ -1,0 +1,64 @@
+"""Local-action energy guidance at the action level (paper Eq. 4-5).
+
+    z_{t-1} = z~_{t-1} - sum_k lambda_t^k grad_{z_t} E(c_k, z_t),   lambda_t^k = rho_t * w_k
+
+E is the squared l2 distance (summed over the Q x D' latent) between c_k and either the
+predicted clean latent z0_hat(z_t) ("x0", the default) or z_t itself ("zt"). For "x0" the
+noise prediction is held constant in the gradient (no backward pass through the denoiser):
+grad = 2 (z0_hat - c_k) / sqrt(a_bar_t). rho_t = rho * s(t) inside the step window, 0 outside;
+s = 1, a_bar_t or sqrt(a_bar_t). docs/GUIDANCE.md has the measurements behind the defaults.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..models.config import GuidanceConfig
+from .scheduler import predict_x0
+
+
+def energy(z: torch.Tensor, refs: torch.Tensor) -> torch.Tensor:
+    """z (B, Q, D), refs (B, K, Q, D) -> E (B, K) = ||z - c_k||^2."""
+    return (z[:, None] - refs).pow(2).flatten(2).sum(-1)
+
+
+def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
+    """rho_t for sampling step `step` (0 = the noisiest) of `n_steps`."""
+    frac = step / max(n_steps, 1)
+    if not (cfg.start <= frac < cfg.end):
+        return 0.0
+    scale = {"constant": 1.0, "alpha_bar": a_bar, "sqrt_alpha_bar": a_bar ** 0.5}[cfg.schedule]
+    return cfg.rho * scale
+
+
+@dataclass
+class LocalActionGuide:
+    """References c_k (B, K, Q, D) and per-reference weights w_k (B, K) for one batch."""
+    refs: torch.Tensor
+    weights: torch.Tensor
+    cfg: GuidanceConfig
+
+    def __post_init__(self):
+        if self.refs.dim() != 4 or self.weights.shape != self.refs.shape[:2]:
+            raise ValueError(f"guide: refs must be (B, K, Q, D) and weights (B, K), got "
+                             f"{tuple(self.refs.shape)} and {tuple(self.weights.shape)}")
+
+    def gradient(self, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float) -> torch.Tensor:
+        """sum_k w_k grad_{z_t} E(c_k, z_t) (B, Q, D), rho not applied."""
+        if self.cfg.energy == "zt":
+            diff = z_t[:, None] - self.refs
+            dz = 1.0
+        else:
+            diff = predict_x0(z_t, eps, a_bar)[:, None] - self.refs
+            dz = 1.0 / a_bar ** 0.5
+        w = self.weights.to(z_t.dtype)[..., None, None]
+        return (2.0 * dz) * (w * diff).sum(1)
+
+    def apply(self, z_prev: torch.Tensor, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float,
+              step: int, n_steps: int) -> torch.Tensor:
+        rho = rho_at(self.cfg, step, n_steps, a_bar)
+        if rho == 0.0:
+            return z_prev
+        # Zero weights give an exact zero update (z - 0 == z bit for bit): w = 0 is unguided.
+        return z_prev - rho * self.gradient(z_t, eps, a_bar)

@@ -1,0 +1,276 @@
+"""Model configuration as data: one dataclass per model, JSON round trip, presets.
+
+`GuidedMotionConfig` is what `config.json` of a model folder holds: the three VAEConfigs
+(`core.models.vae`), the three DenoiserConfigs, the GAT and text-encoder settings, the DDIM
+scheduler, classifier-free guidance, local-action guidance and the length rule.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from .vae import VAEConfig, vae_preset
+
+LEVELS = ("motion", "action", "specific")
+# Node kinds each level's denoiser reads (0 motion, 1 action, 2 specific; paper Eq. 10-12).
+LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
+# The level whose latent conditions the next one (teacher-forced in training).
+PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
+
+
+def _from_dict(cls, d: dict, what: str):
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"{what}: unknown key(s) {unknown}; known keys are {sorted(known)}")
+    return cls(**d)
+
+
+@dataclass
+class DenoiserConfig:
+    level: str = "motion"        # motion / action / specific: which nodes and previous latent it sees
+    num_tokens: int = 2          # Q of this level's latent
+    latent_dim: int = 256        # D' of this level's latent
+    prev_tokens: int = 0         # Q of the conditioning latent (0 at the motion level)
+    prev_latent_dim: int = 0     # D' of the conditioning latent
+    node_dim: int = 384          # width of the GAT's node embeddings
+    width: int = 256
+    layers: int = 4
+    heads: int = 4
+    ff: int = 512
+    dropout: float = 0.1
+    max_actions: int = 8         # action-order embeddings; later actions share the last one
+    flip_sin_to_cos: bool = True
+    freq_shift: float = 0.0
+
+    def __post_init__(self):
+        checks = [
+            (self.level in LEVELS, f"level must be one of {LEVELS}, got {self.level!r}"),
+            (self.width % self.heads == 0, f"width {self.width} must be divisible by heads {self.heads}"),
+            (self.width % 2 == 0, "width must be even (sinusoidal timestep embedding)"),
+            (self.layers >= 1 and self.num_tokens >= 1, "layers and num_tokens must be >= 1"),
+            ((self.prev_tokens > 0) == (PREVIOUS_LEVEL[self.level] is not None),
+             f"level {self.level!r} {'needs' if PREVIOUS_LEVEL[self.level] else 'takes no'} previous-level latent tokens"),
+            (self.max_actions >= 1, "max_actions must be >= 1"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(f"DenoiserConfig: {msg}")
+
+    @property
+    def node_kinds(self) -> tuple[int, ...]:
+        return LEVEL_NODE_KINDS[self.level]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DenoiserConfig":
+        return _from_dict(cls, d, "DenoiserConfig")
+
+
+@dataclass
+class SchedulerConfig:
+    """diffusers DDIMScheduler settings (GraphMotion's released values)."""
+    num_train_timesteps: int = 1000
+    beta_start: float = 0.00085
+    beta_end: float = 0.012
+    beta_schedule: str = "scaled_linear"
+    clip_sample: bool = False
+    set_alpha_to_one: bool = False
+    steps_offset: int = 1
+    eta: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SchedulerConfig":
+        return _from_dict(cls, d, "SchedulerConfig")
+
+
+@dataclass
+class GuidanceConfig:
+    """Local-action guidance (Eq. 4-5) at the action level. See docs/GUIDANCE.md."""
+    rho: float = 0.05              # base step size; lambda_t^k = rho_t * w_k
+    energy: str = "x0"             # "x0": ||z0_hat(z_t) - c_k||^2, "zt": ||z_t - c_k||^2
+    schedule: str = "alpha_bar"    # rho_t = rho * {1 | alpha_bar_t | sqrt(alpha_bar_t)}
+    start: float = 0.0             # guided window, as fractions of the sampling steps [start, end)
+    end: float = 1.0
+
+    def __post_init__(self):
+        if self.energy not in ("x0", "zt"):
+            raise ValueError(f"GuidanceConfig: energy must be 'x0' or 'zt', got {self.energy!r}")
+        if self.schedule not in ("constant", "alpha_bar", "sqrt_alpha_bar"):
+            raise ValueError("GuidanceConfig: schedule must be 'constant', 'alpha_bar' or 'sqrt_alpha_bar', "
+                             f"got {self.schedule!r}")
+        if not (0.0 <= self.start <= self.end <= 1.0):
+            raise ValueError(f"GuidanceConfig: need 0 <= start <= end <= 1, got {self.start}, {self.end}")
+        if self.rho < 0:
+            raise ValueError("GuidanceConfig: rho must be >= 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GuidanceConfig":
+        return _from_dict(cls, d, "GuidanceConfig")
+
+
+@dataclass
+class LengthConfig:
+    """Frames predicted from the graph when n_frames is None: a linear rule in the number of
+    actions and specifics, least-squares fitted on the training set by the diffusion stage."""
+    intercept: float = 60.0
+    per_action: float = 40.0
+    per_specific: float = 0.0
+    min_frames: int = 40
+    max_frames: int = 196
+
+    def predict(self, n_actions: int, n_specifics: int) -> int:
+        n = self.intercept + self.per_action * n_actions + self.per_specific * n_specifics
+        return int(min(self.max_frames, max(self.min_frames, round(n))))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LengthConfig":
+        return _from_dict(cls, d, "LengthConfig")
+
+
+@dataclass
+class GuidedMotionConfig:
+    vae_motion: VAEConfig
+    vae_action: VAEConfig
+    vae_specific: VAEConfig
+    denoiser_motion: DenoiserConfig
+    denoiser_action: DenoiserConfig
+    denoiser_specific: DenoiserConfig
+    gat: dict = field(default_factory=lambda: {"in_dim": 384, "out_dim": 256})
+    text_encoder: str = "minilm"
+    text_dim: int = 384
+    scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    length: LengthConfig = field(default_factory=LengthConfig)
+    cfg_scale: float = 7.5
+    cond_drop: float = 0.1
+    nfeats: int = 263
+    fps: int = 20
+    preset: str = "custom"
+
+    def __post_init__(self):
+        for lvl in LEVELS:
+            v, d = self.vae(lvl), self.denoiser(lvl)
+            if d.level != lvl:
+                raise ValueError(f"GuidedMotionConfig: denoiser_{lvl}.level is {d.level!r}")
+            if (d.num_tokens, d.latent_dim) != (v.num_tokens, v.latent_dim):
+                raise ValueError(f"GuidedMotionConfig: denoiser_{lvl} latent {d.num_tokens}x{d.latent_dim} "
+                                 f"does not match vae_{lvl} {v.num_tokens}x{v.latent_dim}")
+            prev = PREVIOUS_LEVEL[lvl]
+            if prev is not None:
+                pv = self.vae(prev)
+                if (d.prev_tokens, d.prev_latent_dim) != (pv.num_tokens, pv.latent_dim):
+                    raise ValueError(f"GuidedMotionConfig: denoiser_{lvl} previous latent "
+                                     f"{d.prev_tokens}x{d.prev_latent_dim} does not match vae_{prev}")
+            if d.node_dim != self.gat.get("out_dim"):
+                raise ValueError(f"GuidedMotionConfig: denoiser_{lvl}.node_dim {d.node_dim} != gat out_dim "
+                                 f"{self.gat.get('out_dim')}")
+        if self.gat.get("in_dim") != self.text_dim:
+            raise ValueError(f"GuidedMotionConfig: gat in_dim {self.gat.get('in_dim')} != text_dim {self.text_dim}")
+        if not 0.0 <= self.cond_drop < 1.0:
+            raise ValueError("GuidedMotionConfig: cond_drop must be in [0, 1)")
+
+    def vae(self, level: str) -> VAEConfig:
+        return getattr(self, f"vae_{level}")
+
+    def denoiser(self, level: str) -> DenoiserConfig:
+        return getattr(self, f"denoiser_{level}")
+
+    @property
+    def max_frames(self) -> int:
+        return min(self.vae(lvl).max_frames for lvl in LEVELS)
+
+    def to_dict(self) -> dict:
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.to_dict() if hasattr(v, "to_dict") else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GuidedMotionConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"GuidedMotionConfig: unknown key(s) {unknown}")
+        missing = [f"{k}_{lvl}" for k in ("vae", "denoiser") for lvl in LEVELS if f"{k}_{lvl}" not in d]
+        if missing:
+            raise ValueError(f"GuidedMotionConfig: missing {missing}")
+        kw = dict(d)
+        for lvl in LEVELS:
+            kw[f"vae_{lvl}"] = VAEConfig.from_dict(d[f"vae_{lvl}"])
+            kw[f"denoiser_{lvl}"] = DenoiserConfig.from_dict(d[f"denoiser_{lvl}"])
+        for name, sub in (("scheduler", SchedulerConfig), ("guidance", GuidanceConfig), ("length", LengthConfig)):
+            if name in d:
+                kw[name] = sub.from_dict(d[name])
+        return cls(**kw)
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        text = json.dumps(self.to_dict(), indent=2) + "\n"
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_json(cls, source: str | Path) -> "GuidedMotionConfig":
+        """From a JSON string or the path of a JSON file."""
+        p = Path(source) if not str(source).lstrip().startswith("{") else None
+        if p is not None:
+            if not p.is_file():
+                raise FileNotFoundError(f"config file not found: {p}")
+            source = p.read_text()
+        try:
+            d = json.loads(source)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"config is not valid JSON ({p or 'string'}): {e}") from e
+        return cls.from_dict(d)
+
+
+# Denoiser sizes per preset. `small` is sized for the 2-core CPU targets (bench/bench_generation.py);
+# `paper` is GraphMotion's released denoiser.
+DENOISER_PRESETS = {
+    "tiny": dict(width=32, layers=1, heads=2, ff=64, dropout=0.0),
+    "small": dict(width=256, layers=3, heads=4, ff=512, dropout=0.1),
+    "paper": dict(width=1024, layers=17, heads=16, ff=4096, dropout=0.1),
+}
+GAT_OUT = {"tiny": 32, "small": 256, "paper": 768}
+TEXT_DIM = 384  # all-MiniLM-L6-v2
+
+
+def denoiser_config(level: str, vae_cfgs: dict[str, VAEConfig], node_dim: int, **sizes) -> DenoiserConfig:
+    v = vae_cfgs[level]
+    prev = PREVIOUS_LEVEL[level]
+    pv = vae_cfgs[prev] if prev else None
+    return DenoiserConfig(level=level, num_tokens=v.num_tokens, latent_dim=v.latent_dim,
+                          prev_tokens=pv.num_tokens if pv else 0, prev_latent_dim=pv.latent_dim if pv else 0,
+                          node_dim=node_dim, **sizes)
+
+
+def preset(name: str, vae_cfgs: dict[str, VAEConfig] | None = None, **overrides) -> GuidedMotionConfig:
+    """A whole-model config: "tiny" (tests), "small" (2 CPU cores), "paper" (GPUs).
+    ``vae_cfgs`` replaces the preset's VAEs (e.g. the trained ones, with their latent_scale)."""
+    if name not in DENOISER_PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(DENOISER_PRESETS)}")
+    vaes = vae_cfgs or {lvl: vae_preset(name, lvl) for lvl in LEVELS}
+    node_dim = GAT_OUT[name]
+    kw: dict[str, Any] = {f"vae_{lvl}": vaes[lvl] for lvl in LEVELS}
+    for lvl in LEVELS:
+        kw[f"denoiser_{lvl}"] = denoiser_config(lvl, vaes, node_dim, **DENOISER_PRESETS[name])
+    kw["gat"] = {"in_dim": TEXT_DIM, "out_dim": node_dim}
+    kw["text_dim"] = TEXT_DIM
+    kw["preset"] = name
+    kw.update(overrides)
+    return GuidedMotionConfig(**kw)

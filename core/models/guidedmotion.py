@@ -1,0 +1,87 @@
+"""The composed GuidedMotion model: three motion VAEs, the GAT over the semantic graph and the
+three hierarchical denoisers (paper §3.2-3.3). Diffusion runs on z / latent_scale."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .config import LEVELS, PREVIOUS_LEVEL, GuidedMotionConfig
+from .denoiser import Condition, Denoiser
+from .vae import MotionVAE
+
+COMPONENTS = tuple([f"vae_{l}" for l in LEVELS] + [f"denoiser_{l}" for l in LEVELS] + ["gat"])
+
+
+class GuidedMotion(nn.Module):
+    def __init__(self, cfg: GuidedMotionConfig):
+        super().__init__()
+        from .gat import GAT  # graph engineer's module; imported here so config-only users skip it
+
+        self.cfg = cfg
+        self.vaes = nn.ModuleDict({l: MotionVAE(cfg.vae(l)) for l in LEVELS})
+        self.denoisers = nn.ModuleDict({l: Denoiser(cfg.denoiser(l)) for l in LEVELS})
+        self.gat = GAT(**cfg.gat)
+
+    def component(self, name: str) -> nn.Module:
+        if name == "gat":
+            return self.gat
+        kind, level = name.split("_", 1)
+        return (self.vaes if kind == "vae" else self.denoisers)[level]
+
+    # ------------------------------------------------------------------ latents
+    def latent_scale(self, level: str) -> float:
+        return float(self.cfg.vae(level).latent_scale)
+
+    def encode(self, level: str, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Normalised features -> scaled posterior mean (B, Q, D') for diffusion."""
+        mu, _ = self.vaes[level].encode(features, mask)
+        return mu / self.latent_scale(level)
+
+    def decode(self, level: str, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Scaled latent -> normalised features (B, T, 263)."""
+        return self.vaes[level].decode(z * self.latent_scale(level), mask)
+
+    # ------------------------------------------------------------------ graph
+    def embed_nodes(self, graph_batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """GraphBatch -> node embeddings V (B, N, node_dim) and node kinds (B, N)."""
+        return self.gat(graph_batch), graph_batch.node_kind
+
+    def guiding_weights(self, graph_batch) -> torch.Tensor:
+        return self.gat.guiding_weights(graph_batch)
+
+    def condition(self, level: str, V: torch.Tensor, node_kind: torch.Tensor,
+                  prev: torch.Tensor | None = None, drop: torch.Tensor | None = None) -> Condition:
+        return self.denoisers[level].condition(V, node_kind, prev, drop)
+
+    def cfg_conditions(self, level: str, V, node_kind, prev=None) -> tuple[Condition, Condition]:
+        """(conditional, null-condition) pair for classifier-free guidance."""
+        B = V.shape[0]
+        on = torch.zeros(B, dtype=torch.bool, device=V.device)
+        return (self.condition(level, V, node_kind, prev, on),
+                self.condition(level, V, node_kind, prev, ~on))
+
+    # ------------------------------------------------------------------ training
+    def diffusion_loss(self, latents: dict[str, torch.Tensor], graph_batch, scheduler, *,
+                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Sum of the three epsilon-losses. ``latents[level]`` are ground-truth scaled latents;
+        phi_a sees the ground-truth z^m and phi_s the ground-truth z^a (teacher forcing)."""
+        V, kinds = self.embed_nodes(graph_batch)
+        B = V.shape[0]
+        dev = V.device
+        losses = {}
+        T = scheduler.config.num_train_timesteps
+        alphas = scheduler.alphas_cumprod.to(dev)
+        for level in LEVELS:
+            z0 = latents[level]
+            t = torch.randint(0, T, (B,), generator=generator, device="cpu").to(dev)
+            noise = torch.randn(z0.shape, generator=generator, device="cpu").to(dev)
+            drop = torch.rand(B, generator=generator, device="cpu").to(dev) < self.cfg.cond_drop
+            a = alphas[t].view(B, 1, 1)
+            z_t = a.sqrt() * z0 + (1 - a).sqrt() * noise
+            prev_level = PREVIOUS_LEVEL[level]
+            prev = latents[prev_level] if prev_level else None
+            cond = self.condition(level, V, kinds, prev, drop)
+            eps = self.denoisers[level](z_t, t, cond)
+            losses[level] = torch.mean((eps - noise) ** 2)
+        losses["total"] = sum(losses[l] for l in LEVELS)
+        return losses

@@ -1,0 +1,392 @@
+"""Text -> motion: GuidedMotionPipeline (parse, generate, generate_many) over a model folder.
+
+Order of work in `generate`: parse + encode the prompt (cached per text) -> motion level
+(cached per text, seed, steps) -> local actions, when guidance is on: each action's
+`local_description` sampled unguided at the motion + action levels in one batch of
+n_variants per action, or a user clip encoded by VAE_a (cached) -> action level with
+local-action guidance -> specific level -> VAE_s decoder -> joints. Changing only the
+lambdas re-runs the last two levels. Every level draws its noise from its own generator
+seeded from (seed, level[, action, variant]); nothing uses the global RNG.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from .diffusion.guidance import LocalActionGuide
+from .diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
+from .diffusion.scheduler import make_scheduler
+from .models.io import LoadedModel, load_model
+
+__all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationCancelled", "resolve_device"]
+
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
+LEVEL_ID = {"motion": 0, "action": 1, "specific": 2}
+LOCAL_STREAM = 1000  # seed offset of the local-action samples: (seed, 1000 + k, variant, level)
+CACHE_SIZE = 16
+# On CPU, small models run fastest on one thread: the per-step tensors are tiny and extra OpenMP
+# threads only add synchronisation (measured: 3-20x slower with 2 threads on a busy 2-core box).
+SINGLE_THREAD_MAX_WIDTH = 512
+
+
+@dataclass
+class ParsedPrompt:
+    graph: Any                 # core.graph.SemanticGraph
+    weights: list[float]       # GAT guiding weight e~_k per action (the sliders' defaults)
+
+
+@dataclass
+class MotionResult:
+    joints: np.ndarray         # (T, 22, 3) metres, Y up
+    features: np.ndarray       # (T, 263) un-normalised HumanML3D features
+    graph: Any
+    lambdas: list[float]       # the per-action weights w_k actually used
+    local_actions: list        # per action: joints (T_k, 22, 3) of its reference, or None when not computed
+    timings: dict = field(default_factory=dict)
+    seed: int = 0
+    text: str = ""
+    fps: int = 20
+
+
+@dataclass
+class _Prompt:
+    graph: Any
+    V: torch.Tensor            # (B, N, node_dim) GAT node embeddings
+    kinds: torch.Tensor        # (B, N) node kinds
+    weights: torch.Tensor      # (B, K) e~_k
+
+
+def resolve_device(device: str | torch.device = "auto") -> torch.device:
+    """"auto": CUDA when present, else MPS where it works, else CPU."""
+    if str(device) != "auto":
+        dev = torch.device(device)
+        if dev.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device 'cuda' asked for but torch sees no CUDA GPU; use device='auto' or 'cpu'")
+        return dev
+    if torch.cuda.is_available():
+        return torch.device("cuda")
+    mps = getattr(torch.backends, "mps", None)
+    if mps is not None and mps.is_available():
+        try:
+            torch.ones(1, device="mps").sum().item()
+            return torch.device("mps")
+        except Exception:  # MPS present but unusable (old macOS, missing ops): stay on CPU
+            pass
+    return torch.device("cpu")
+
+
+def _lru_put(cache: OrderedDict, key, value):
+    cache[key] = value
+    cache.move_to_end(key)
+    while len(cache) > CACHE_SIZE:
+        cache.popitem(last=False)
+
+
+def _lru_get(cache: OrderedDict, key):
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    return None
+
+
+def _clip_digest(joints: np.ndarray) -> str:
+    a = np.ascontiguousarray(joints, dtype=np.float32)
+    return hashlib.sha1(a.tobytes() + str(a.shape).encode()).hexdigest()
+
+
+class GuidedMotionPipeline:
+    def __init__(self, loaded: LoadedModel, text_encoder, device: torch.device, num_threads: int | None = None):
+        self.loaded = loaded
+        self.model = loaded.model
+        self.cfg = loaded.config
+        self.device = device
+        self.text_encoder = text_encoder
+        self.mean, self.std = loaded.mean, loaded.std
+        self.schedulers = {lvl: make_scheduler(self.cfg.scheduler) for lvl in LEVEL_ID}
+        self.local_schedulers = {lvl: make_scheduler(self.cfg.scheduler) for lvl in ("motion", "action")}
+        width = max(self.cfg.denoiser(l).width for l in LEVEL_ID)
+        if num_threads is None and device.type == "cpu" and width <= SINGLE_THREAD_MAX_WIDTH:
+            num_threads = 1
+        self.num_threads = num_threads  # None: leave torch's setting alone
+        self.clear_cache()
+
+    @contextlib.contextmanager
+    def _threads(self):
+        if self.num_threads is None:
+            yield
+            return
+        before = torch.get_num_threads()
+        torch.set_num_threads(self.num_threads)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_pretrained(cls, path: str | Path | None = None, device: str = "auto",
+                        num_threads: int | None = None) -> "GuidedMotionPipeline":
+        from .text import TextEncoder
+
+        dev = resolve_device(device)
+        loaded = load_model(DEFAULT_MODEL_DIR if path is None else path, device=dev)
+        encoder = TextEncoder(loaded.config.text_encoder, device=str(dev))
+        if encoder.dim != loaded.config.text_dim:
+            raise ValueError(f"text encoder {loaded.config.text_encoder!r} gives {encoder.dim}-d features but the "
+                             f"model was trained with {loaded.config.text_dim}-d ones")
+        return cls(loaded, encoder, dev, num_threads)
+
+    def clear_cache(self) -> None:
+        self._prompts: OrderedDict = OrderedDict()
+        self._motion: OrderedDict = OrderedDict()
+        self._locals: OrderedDict = OrderedDict()
+
+    # ------------------------------------------------------------------ text
+    def _embed_graphs(self, graphs) -> _Prompt:
+        from .models.gat import GraphBatch
+
+        feats = [self.text_encoder.encode(g) for g in graphs]
+        batch = GraphBatch.from_graphs(graphs, feats)
+        batch = batch.to(self.device) if hasattr(batch, "to") else batch
+        V, kinds = self.model.embed_nodes(batch)
+        return _Prompt(graphs, V, kinds.to(self.device), self.model.guiding_weights(batch))
+
+    def _prompt(self, text: str) -> _Prompt:
+        from .graph import parse
+
+        if not isinstance(text, str) or not text.strip():
+            raise ValueError("text must be a non-empty description, e.g. 'a person walks forward then sits down'")
+        hit = _lru_get(self._prompts, text)
+        if hit is None:
+            graph = parse(text)
+            hit = self._embed_graphs([graph])
+            hit.graph = graph
+            _lru_put(self._prompts, text, hit)
+        return hit
+
+    def parse(self, text: str) -> ParsedPrompt:
+        with torch.inference_mode():
+            p = self._prompt(text)
+        k = len(p.graph.actions)
+        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()])
+
+    # ------------------------------------------------------------------ arguments
+    def _resolve_lambdas(self, graph, gat_weights: list[float], lambdas) -> list[float]:
+        k = len(graph.actions)
+        if lambdas is None:
+            out = list(gat_weights)
+        elif isinstance(lambdas, dict):
+            out = list(gat_weights)
+            verbs = [a.verb for a in graph.actions]
+            for key, w in lambdas.items():
+                if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+                    if not 0 <= key < k:
+                        raise ValueError(f"lambdas: action index {key} out of range; the prompt has {k} action(s): {verbs}")
+                    out[int(key)] = float(w)
+                elif key in verbs:
+                    for i, v in enumerate(verbs):
+                        if v == key:
+                            out[i] = float(w)
+                else:
+                    raise ValueError(f"lambdas: {key!r} is neither an action index nor a verb of the prompt; "
+                                     f"its actions are {verbs}")
+        else:
+            out = [float(w) for w in lambdas]
+            if len(out) != k:
+                raise ValueError(f"lambdas has {len(out)} weight(s) but the prompt has {k} action(s) "
+                                 f"{[a.verb for a in graph.actions]}; give one weight per action or a dict")
+        if not all(np.isfinite(out)):
+            raise ValueError(f"lambdas must be finite numbers, got {out}")
+        return out
+
+    def _n_frames(self, graph, n_frames) -> int:
+        mx = self.cfg.max_frames
+        if n_frames is None:
+            return min(mx, self.cfg.length.predict(len(graph.actions), len(graph.specifics)))
+        n = int(n_frames)
+        if n != n_frames or not 1 <= n <= mx:
+            raise ValueError(f"n_frames must be a whole number of frames from 1 to {mx} "
+                             f"({mx / self.cfg.fps:.1f} s at {self.cfg.fps} fps), got {n_frames}")
+        return n
+
+    @staticmethod
+    def _steps(steps) -> tuple[int, int, int]:
+        try:
+            s = tuple(int(x) for x in steps)
+        except TypeError:
+            raise ValueError(f"steps must be three step counts (motion, action, specific), got {steps!r}") from None
+        if len(s) != 3 or min(s) < 1:
+            raise ValueError(f"steps must be three positive step counts (motion, action, specific), got {steps!r}")
+        return s
+
+    def _user_clips(self, graph, local_actions) -> dict[int, np.ndarray]:
+        if not local_actions:
+            return {}
+        k = len(graph.actions)
+        clips = {}
+        for idx, clip in local_actions.items():
+            if not isinstance(idx, (int, np.integer)) or not 0 <= idx < k:
+                raise ValueError(f"local_actions: key {idx!r} must be an action index 0..{k - 1}")
+            joints = np.asarray(getattr(clip, "joints", clip), dtype=np.float32)
+            if joints.ndim != 3 or joints.shape[1:] != (22, 3) or len(joints) < 2:
+                raise ValueError(f"local_actions[{idx}]: joints must be (T, 22, 3) with T >= 2, got {joints.shape}")
+            clips[int(idx)] = joints
+        return clips
+
+    # ------------------------------------------------------------------ levels
+    def _cfg_sample(self, level, prompt_V, kinds, prev, z_T, steps, scheduler, guide=None,
+                    name=None, callback=None, cancel=None):
+        cond, uncond = self.model.cfg_conditions(level, prompt_V, kinds, prev)
+        return sample_level(self.model.denoisers[level], cond, uncond, z_T, scheduler=scheduler, steps=steps,
+                            cfg_scale=self.cfg.cfg_scale, eta=self.cfg.scheduler.eta, guide=guide,
+                            level=name or level, callback=callback, cancel=cancel)
+
+    def _noise(self, level: str, seeds: list[int]) -> torch.Tensor:
+        d = self.cfg.denoiser(level)
+        return initial_noise(seeds, (d.num_tokens, d.latent_dim), self.device)
+
+    def _decode(self, level: str, z: torch.Tensor, lengths: list[int]) -> list[np.ndarray]:
+        """Scaled latents (B, Q, D) -> un-normalised features per row, cut to its length."""
+        T = max(lengths)
+        mask = torch.arange(T, device=self.device)[None] < torch.tensor(lengths, device=self.device)[:, None]
+        feats = self.model.decode(level, z, mask) * self.std + self.mean
+        return [feats[i, :n].float().cpu().numpy() for i, n in enumerate(lengths)]
+
+    def _encode_clip(self, joints: np.ndarray) -> tuple[torch.Tensor, int]:
+        from .motion.features import joints_to_features
+
+        f = joints_to_features(joints)[: self.cfg.max_frames]
+        x = (torch.from_numpy(f).to(self.device) - self.mean) / self.std
+        mask = torch.ones(1, len(f), dtype=torch.bool, device=self.device)
+        return self.model.encode("action", x[None], mask)[0], len(f)
+
+    def _local_set(self, text, prompt, seed, steps, n_variants, clips, callback, cancel):
+        """References c (K, n_variants, Q, D) (user clips repeated), their display joints and lengths."""
+        from .graph import parse
+
+        graph = prompt.graph
+        k = len(graph.actions)
+        key = (text, seed, steps[0], steps[1], n_variants, tuple(sorted((i, _clip_digest(c)) for i, c in clips.items())))
+        hit = _lru_get(self._locals, key)
+        if hit is not None:
+            return hit
+        auto = [i for i in range(k) if i not in clips]
+        d = self.cfg.denoiser("action")
+        refs = torch.zeros(k, n_variants, d.num_tokens, d.latent_dim, device=self.device)
+        lengths = [0] * k
+        if auto:
+            local_graphs = [parse(graph.actions[i].local_description or graph.actions[i].text) for i in auto]
+            lp = self._embed_graphs(local_graphs)
+            rows = [(i, v) for i in range(len(auto)) for v in range(n_variants)]
+            V = lp.V.repeat_interleave(n_variants, 0)
+            kinds = lp.kinds.repeat_interleave(n_variants, 0)
+            seeds_m = [derive_seed(seed, LOCAL_STREAM + auto[i], v, 0) for i, v in rows]
+            seeds_a = [derive_seed(seed, LOCAL_STREAM + auto[i], v, 1) for i, v in rows]
+            z_m = self._cfg_sample("motion", V, kinds, None, self._noise("motion", seeds_m), steps[0],
+                                   self.local_schedulers["motion"], name="local_motion", callback=callback, cancel=cancel)
+            z_a = self._cfg_sample("action", V, kinds, z_m, self._noise("action", seeds_a), steps[1],
+                                   self.local_schedulers["action"], name="local_action", callback=callback, cancel=cancel)
+            refs[auto] = z_a.view(len(auto), n_variants, d.num_tokens, d.latent_dim)
+            for j, i in enumerate(auto):
+                g = local_graphs[j]
+                lengths[i] = self.cfg.length.predict(max(1, len(g.actions)), len(g.specifics))
+        for i, joints in clips.items():
+            z, n = self._encode_clip(joints)
+            refs[i] = z[None].expand(n_variants, -1, -1)
+            lengths[i] = n
+        local = {"refs": refs, "lengths": lengths, "joints": {}}
+        _lru_put(self._locals, key, local)
+        return local
+
+    def _local_joints(self, local, variant: int) -> list[np.ndarray]:
+        from .motion.features import features_to_joints
+
+        if variant not in local["joints"]:
+            k = local["refs"].shape[0]
+            feats = self._decode("action", local["refs"][:, variant], local["lengths"]) if k else []
+            local["joints"][variant] = [features_to_joints(f) for f in feats]
+        return local["joints"][variant]
+
+    # ------------------------------------------------------------------ generation
+    def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
+                 steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
+                 variant: int | None = None, callback: Callable | None = None, cancel=None) -> MotionResult:
+        from .motion.features import features_to_joints
+
+        t0 = time.perf_counter()
+        timings: dict[str, float] = {}
+        steps = self._steps(steps)
+        if int(n_variants) < 1:
+            raise ValueError(f"n_variants must be >= 1, got {n_variants}")
+        n_variants = int(n_variants)
+        if variant is not None and not 0 <= int(variant) < n_variants:
+            raise ValueError(f"variant must be None or 0..{n_variants - 1}, got {variant}")
+        seed = int(seed)
+        with torch.inference_mode(), self._threads():
+            prompt = self._prompt(text)
+            graph = prompt.graph
+            k = len(graph.actions)
+            gat_w = [float(w) for w in prompt.weights[0, :k].cpu()]
+            weights = self._resolve_lambdas(graph, gat_w, lambdas)
+            T = self._n_frames(graph, n_frames)
+            clips = self._user_clips(graph, local_actions)
+            timings["text"] = time.perf_counter() - t0
+
+            t = time.perf_counter()
+            mkey = (text, seed, steps[0])
+            z_m = _lru_get(self._motion, mkey)
+            if z_m is None:
+                z_m = self._cfg_sample("motion", prompt.V, prompt.kinds, None,
+                                       self._noise("motion", [derive_seed(seed, LEVEL_ID["motion"])]), steps[0],
+                                       self.schedulers["motion"], callback=callback, cancel=cancel)
+                _lru_put(self._motion, mkey, z_m)
+            timings["motion"] = time.perf_counter() - t
+
+            # Local actions: only when some action is guided (w != 0) or a clip is given.
+            t = time.perf_counter()
+            guide, local_joints = None, [None] * k
+            if k and (any(w != 0.0 for w in weights) or clips):
+                local = self._local_set(text, prompt, seed, steps, n_variants, clips, callback, cancel)
+                w = torch.tensor(weights, dtype=torch.float32, device=self.device)
+                if variant is None:
+                    ref_w = (w[:, None] / n_variants).expand(k, n_variants)
+                else:
+                    ref_w = torch.zeros(k, n_variants, device=self.device)
+                    ref_w[:, int(variant)] = w
+                d = self.cfg.denoiser("action")
+                guide = LocalActionGuide(local["refs"].reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
+                                         ref_w.reshape(1, k * n_variants), self.cfg.guidance)
+                local_joints = self._local_joints(local, 0 if variant is None else int(variant))
+            timings["local"] = time.perf_counter() - t
+
+            t = time.perf_counter()
+            z_a = self._cfg_sample("action", prompt.V, prompt.kinds, z_m,
+                                   self._noise("action", [derive_seed(seed, LEVEL_ID["action"])]), steps[1],
+                                   self.schedulers["action"], guide=guide, callback=callback, cancel=cancel)
+            timings["action"] = time.perf_counter() - t
+            t = time.perf_counter()
+            z_s = self._cfg_sample("specific", prompt.V, prompt.kinds, z_a,
+                                   self._noise("specific", [derive_seed(seed, LEVEL_ID["specific"])]), steps[2],
+                                   self.schedulers["specific"], callback=callback, cancel=cancel)
+            timings["specific"] = time.perf_counter() - t
+            t = time.perf_counter()
+            feats = self._decode("specific", z_s, [T])[0]
+            joints = features_to_joints(feats)
+            timings["decode"] = time.perf_counter() - t
+        timings["total"] = time.perf_counter() - t0
+        return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,
+                            local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps)
+
+    def generate_many(self, texts, **kw) -> list[MotionResult]:
+        """One result per text, each identical to `generate(text, **kw)`."""
+        if isinstance(texts, str):
+            raise ValueError("generate_many takes a list of texts; use generate for one")
+        return [self.generate(t, **kw) for t in texts]

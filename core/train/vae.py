@@ -1,0 +1,500 @@
+"""Training of one motion VAE level: `python -m core.train vae --level motion ...`.
+
+Determinism / resume: the epoch order comes from DistributedSampler(seed, epoch) and each batch's
+crop length and offsets from a generator seeded with (seed, epoch, batch); dropout and the
+reparameterisation draw from torch's global RNG, which the checkpoint stores. Resuming therefore
+replays exactly the run that was interrupted, whichever step the checkpoint was taken at.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch.utils.data import DistributedSampler
+
+from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
+from core.train.common import (
+    atomic_write_json, find_checkpoint, load_checkpoint, save_checkpoint, save_weights, seed_everything,
+    write_manifest,
+)
+
+ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
+RIC_CHANNELS = slice(4, 67)      # 21 x 3 root-invariant joint positions
+
+
+@dataclass
+class VAETrainConfig:
+    batch_size: int = 64           # per process
+    crop_min: int = 40             # each batch gets one crop length drawn in [crop_min, crop_max]
+    crop_max: int = 196
+    lr: float = 2e-4
+    warmup_steps: int = 100
+    weight_decay: float = 0.0
+    epochs: int = 20
+    kl_weight: float = 1e-4
+    root_weight: float = 4.0       # SmoothL1 weight of feature channels 0:4 relative to the others
+    joint_weight: float = 1.0      # L1 on recovered joints, metres (local pose + global trajectory)
+    vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
+    grad_clip: float = 1.0
+    seed: int = 0
+    checkpoint_minutes: float = 3.0
+    val_clips: int = 128           # first N val clips, first max_frames frames each
+    latent_scale_clips: int = 1024  # train clips used for std(mu) at export
+    threads: int = 0               # 0 = leave torch's default
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "VAETrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"train config: unknown key(s) {unknown}; known keys are {sorted(known)}")
+        cfg = cls(**d)
+        if not 1 <= cfg.crop_min <= cfg.crop_max:
+            raise ValueError(f"train config: need 1 <= crop_min ({cfg.crop_min}) <= crop_max ({cfg.crop_max})")
+        return cfg
+
+
+def load_recipe(path: str | os.PathLike, level: str) -> tuple[VAEConfig, VAETrainConfig]:
+    """Read a `configs/vae_*.json` recipe: {"preset", "model": {...}, "levels": {level: {...}}, "train": {...}}."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file not found: {path} (see configs/README.md)")
+    if level not in LEVEL_TOKENS:
+        raise ValueError(f"unknown level {level!r}; choose one of {sorted(LEVEL_TOKENS)}")
+    raw = json.loads(path.read_text())
+    unknown = sorted(set(raw) - {"preset", "model", "levels", "train", "comment"})
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level key(s) {unknown}")
+    preset = raw.get("preset", "small")
+    if preset not in VAE_PRESETS:
+        raise ValueError(f"{path}: unknown preset {preset!r}; choose one of {sorted(VAE_PRESETS)}")
+    model = {**VAE_PRESETS[preset], "num_tokens": LEVEL_TOKENS[level], **raw.get("model", {}),
+             **raw.get("levels", {}).get(level, {})}
+    return VAEConfig.from_dict(model), VAETrainConfig.from_dict(raw.get("train", {}))
+
+
+# --------------------------------------------------------------------------- data
+
+class DatasetClips:
+    """Normalised (T, 263) feature arrays of a `core.data.MotionTextDataset` split, read lazily."""
+
+    def __init__(self, root: str | os.PathLike, split: str, max_frames: int = 100_000):
+        from core.data import MotionTextDataset  # imported here: core.data is optional for tests
+        self.ds = MotionTextDataset(root, split, max_frames=max_frames, normalize=True)
+        self.root = Path(root)
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        item = self.ds[i]
+        return np.asarray(item["features"], dtype=np.float32)[: int(item["length"])]
+
+
+def load_normalization(root: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    root = Path(root)
+    for name in ("Mean.npy", "Std.npy"):
+        if not (root / name).is_file():
+            raise FileNotFoundError(f"{root / name} missing: the data folder must be in HumanML3D layout "
+                                    "(build it with `python -m core.data build-bandai`)")
+    mean = np.load(root / "Mean.npy", allow_pickle=False).astype(np.float32)
+    std = np.load(root / "Std.npy", allow_pickle=False).astype(np.float32)
+    return mean, std
+
+
+def make_batch(clips: Sequence[np.ndarray], crop: int | None, rng: np.random.Generator | None):
+    """Crop every clip to at most `crop` frames (random offset when `rng`, else the start),
+    pad to the longest, return features (B, T, F) float32 tensor and mask (B, T) bool."""
+    out = []
+    for c in clips:
+        L = len(c)
+        n = L if crop is None else min(L, crop)
+        start = int(rng.integers(0, L - n + 1)) if rng is not None else 0
+        out.append(c[start: start + n])
+    T = max(len(c) for c in out)
+    feats = np.zeros((len(out), T, out[0].shape[-1]), dtype=np.float32)
+    mask = np.zeros((len(out), T), dtype=bool)
+    for i, c in enumerate(out):
+        feats[i, : len(c)] = c
+        mask[i, : len(c)] = True
+    return torch.from_numpy(feats), torch.from_numpy(mask)
+
+
+# --------------------------------------------------------------------------- loss / metrics
+
+class VAELoss:
+    """SmoothL1 on normalised features (root channels weighted up) + joint losses on recovered
+    positions (local pose and global trajectory, so integrated root drift is penalised) + KL."""
+
+    def __init__(self, cfg: VAETrainConfig, mean: np.ndarray, std: np.ndarray, nfeats: int = 263):
+        self.cfg = cfg
+        self.mean = torch.as_tensor(mean, dtype=torch.float32)
+        self.std = torch.as_tensor(std, dtype=torch.float32)
+        w = torch.ones(nfeats)
+        w[ROOT_CHANNELS] = cfg.root_weight
+        self.channel_w = w / w.mean()
+
+    def to(self, device):
+        self.mean, self.std, self.channel_w = (t.to(device) for t in (self.mean, self.std, self.channel_w))
+        return self
+
+    def joints(self, feats_norm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(local, global) joint positions (B, T, 22, 3) in metres. Local: root at the XZ origin,
+        facing +Z (root height + the root-invariant channels); global: integrated trajectory."""
+        from core.motion.features import features_to_joints_torch
+        raw = feats_norm * self.std + self.mean
+        B, T, _ = raw.shape
+        root = torch.zeros(B, T, 1, 3, device=raw.device, dtype=raw.dtype)
+        root = root + F.pad(raw[..., 3:4], (1, 1))[..., None, :]     # (0, h, 0)
+        local = torch.cat([root, raw[..., RIC_CHANNELS].reshape(B, T, 21, 3)], dim=2)
+        return local, features_to_joints_torch(raw)
+
+    def __call__(self, recon, target, mask, mu, logvar) -> tuple[torch.Tensor, dict]:
+        m = mask[..., None].to(recon.dtype)
+        n_valid = m.sum().clamp_min(1.0)
+        feat = (F.smooth_l1_loss(recon, target, reduction="none") * self.channel_w * m).sum() / (n_valid * recon.shape[-1])
+        root = (F.smooth_l1_loss(recon[..., ROOT_CHANNELS], target[..., ROOT_CHANNELS], reduction="none") * m).sum() / (n_valid * 4)
+        kl = kl_divergence(mu, logvar)
+        total = feat + self.cfg.kl_weight * kl
+        terms = {"feat": feat, "root": root, "kl": kl}
+        if self.cfg.joint_weight > 0 or self.cfg.vel_weight > 0:
+            pl, pg = self.joints(recon)
+            with torch.no_grad():
+                tl, tg = self.joints(target)
+            mj = m[..., None]
+            denom = n_valid * 22 * 3
+            j_local = ((pl - tl).abs() * mj).sum() / denom
+            j_global = ((pg - tg).abs() * mj).sum() / denom
+            terms.update(j_local=j_local, j_global=j_global)
+            total = total + self.cfg.joint_weight * (j_local + j_global)
+            if self.cfg.vel_weight > 0:
+                mv = (mask[:, 1:] & mask[:, :-1])[..., None, None].to(recon.dtype)
+                dv = ((pg[:, 1:] - pg[:, :-1]) - (tg[:, 1:] - tg[:, :-1])).abs()
+                vel = (dv * mv).sum() / (mv.sum().clamp_min(1.0) * 66)
+                terms["vel"] = vel
+                total = total + self.cfg.vel_weight * vel
+        terms["total"] = total
+        return total, terms
+
+
+@torch.no_grad()
+def reconstruction_metrics(model: MotionVAE, loss: VAELoss, clips: Sequence[np.ndarray], batch_size: int = 32,
+                           device="cpu") -> dict:
+    """Posterior-mean reconstruction of whole clips (first max_frames frames): feature SmoothL1,
+    mean per-joint position error in cm, root-relative (local) and global, and the global error
+    on the last valid frame (drift)."""
+    was_training = model.training
+    model.eval()
+    sums = {"feat": 0.0, "rel_cm": 0.0, "global_cm": 0.0, "end_global_cm": 0.0}
+    n_frames = n_clips = 0
+    for i in range(0, len(clips), batch_size):
+        x, mask = make_batch(clips[i: i + batch_size], model.cfg.max_frames, None)
+        x, mask = x.to(device), mask.to(device)
+        recon = model.decode(model.encode_latent(x, mask), mask)
+        m = mask[..., None].float()
+        sums["feat"] += float((F.smooth_l1_loss(recon, x, reduction="none") * m).sum() / recon.shape[-1])
+        pl, pg = loss.joints(recon)
+        tl, tg = loss.joints(x)
+        sums["rel_cm"] += float(((pl - tl).norm(dim=-1) * m).sum() / 22 * 100)
+        err_g = (pg - tg).norm(dim=-1).mean(-1)                  # (B, T)
+        sums["global_cm"] += float((err_g * mask).sum() * 100)
+        last = mask.sum(1) - 1
+        sums["end_global_cm"] += float(err_g[torch.arange(len(last)), last].sum() * 100)
+        n_frames += int(mask.sum())
+        n_clips += len(last)
+    model.train(was_training)
+    return {
+        "feat": sums["feat"] / max(n_frames, 1),
+        "rel_cm": sums["rel_cm"] / max(n_frames, 1),
+        "global_cm": sums["global_cm"] / max(n_frames, 1),
+        "end_global_cm": sums["end_global_cm"] / max(n_clips, 1),
+        "clips": n_clips,
+    }
+
+
+@torch.no_grad()
+def latent_std(model: MotionVAE, clips: Sequence[np.ndarray], batch_size: int = 32, device="cpu") -> float:
+    """std of the posterior means over `clips` (all elements together): the VAE's latent_scale."""
+    was_training = model.training
+    model.eval()
+    s = s2 = 0.0
+    n = 0
+    for i in range(0, len(clips), batch_size):
+        x, mask = make_batch(clips[i: i + batch_size], model.cfg.max_frames, None)
+        mu = model.encode_latent(x.to(device), mask.to(device)).double()
+        s, s2, n = s + float(mu.sum()), s2 + float((mu * mu).sum()), n + mu.numel()
+    model.train(was_training)
+    mean = s / n
+    return float(math.sqrt(max(s2 / n - mean * mean, 1e-12)))
+
+
+# --------------------------------------------------------------------------- trainer
+
+def _dist_info() -> tuple[int, int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+class VAETrainer:
+    """One level's training run in `out_dir` (e.g. runs/default/vae_motion)."""
+
+    def __init__(self, model_cfg: VAEConfig, train_cfg: VAETrainConfig, train_clips: Sequence[np.ndarray],
+                 val_clips: Sequence[np.ndarray], mean: np.ndarray, std: np.ndarray, out_dir: str | os.PathLike,
+                 *, level: str = "motion", data_dir: str | os.PathLike | None = None, resume: bool = False,
+                 device: str = "auto", log: Callable[[str], None] | None = None, command: list[str] | None = None):
+        if len(train_clips) == 0:
+            raise ValueError("no training clips: check the data folder's train.txt")
+        self.world, self.rank, local_rank = _dist_info()
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
+        if device == "auto":
+            device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        self.mcfg, self.tcfg, self.level = model_cfg, train_cfg, level
+        self.train_clips, self.val_clips = train_clips, val_clips
+        self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
+        self.out_dir, self.data_dir, self.command = Path(out_dir), data_dir, command
+        self._log = log or (lambda s: print(s, flush=True))
+        if train_cfg.threads > 0:
+            torch.set_num_threads(train_cfg.threads)
+
+        seed_everything(train_cfg.seed)
+        self.model = MotionVAE(model_cfg).to(self.device)
+        self.ddp = (torch.nn.parallel.DistributedDataParallel(self.model, device_ids=[self.device] if self.device.type == "cuda" else None)
+                    if self.world > 1 else self.model)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay)
+        self.loss = VAELoss(train_cfg, self.mean, self.std, model_cfg.nfeats).to(self.device)
+        self.sampler = DistributedSampler(range(len(train_clips)), num_replicas=self.world, rank=self.rank,
+                                          shuffle=True, seed=train_cfg.seed, drop_last=False)
+        self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [],
+                      "level": level, "model_config": model_cfg.to_dict(), "train_config": asdict(train_cfg)}
+        self.step_losses: list[dict] = []   # this call's per-step loss terms (not checkpointed)
+        if resume:
+            self._resume()
+
+    # ----------------------------------------------------------------- bookkeeping
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.out_dir / "checkpoint"
+
+    def log(self, msg: str) -> None:
+        if self.rank == 0:
+            self._log(msg)
+            with open(self.out_dir / "train.log", "a") as f:
+                f.write(msg + "\n")
+
+    def _resume(self) -> None:
+        if find_checkpoint(self.ckpt_dir) is None:
+            raise FileNotFoundError(f"--resume: no checkpoint in {self.ckpt_dir}; run without --resume to start")
+        st = load_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, map_location=self.device)
+        if st.get("model_config") != self.mcfg.to_dict():
+            raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with model config "
+                             f"{st.get('model_config')}, not {self.mcfg.to_dict()}; use the same --config")
+        self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history") if k in st})
+
+    def save(self) -> None:
+        if self.rank == 0:
+            save_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, state=self.state)
+        if self.world > 1:
+            dist.barrier()
+
+    def lr_at(self, step: int) -> float:
+        w = self.tcfg.warmup_steps
+        return self.tcfg.lr * min(1.0, (step + 1) / w) if w > 0 else self.tcfg.lr
+
+    def epoch_batches(self, epoch: int) -> list[list[int]]:
+        self.sampler.set_epoch(epoch)
+        order = list(iter(self.sampler))
+        B = self.tcfg.batch_size
+        return [order[i: i + B] for i in range(0, len(order), B)]
+
+    # ----------------------------------------------------------------- steps
+    def train_step(self, idx: list[int], epoch: int, batch: int) -> dict:
+        rng = np.random.default_rng([self.tcfg.seed, epoch, batch, self.rank])
+        crop = int(rng.integers(self.tcfg.crop_min, min(self.tcfg.crop_max, self.mcfg.max_frames) + 1))
+        x, mask = make_batch([self.train_clips[i] for i in idx], crop, rng)
+        x, mask = x.to(self.device), mask.to(self.device)
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr_at(self.state["step"])
+        recon, mu, logvar = self.ddp(x, mask)
+        total, terms = self.loss(recon, x, mask, mu, logvar)
+        self.opt.zero_grad(set_to_none=True)
+        total.backward()
+        if self.tcfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.tcfg.grad_clip)
+        self.opt.step()
+        return {k: float(v) for k, v in terms.items()}
+
+    def _stop_requested(self, local: bool) -> bool:
+        if self.world == 1:
+            return local
+        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)   # rank clocks differ: stop together
+        return bool(flag.item() > 0)
+
+    def train(self, epochs: int | None = None, max_minutes: float | None = None,
+              max_steps: int | None = None) -> dict:
+        """Train until `epochs` (absolute count) or `max_steps` (absolute) or `max_minutes` of this
+        call; checkpoint every epoch and every `checkpoint_minutes`; export final/ each epoch and at the end."""
+        epochs = self.tcfg.epochs if epochs is None else epochs
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        t_start = last_ckpt = time.monotonic()
+        t_seconds0 = self.state["train_seconds"]
+        if self.state["step"] == 0:
+            self.log(f"[vae/{self.level}] {count_parameters(self.model) / 1e6:.2f} M params, "
+                     f"{len(self.train_clips)} train / {len(self.val_clips)} val clips, config {self.mcfg.to_dict()}")
+        else:
+            self.log(f"[vae/{self.level}] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
+        stopped = False
+        while self.state["epoch"] < epochs and not stopped:
+            epoch = self.state["epoch"]
+            batches = self.epoch_batches(epoch)
+            sums: dict[str, float] = self.state.setdefault("epoch_sums", {})
+            while self.state["batch"] < len(batches):
+                b = self.state["batch"]
+                terms = self.train_step(batches[b], epoch, b)
+                self.step_losses.append(terms)
+                for k, v in terms.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                sums["n"] = sums.get("n", 0) + 1
+                self.state["batch"] += 1
+                self.state["step"] += 1
+                now = time.monotonic()
+                self.state["train_seconds"] = t_seconds0 + now - t_start
+                out_of_time = max_minutes is not None and now - t_start >= max_minutes * 60
+                out_of_steps = max_steps is not None and self.state["step"] >= max_steps
+                if self._stop_requested(out_of_time or out_of_steps):
+                    stopped = True
+                    break
+                if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
+                    self.save()
+                    last_ckpt = now
+            if not stopped:
+                n = max(sums.pop("n", 1), 1)
+                means = {k: v / n for k, v in sums.items()}
+                val = reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
+                rec = {"epoch": epoch + 1, "step": self.state["step"], "seconds": round(self.state["train_seconds"], 1),
+                       "train": means, "val": val}
+                self.state["history"].append(rec)
+                self.state.update(epoch=epoch + 1, batch=0, epoch_sums={})
+                self.log(self._format_epoch(rec))
+                self.save()
+                last_ckpt = time.monotonic()
+                self.export(latent_clips=min(256, self.tcfg.latent_scale_clips))
+        if stopped:
+            self.log(f"[vae/{self.level}] stopped at epoch {self.state['epoch']} batch {self.state['batch']} "
+                     f"step {self.state['step']} ({'time' if max_minutes else 'step'} limit)")
+            self.save()
+        return self.export(latent_clips=self.tcfg.latent_scale_clips)
+
+    @staticmethod
+    def _format_epoch(rec: dict) -> str:
+        tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
+        v = rec["val"]
+        val = (f" | val feat={v['feat']:.4f} rel={v['rel_cm']:.2f}cm global={v['global_cm']:.2f}cm "
+               f"end={v['end_global_cm']:.2f}cm") if v else ""
+        return f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s | {tr}{val}"
+
+    # ----------------------------------------------------------------- export
+    def export(self, latent_clips: int | None = None) -> dict:
+        """Write final/: config.json (with latent_scale), model.safetensors, normalization.safetensors,
+        metrics.json, manifest.json. Returns the metrics."""
+        if self.rank != 0:
+            if self.world > 1:
+                dist.barrier()
+            return {}
+        n = self.tcfg.latent_scale_clips if latent_clips is None else latent_clips
+        scale_clips = [self.train_clips[i] for i in range(min(n, len(self.train_clips)))]
+        scale = latent_std(self.model, scale_clips, device=self.device)
+        cfg = VAEConfig.from_dict({**self.mcfg.to_dict(), "latent_scale": scale})
+        final = self.out_dir / "final"
+        final.mkdir(parents=True, exist_ok=True)
+        val = reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
+        last_train = self.state["history"][-1]["train"] if self.state["history"] else {}
+        metrics = {"level": self.level, "epoch": self.state["epoch"], "step": self.state["step"],
+                   "train_seconds": round(self.state["train_seconds"], 1), "latent_scale": scale,
+                   "latent_scale_clips": len(scale_clips), "val": val, "train_last_epoch": last_train}
+        save_weights(final / "model.safetensors", self.model, metadata={"format": "guidedmotion-vae/1", "level": self.level})
+        save_weights(final / "normalization.safetensors",
+                     {"mean": torch.from_numpy(self.mean), "std": torch.from_numpy(self.std)})
+        atomic_write_json(final / "config.json", cfg.to_dict())
+        atomic_write_json(final / "metrics.json", metrics)
+        write_manifest(final / "manifest.json", data_dir=self.data_dir, command=self.command,
+                       epochs=self.state["epoch"], losses={"train": last_train, "val": val},
+                       extra={"stage": f"vae_{self.level}", "step": self.state["step"],
+                              "train_config": asdict(self.tcfg),
+                              "licence": "trained on Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
+                                         "Kobayashi et al. 2023, arXiv 2306.08861)"})
+        if self.world > 1:
+            dist.barrier()
+        return metrics
+
+
+def load_trained_vae(final_dir: str | os.PathLike, device: str = "cpu") -> MotionVAE:
+    """A VAE from a `final/` folder (config.json + model.safetensors), in eval mode."""
+    from core.train.common import load_weights
+    final_dir = Path(final_dir)
+    cfg_path = final_dir / "config.json"
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"{cfg_path} missing: train the VAE first (python -m core.train vae ...)")
+    model = MotionVAE(VAEConfig.from_dict(json.loads(cfg_path.read_text())))
+    load_weights(final_dir / "model.safetensors", model)
+    return model.to(device).eval()
+
+
+# --------------------------------------------------------------------------- CLI
+
+def add_arguments(p) -> None:
+    p.add_argument("--level", required=True, choices=sorted(LEVEL_TOKENS))
+    p.add_argument("--config", required=True, help="recipe JSON, e.g. configs/vae_small.json")
+    p.add_argument("--data", required=True, help="dataset folder in HumanML3D layout (e.g. .cache/datasets/bandai)")
+    p.add_argument("--run", default=None, help="run root (default runs/default); the stage writes RUN/vae_<level>/")
+    p.add_argument("--out", default=None, help="alias of --run")
+    p.add_argument("--resume", action="store_true", help="continue from RUN/vae_<level>/checkpoint")
+    p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + export) after M minutes")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+
+
+def main(args) -> int:
+    mcfg, tcfg = load_recipe(args.config, args.level)
+    if args.threads is not None:
+        tcfg.threads = args.threads
+    if args.seed is not None:
+        tcfg.seed = args.seed
+    if args.run and args.out and args.run != args.out:
+        raise SystemExit("give --run or --out, not two different folders")
+    run = Path(args.run or args.out or "runs/default")
+    data = Path(args.data)
+    if not data.is_dir():
+        raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
+    mean, std = load_normalization(data)
+    train_clips = DatasetClips(data, "train")
+    val_clips = DatasetClips(data, "val")
+    if len(val_clips) > tcfg.val_clips:
+        val_clips = [val_clips[i] for i in range(tcfg.val_clips)]
+    trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",
+                         level=args.level, data_dir=data, resume=args.resume, device=args.device,
+                         command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
+    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
+    if trainer.rank == 0:
+        v = metrics.get("val", {})
+        print(f"[vae/{args.level}] done: epoch {metrics['epoch']} step {metrics['step']} latent_scale "
+              f"{metrics['latent_scale']:.4f} val rel {v.get('rel_cm', float('nan')):.2f} cm global "
+              f"{v.get('global_cm', float('nan')):.2f} cm -> {run / f'vae_{args.level}' / 'final'}", flush=True)
+    if trainer.world > 1:
+        dist.destroy_process_group()
+    return 0

@@ -1,0 +1,81 @@
+"""The history of takes: put an earlier take back on its armature, delete takes the add-on made."""
+from __future__ import annotations
+
+import bpy
+from bpy.props import IntProperty
+
+TAKE_TAG = "guidedmotion_take"
+
+
+def assign_action(obj, action):
+    """Make `action` the object's active Action (choosing its slot on Blender 4.4+)."""
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.action = action
+    if hasattr(ad, "action_slot") and ad.action_slot is None:
+        slots = list(getattr(ad, "action_suitable_slots", []) or [])
+        if slots:
+            ad.action_slot = slots[0]
+
+
+def assign_take(take) -> bool:
+    if take.action is None or take.target is None:
+        return False
+    assign_action(take.target, take.action)
+    return True
+
+
+def delete_take(settings, index: int):
+    """Drop a take from the history; its Action goes too when the add-on made it and nothing else uses it."""
+    take = settings.takes[index]
+    action, target = take.action, take.target
+    settings.takes.remove(index)
+    if action is not None and action.get(TAKE_TAG) is not None:
+        if target is not None and target.animation_data and target.animation_data.action == action:
+            target.animation_data.action = None
+        action.use_fake_user = False  # set by blender_ops when a newer take replaced it
+        if action.users == 0:  # nothing else (another take, an NLA strip, a user's object) holds it
+            bpy.data.actions.remove(action)
+    settings.active_take = min(settings.active_take, len(settings.takes) - 1) if len(settings.takes) else 0
+
+
+class GUIDEDMOTION_OT_take_assign(bpy.types.Operator):
+    """Put this take's Action back on its armature"""
+
+    bl_idname = "guidedmotion.take_assign"
+    bl_label = "Use Take"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(default=-1)
+
+    def execute(self, context):
+        settings = context.scene.guidedmotion
+        index = self.index if self.index >= 0 else settings.active_take
+        if not 0 <= index < len(settings.takes):
+            self.report({"ERROR"}, "No take selected: pick one in the history list")
+            return {"CANCELLED"}
+        if not assign_take(settings.takes[index]):
+            self.report({"ERROR"}, "This take's Action or armature was deleted: delete the take from the history")
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class GUIDEDMOTION_OT_take_delete(bpy.types.Operator):
+    """Delete the selected take (and its Action, which only the add-on made)"""
+
+    bl_idname = "guidedmotion.take_delete"
+    bl_label = "Delete Take"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(default=-1)
+
+    def execute(self, context):
+        settings = context.scene.guidedmotion
+        index = self.index if self.index >= 0 else settings.active_take
+        if not 0 <= index < len(settings.takes):
+            self.report({"ERROR"}, "No take selected: pick one in the history list")
+            return {"CANCELLED"}
+        delete_take(settings, index)
+        return {"FINISHED"}
+
+
+CLASSES = (GUIDEDMOTION_OT_take_assign, GUIDEDMOTION_OT_take_delete)

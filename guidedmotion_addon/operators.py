@@ -1,0 +1,235 @@
+"""Operators of the panel. Parse, Generate, Regenerate and the library's meaning search run as jobs:
+`invoke` starts one and a modal timer polls it (the UI stays live, Esc cancels); `execute` runs it
+to the end (scripts, background mode, where Blender runs no modal handlers)."""
+from __future__ import annotations
+
+import random
+import time
+
+import bpy
+from bpy.props import BoolProperty, IntProperty
+
+from . import generation, library
+from .errors import user_message
+from .jobs import DONE, RUNNING, SLOT
+
+POLL_SECONDS = 0.05
+STATS = {"max_modal_ms": 0.0, "modal_calls": 0}  # main-thread time spent per modal tick (benchmarks)
+
+
+def _redraw(context):
+    screen = context.screen
+    for area in (screen.areas if screen else []):
+        if area.type in {"VIEW_3D", "PREFERENCES", "STATUSBAR"}:
+            area.tag_redraw()
+
+
+class _JobOperator:
+    """Shared driving of a job; subclasses give `start_job` and `finish_job`."""
+
+    _timer = None
+    _job = None
+
+    def start_job(self, context):
+        raise NotImplementedError
+
+    def finish_job(self, context, job) -> str:
+        raise NotImplementedError
+
+    def _error(self, context, exc):
+        message = user_message(exc)
+        settings = context.scene.guidedmotion
+        settings.error, settings.busy, settings.progress = message, False, 0.0
+        self.report({"ERROR"}, message)
+        return {"CANCELLED"}
+
+    def _outcome(self, context, state):
+        settings = context.scene.guidedmotion
+        if state == DONE and not settings.error:
+            self.report({"INFO"}, settings.status)
+            return {"FINISHED"}
+        if settings.error:
+            self.report({"ERROR"}, settings.error)
+        else:
+            self.report({"WARNING"}, settings.status or "Cancelled")
+        return {"CANCELLED"}
+
+    def execute(self, context):
+        try:
+            job = self.start_job(context)
+        except Exception as exc:
+            return self._error(context, exc)
+        job.wait()
+        generation.poll_job(context)
+        return self._outcome(context, self.finish_job(context, job))
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._job = self.start_job(context)
+        except Exception as exc:
+            return self._error(context, exc)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(POLL_SECONDS, window=context.window)
+        wm.modal_handler_add(self)
+        _redraw(context)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        t0 = time.perf_counter()
+        try:
+            if event.type == "ESC" and event.value == "PRESS":
+                self._job.cancel()
+                return {"RUNNING_MODAL"}
+            if event.type != "TIMER" or event.timer is not self._timer:
+                return {"PASS_THROUGH"}
+            state = generation.poll_job(context)
+            if context.workspace is not None:
+                context.workspace.status_text_set(f"GuidedMotion — {context.scene.guidedmotion.status}   Esc: cancel")
+            _redraw(context)
+            if state == RUNNING:
+                return {"PASS_THROUGH"}
+            self._end(context)
+            return self._outcome(context, self.finish_job(context, self._job))
+        finally:
+            ms = (time.perf_counter() - t0) * 1000.0
+            STATS["max_modal_ms"] = max(STATS["max_modal_ms"], ms)
+            STATS["modal_calls"] += 1
+
+    def cancel(self, context):
+        # Blender ends the modal (a file is loaded, the window closes): stop the job, change nothing.
+        if self._job is not None:
+            self._job.cancel()
+        self._end(context)
+        if SLOT.job is self._job:
+            SLOT.clear()
+
+    def _end(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        _redraw(context)
+
+
+class GUIDEDMOTION_OT_parse(_JobOperator, bpy.types.Operator):
+    """Split the prompt into its local actions, each with a λ slider set to its GAT weight"""
+
+    bl_idname = "guidedmotion.parse"
+    bl_label = "Parse"
+
+    def start_job(self, context):
+        return generation.start_parse(context)
+
+    def finish_job(self, context, job):
+        return generation.finish_parse(context, job)
+
+
+class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
+    """Generate a new take from the prompt: a new Action on the armature (Esc cancels)"""
+
+    bl_idname = "guidedmotion.generate"
+    bl_label = "Generate"
+    bl_options = {"REGISTER"}
+
+    regenerate: BoolProperty(name="Regenerate", default=False,
+                             description="Same prompt and seed as the selected take, the λ sliders as they are now")
+
+    @classmethod
+    def description(cls, _context, props):
+        if props.regenerate:
+            return "Regenerate the selected take with the current λ sliders (same prompt and seed; fast)"
+        return cls.__doc__
+
+    def start_job(self, context):
+        return generation.start_generate(context, regenerate=self.regenerate)
+
+    def finish_job(self, context, job):
+        return generation.finish_generate(context, job)[0]
+
+
+class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
+    """Rank the library's clips by how close their labels and captions are to the search text (text encoder)"""
+
+    bl_idname = "guidedmotion.library_search_meaning"
+    bl_label = "Search by Meaning"
+
+    def start_job(self, context):
+        return library.semantic_search_job(context)
+
+    def finish_job(self, context, job):
+        return library.finish_search(context, job)
+
+
+class GUIDEDMOTION_OT_cancel(bpy.types.Operator):
+    """Stop the running generation (nothing is added to the scene)"""
+
+    bl_idname = "guidedmotion.cancel"
+    bl_label = "Cancel"
+
+    @classmethod
+    def poll(cls, _context):
+        return SLOT.busy
+
+    def execute(self, context):
+        generation.cancel_job()
+        context.scene.guidedmotion.status = "Cancelling..."
+        return {"FINISHED"}
+
+
+class GUIDEDMOTION_OT_random_seed(bpy.types.Operator):
+    """Pick a new random seed"""
+
+    bl_idname = "guidedmotion.random_seed"
+    bl_label = "Random Seed"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        context.scene.guidedmotion.seed = random.randrange(0, 2**31 - 1)
+        return {"FINISHED"}
+
+
+class GUIDEDMOTION_OT_resample(bpy.types.Operator):
+    """Sample another variant of this local action (used by the next Generate / Regenerate)"""
+
+    bl_idname = "guidedmotion.resample_action"
+    bl_label = "Resample"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(default=-1)
+
+    def execute(self, context):
+        settings = context.scene.guidedmotion
+        if not 0 <= self.index < len(settings.actions):
+            self.report({"ERROR"}, "No such action: parse the prompt first")
+            return {"CANCELLED"}
+        item = settings.actions[self.index]
+        item.variant += 1
+        item.clip_source = "SAMPLED"
+        return {"FINISHED"}
+
+
+CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_search_meaning,
+           GUIDEDMOTION_OT_cancel, GUIDEDMOTION_OT_random_seed, GUIDEDMOTION_OT_resample)
+
+
+class GUIDEDMOTION_OT_select_action(bpy.types.Operator):
+    """Make this the action a library clip is assigned to"""
+
+    bl_idname = "guidedmotion.select_action"
+    bl_label = "Select Action"
+    bl_options = {"INTERNAL"}
+
+    index: IntProperty(default=0)
+
+    def execute(self, context):
+        settings = context.scene.guidedmotion
+        if not 0 <= self.index < len(settings.actions):
+            return {"CANCELLED"}
+        settings.active_action = self.index
+        return {"FINISHED"}
+
+
+CLASSES = CLASSES + (GUIDEDMOTION_OT_select_action,)

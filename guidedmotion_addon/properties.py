@@ -1,0 +1,145 @@
+"""Scene data of the panel: the prompt and its settings, the parsed actions, the takes, the clip library."""
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+MODEL_FPS = 20  # core.motion.skeleton.FPS; not imported: core may be absent from Blender's Python
+MAX_MODEL_FRAMES = 196  # core.motion.skeleton.MAX_FRAMES (9.8 s)
+STEP_PRESETS = {"DRAFT": (10, 10, 20), "FINAL": (50, 50, 50)}
+
+
+def _is_armature(_self, obj):
+    return obj.type == "ARMATURE"
+
+
+class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
+    """One local action of the parsed prompt (an action node of the semantic graph)."""
+
+    verb: StringProperty(name="Verb")
+    text: StringProperty(name="Text", description="The words of the prompt this action came from")
+    local_description: StringProperty(name="Local Description")
+    gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action")
+    lam: FloatProperty(
+        name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance)",
+        default=1.0, min=0.0, max=10.0, soft_max=2.0, precision=3,
+    )
+    enabled: BoolProperty(name="Use", description="Guide the motion with this local action", default=True)
+    variant: IntProperty(name="Variant", description="Which sample of this local action guides the motion",
+                         default=0, min=0)
+    clip_source: EnumProperty(
+        name="Reference",
+        items=[("SAMPLED", "Sampled", "Sample the local action from its description"),
+               ("BVH", "BVH File", "Use a motion-capture clip as the local action"),
+               ("ACTION", "Action", "Use an existing Action of this file as the local action")],
+        default="SAMPLED",
+    )
+    clip_path: StringProperty(name="BVH File", subtype="FILE_PATH")
+    clip_action: PointerProperty(name="Action", type=bpy.types.Action)
+    clip_armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
+                                   description="The armature the reference Action plays on")
+
+
+class GUIDEDMOTION_PG_take(bpy.types.PropertyGroup):
+    """One generation: the Action made and what made it (prompt, seed, λ)."""
+
+    action: PointerProperty(name="Action", type=bpy.types.Action)
+    target: PointerProperty(name="Armature", type=bpy.types.Object)
+    prompt: StringProperty(name="Prompt")
+    seed: IntProperty(name="Seed")
+    lambdas: StringProperty(name="λ", description="The guidance weights used, as JSON")
+    steps: StringProperty(name="Steps")
+    n_frames: IntProperty(name="Model Frames")
+    seconds: FloatProperty(name="Time", description="Click-to-keyframes time", unit="TIME_ABSOLUTE")
+    number: IntProperty(name="Take")
+
+
+class GUIDEDMOTION_PG_clip(bpy.types.PropertyGroup):
+    """One BVH clip of the local action library."""
+
+    path: StringProperty(name="Path", subtype="FILE_PATH")
+    labels: StringProperty(name="Labels", description="Words the search matches: file name, labels, captions")
+    score: FloatProperty(name="Score")
+
+
+def _take_selected(self, context):
+    # Selecting a take in the history puts its Action back on its armature.
+    from .history import assign_take
+
+    if 0 <= self.active_take < len(self.takes):
+        assign_take(self.takes[self.active_take])
+
+
+class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
+    prompt: StringProperty(name="Prompt", description="What the character does, e.g. 'a person walks forward then sits down'")
+    duration_unit: EnumProperty(
+        name="Unit", items=[("SECONDS", "Seconds", ""), ("FRAMES", "Frames", "Frames at the scene's frame rate")],
+        default="SECONDS",
+    )
+    seconds: FloatProperty(name="Duration", default=6.0, min=1.0, max=MAX_MODEL_FRAMES / MODEL_FPS,
+                           unit="TIME_ABSOLUTE", precision=2)
+    frames: IntProperty(name="Duration", description="Length in scene frames (at most 9.8 s)", default=144, min=1)
+    seed: IntProperty(name="Seed", default=0, min=0)
+    steps_preset: EnumProperty(
+        name="Quality",
+        items=[("DRAFT", "Draft", "Few denoising steps (10/10/20): fast previews"),
+               ("FINAL", "Final", "The paper's 50/50/50 denoising steps")],
+        default="DRAFT",
+    )
+    target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
+                            description="The armature the takes go on (empty: the active armature)")
+    create_armature: BoolProperty(name="Create SMPL-22 Armature",
+                                  description="Make an SMPL-22 armature when none is picked or active",
+                                  default=True)
+    add_markers: BoolProperty(name="Timeline Markers", default=True,
+                              description="Mark where each local action falls on the timeline")
+
+    actions: CollectionProperty(type=GUIDEDMOTION_PG_action)
+    active_action: IntProperty()
+    parsed_prompt: StringProperty(description="The prompt the action list belongs to")
+
+    takes: CollectionProperty(type=GUIDEDMOTION_PG_take)
+    active_take: IntProperty(update=_take_selected)
+    take_counter: IntProperty()
+
+    library_dir: StringProperty(name="Library", subtype="DIR_PATH",
+                                description="A folder of BVH clips (e.g. the Bandai-Namco data, your mocap)")
+    library_query: StringProperty(name="Search", description="Words to find clips by (name, labels, captions)")
+    clips: CollectionProperty(type=GUIDEDMOTION_PG_clip)
+    active_clip: IntProperty()
+
+    status: StringProperty(name="Status")
+    progress: FloatProperty(name="Progress", subtype="FACTOR", min=0.0, max=1.0)
+    busy: BoolProperty()
+    error: StringProperty(name="Error")
+    info: StringProperty(name="Info")
+
+
+def model_frames(settings, scene) -> int:
+    """The duration in the model's 20 fps frames; raises UserError past 9.8 s."""
+    from .errors import UserError
+
+    if settings.duration_unit == "FRAMES":
+        fps = scene.render.fps / scene.render.fps_base
+        seconds = settings.frames / fps
+    else:
+        seconds = settings.seconds
+    n = int(round(seconds * MODEL_FPS))
+    if n > MAX_MODEL_FRAMES:
+        raise UserError(f"Duration {seconds:.2f} s is longer than the model's {MAX_MODEL_FRAMES / MODEL_FPS} s "
+                        f"({MAX_MODEL_FRAMES} frames at {MODEL_FPS} fps): shorten it")
+    if n < MODEL_FPS:
+        raise UserError(f"Duration {seconds:.2f} s is too short: give at least 1 s")
+    return n
+
+
+CLASSES = (GUIDEDMOTION_PG_action, GUIDEDMOTION_PG_take, GUIDEDMOTION_PG_clip, GUIDEDMOTION_PG_settings)
+
+
+def register_props():
+    bpy.types.Scene.guidedmotion = PointerProperty(type=GUIDEDMOTION_PG_settings)
+
+
+def unregister_props():
+    del bpy.types.Scene.guidedmotion

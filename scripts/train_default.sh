@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The recipe of the shipped default model (models/default), on 2 CPU cores, resumable at any point:
+# re-running it continues each unfinished stage from its last checkpoint and skips finished ones.
+#   bash scripts/train_default.sh            # all stages
+#   GM_STAGES="diffusion export" bash scripts/train_default.sh
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+bash scripts/bootstrap.sh
+export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+PY=.venv/bin/python
+SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
+DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
+RUN="${GM_RUN:-$ROOT/runs/default}"
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion export}"
+VAE_MINUTES="${GM_VAE_MINUTES:-15}"
+DIFF_MINUTES="${GM_DIFF_MINUTES:-25}"
+for stage in $STAGES; do
+  echo "== $stage ($(date -u +%H:%M:%S))"
+  case "$stage" in
+    data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" && $PY -m core.data stats "$DATA" ;;
+    vae_*) $PY -m core.train vae --level "${stage#vae_}" --config configs/vae_small.json --data "$DATA" \
+             --run "$RUN" --resume --max-minutes "$VAE_MINUTES" ;;
+    diffusion) $PY -m core.train diffusion --config configs/diffusion_small.json --data "$DATA" \
+             --run "$RUN" --resume --max-minutes "$DIFF_MINUTES" ;;
+    export) $PY -m core.train export --run "$RUN" --data "$DATA" --out models/default --fp16 ;;
+    *) echo "unknown stage $stage" >&2; exit 2 ;;
+  esac
+done

@@ -1,0 +1,207 @@
+"""The panels' draw code on a recording layout (a stand-in for Blender's UI layout that logs each
+call and checks every property, operator, list and icon it is given against Blender's RNA)."""
+from __future__ import annotations
+
+import threading
+from types import SimpleNamespace
+
+import pytest
+
+bpy = pytest.importorskip("bpy")
+import addon_utils  # noqa: E402
+
+pytestmark = pytest.mark.bpy
+MODULE = "guidedmotion_addon"
+ICONS = set(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
+
+
+class OperatorProps:
+    def __init__(self, idname: str):
+        mod, name = idname.split(".")
+        rna = getattr(getattr(bpy.ops, mod), name).get_rna_type()  # KeyError: no such operator
+        object.__setattr__(self, "_names", set(rna.properties.keys()))
+        object.__setattr__(self, "values", {})
+        object.__setattr__(self, "idname", idname)
+
+    def __setattr__(self, key, value):
+        assert key in self._names, f"{self.idname} has no property {key!r}"
+        self.values[key] = value
+
+
+class RecordingLayout:
+    def __init__(self, log: list, parent=None):
+        self.__dict__.update(log=log, parent=parent, enabled=True, active=True, alert=False)
+
+    def __setattr__(self, key, value):  # enabled, active, alert, scale_y, ...
+        self.__dict__[key] = value
+
+    def effective(self, flag: str) -> bool:
+        """enabled/active hold only when every parent agrees; alert when any parent sets it."""
+        node = self
+        if flag == "alert":
+            while node is not None:
+                if node.__dict__.get("alert"):
+                    return True
+                node = node.parent
+            return False
+        while node is not None:
+            if not node.__dict__.get(flag, True):
+                return False
+            node = node.parent
+        return True
+
+    def _child(self, **_kw):
+        return RecordingLayout(self.log, self)
+
+    row = column = box = split = grid_flow = column_flow = _child
+
+    def _icon(self, kw):
+        assert kw.get("icon", "NONE") in ICONS, f"unknown icon {kw.get('icon')}"
+
+    def prop(self, data, prop, **kw):
+        assert prop in data.bl_rna.properties, f"{data.bl_rna.identifier} has no property {prop!r}"
+        self._icon(kw)
+        self.log.append(("prop", self, data, prop, kw))
+
+    def operator(self, idname, **kw):
+        self._icon(kw)
+        props = OperatorProps(idname)
+        self.log.append(("operator", self, idname, kw, props))
+        return props
+
+    def label(self, text="", **kw):
+        self._icon(kw)
+        self.log.append(("label", self, text, kw))
+
+    def progress(self, factor=0.0, type="BAR", text=""):
+        self.log.append(("progress", self, factor, text))
+
+    def template_list(self, listtype, list_id, data, propname, active_data, active_propname, **kw):
+        assert getattr(bpy.types, listtype).is_registered
+        assert propname in data.bl_rna.properties and active_propname in active_data.bl_rna.properties
+        self.log.append(("template_list", self, listtype, propname))
+
+    def separator(self, **_kw):
+        pass
+
+
+def draw(panel_name: str):
+    mod = __import__(MODULE)
+    log: list = []
+    panel = getattr(mod.panels, panel_name)
+    panel.draw(SimpleNamespace(layout=RecordingLayout(log)), bpy.context)
+    return log
+
+
+def ops(log, idname):
+    return [e for e in log if e[0] == "operator" and e[2] == idname]
+
+
+def labels(log):
+    return [e[2] for e in log if e[0] == "label"]
+
+
+@pytest.fixture()
+def addon():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
+    yield mod
+    addon_utils.disable(MODULE, default_set=True)
+
+
+def test_generate_panel_fresh(addon):
+    log = draw("GUIDEDMOTION_PT_generate")
+    props = [e[3] for e in log if e[0] == "prop"]
+    assert props[:3] == ["prompt", "duration_unit", "seconds"]
+    assert {"seed", "steps_preset", "target", "create_armature"} <= set(props)
+    assert len(ops(log, "guidedmotion.parse")) == 1 and len(ops(log, "guidedmotion.random_seed")) == 1
+    gen, regen = ops(log, "guidedmotion.generate")
+    assert gen[4].values == {"regenerate": False} and regen[4].values == {"regenerate": True}
+    assert gen[1].effective("enabled") and not regen[1].effective("enabled")  # nothing to regenerate yet
+    assert not ops(log, "guidedmotion.cancel")
+
+
+def test_duration_in_frames_warns_past_the_model_limit(addon):
+    settings = bpy.context.scene.guidedmotion
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
+    settings.duration_unit, settings.frames = "FRAMES", 300  # 12.5 s > 9.8 s
+    log = draw("GUIDEDMOTION_PT_generate")
+    assert "frames" in [e[3] for e in log if e[0] == "prop"]
+    assert "At most 235 frames at 24 fps" in labels(log)
+    with pytest.raises(addon.errors.UserError, match="longer than the model's 9.8 s"):
+        addon.properties.model_frames(settings, bpy.context.scene)
+    settings.frames = 120
+    assert addon.properties.model_frames(settings, bpy.context.scene) == 100  # 5 s at 20 fps
+
+
+def test_actions_panel_one_slider_per_action(addon):
+    settings = bpy.context.scene.guidedmotion
+    assert labels(draw("GUIDEDMOTION_PT_actions")) == ["Parse the prompt to see its actions"]
+    settings.prompt = "a person walks forward then jumps"
+    addon.generation.fill_actions(settings, "a person walks forward then jumps", [
+        {"verb": "walk", "text": "walks forward", "local_description": "a person walks forward", "weight": 0.62},
+        {"verb": "jump", "text": "jumps", "local_description": "a person jumps", "weight": 0.38},
+    ])
+    log = draw("GUIDEDMOTION_PT_actions")
+    sliders = [e for e in log if e[0] == "prop" and e[3] == "lam"]
+    assert [round(e[2].lam, 4) for e in sliders] == [0.62, 0.38]
+    assert [e[4]["text"] for e in sliders] == ["λ (GAT 0.62)", "λ (GAT 0.38)"]
+    assert all(e[4].get("slider") for e in sliders)
+    assert [e[3] for e in log if e[0] == "prop" and e[3] == "enabled"] == ["enabled", "enabled"]
+    assert [e[4].values["index"] for e in ops(log, "guidedmotion.resample_action")] == [0, 1]
+    assert "walks forward" in labels(log) and "jumps" in labels(log)
+
+    settings.actions[1].enabled = False  # a switched-off action greys its slider
+    settings.actions[0].clip_source = "BVH"
+    log = draw("GUIDEDMOTION_PT_actions")
+    sliders = [e for e in log if e[0] == "prop" and e[3] == "lam"]
+    assert sliders[0][1].effective("active") and not sliders[1][1].effective("active")
+    assert any(e[0] == "prop" and e[3] == "clip_path" for e in log)
+    assert len(ops(log, "guidedmotion.resample_action")) == 1
+
+    settings.prompt = "a person sits down"  # a stale list says so
+    assert "The prompt changed: parse again" in labels(draw("GUIDEDMOTION_PT_actions"))
+
+
+def test_error_and_progress_are_shown(addon):
+    settings = bpy.context.scene.guidedmotion
+    settings.error = ("No armature to animate: pick one in Armature, make one active, "
+                      "or tick 'Create SMPL-22 Armature'")
+    log = draw("GUIDEDMOTION_PT_generate")
+    lines = [e for e in log if e[0] == "label" and e[1].effective("alert")]
+    assert " ".join(e[2] for e in lines) == settings.error
+    assert lines[0][3]["icon"] == "ERROR" and all(len(e[2]) <= 48 for e in lines)
+
+    release = threading.Event()
+    addon.jobs.SLOT.start("generate", lambda progress, cancel: release.wait(10))
+    try:
+        settings.progress, settings.status, settings.busy = 0.25, "Generate: level a 5/20 (1.0 s)", True
+        log = draw("GUIDEDMOTION_PT_generate")
+        assert [e[2:] for e in log if e[0] == "progress"] == [(0.25, "Generate: level a 5/20 (1.0 s)")]
+        assert len(ops(log, "guidedmotion.cancel")) == 1
+        assert not ops(log, "guidedmotion.parse")[0][1].effective("enabled")  # one job at a time
+    finally:
+        release.set()
+        addon.jobs.SLOT.job.wait(5)
+        addon.jobs.SLOT.clear()
+
+
+def test_library_and_history_panels(addon):
+    log = draw("GUIDEDMOTION_PT_library")
+    assert ("template_list", "GUIDEDMOTION_UL_clips", "clips") in [(e[0], e[2], e[3]) for e in log if e[0] == "template_list"]
+    assert {"guidedmotion.library_scan", "guidedmotion.library_search", "guidedmotion.library_search_meaning",
+            "guidedmotion.library_preview", "guidedmotion.library_assign"} <= {e[2] for e in log if e[0] == "operator"}
+    log = draw("GUIDEDMOTION_PT_history")
+    assert [e[2] for e in log if e[0] == "template_list"] == ["GUIDEDMOTION_UL_takes"]
+    use, = ops(log, "guidedmotion.take_assign")
+    assert not use[1].effective("enabled")
+
+
+def test_preferences_draw(addon):
+    prefs = bpy.context.preferences.addons[MODULE].preferences
+    prefs.check_report, prefs.check_ok = "python: 3.11.9\ntorch: missing", False
+    log: list = []
+    addon.preferences.draw_preferences(prefs, RecordingLayout(log))
+    assert [e[3] for e in log if e[0] == "prop"] == ["backend", "worker_python", "device", "model_dir"]
+    assert len(ops(log, "guidedmotion.check_backend")) == 1
+    assert labels(log)[-2:] == ["python: 3.11.9", "torch: missing"]

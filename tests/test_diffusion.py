@@ -1,0 +1,151 @@
+"""DDIM scheduler and sampling loop, local-action guidance."""
+import threading
+
+import pytest
+import torch
+
+from core.diffusion.guidance import LocalActionGuide, energy, rho_at
+from core.diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
+from core.diffusion.scheduler import add_noise, make_scheduler, predict_x0
+from core.models.config import DenoiserConfig, GuidanceConfig, SchedulerConfig
+from core.models.denoiser import Denoiser
+
+D = 16
+
+
+@pytest.fixture(scope="module")
+def den():
+    torch.manual_seed(0)
+    cfg = DenoiserConfig(level="action", num_tokens=4, latent_dim=D, prev_tokens=2, prev_latent_dim=D,
+                         node_dim=32, width=32, layers=1, heads=2, ff=64, dropout=0.0)
+    return Denoiser(cfg).eval()
+
+
+@pytest.fixture(scope="module")
+def conds(den):
+    g = torch.Generator().manual_seed(1)
+    nodes, kinds = torch.randn(1, 3, 32, generator=g), torch.tensor([[0, 1, 1]])
+    prev = torch.randn(1, 2, D, generator=g)
+    with torch.no_grad():
+        return den.condition(nodes, kinds, prev, torch.tensor([False])), den.condition(nodes, kinds, prev, torch.tensor([True]))
+
+
+def test_scheduler_settings():
+    s = make_scheduler()
+    s.set_timesteps(50)
+    assert s.timesteps[0] == 981 and s.timesteps[-1] == 1
+    assert torch.isclose(s.final_alpha_cumprod, s.alphas_cumprod[0])  # set_alpha_to_one False
+    betas = torch.linspace(0.00085 ** 0.5, 0.012 ** 0.5, 1000) ** 2
+    assert torch.allclose(s.betas, betas)
+
+
+def test_ddim_step_matches_closed_form():
+    s = make_scheduler(SchedulerConfig())
+    s.set_timesteps(50)
+    g = torch.Generator().manual_seed(0)
+    z, eps = torch.randn(2, 4, D, generator=g), torch.randn(2, 4, D, generator=g)
+    for t in (s.timesteps[0], s.timesteps[25], s.timesteps[-1]):
+        out = s.step(eps, t, z, eta=0.0).prev_sample
+        ab = s.alphas_cumprod[int(t)]
+        prev_t = int(t) - 1000 // 50
+        ab_prev = s.alphas_cumprod[prev_t] if prev_t >= 0 else s.alphas_cumprod[0]
+        x0 = (z - (1 - ab).sqrt() * eps) / ab.sqrt()
+        ref = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
+        assert torch.allclose(out, ref, atol=1e-5), int(t)
+        assert torch.allclose(predict_x0(z, eps, float(ab)), x0, atol=1e-5)
+
+
+def test_add_noise_inverts_predict_x0():
+    s = make_scheduler()
+    g = torch.Generator().manual_seed(0)
+    z0, n = torch.randn(3, 4, D, generator=g), torch.randn(3, 4, D, generator=g)
+    t = torch.tensor([5, 500, 999])
+    zt = add_noise(s, z0, n, t)
+    for i in range(3):
+        assert torch.allclose(predict_x0(zt[i], n[i], float(s.alphas_cumprod[t[i]])), z0[i], atol=1e-4)
+
+
+@pytest.mark.parametrize("mode", ["x0", "zt"])
+def test_guided_step_lowers_energy(mode):
+    s = make_scheduler()
+    s.set_timesteps(50)
+    g = torch.Generator().manual_seed(2)
+    z_t, eps = torch.randn(1, 4, D, generator=g), torch.randn(1, 4, D, generator=g)
+    refs = torch.randn(1, 2, 4, D, generator=g)
+    w = torch.tensor([[1.0, 0.5]])
+    guide = LocalActionGuide(refs, w, GuidanceConfig(rho=0.05, energy=mode, schedule="alpha_bar"))
+    t = s.timesteps[30]
+    ab = float(s.alphas_cumprod[int(t)])
+    # the analytic gradient equals autograd of the weighted energy (noise prediction held fixed)
+    zz = z_t.clone().requires_grad_(True)
+    target = predict_x0(zz, eps, ab) if mode == "x0" else zz
+    (energy(target, refs) * w).sum().backward()
+    assert torch.allclose(guide.gradient(z_t, eps, ab), zz.grad, atol=1e-4)
+    # a guided step starting from z_t moves the (predicted clean) latent toward the references
+    guided = guide.apply(z_t.clone(), z_t, eps, ab, 30, 50)
+    e_before = (energy(predict_x0(z_t, eps, ab) if mode == "x0" else z_t, refs) * w).sum()
+    e_after = (energy(predict_x0(guided, eps, ab) if mode == "x0" else guided, refs) * w).sum()
+    assert e_after < e_before
+
+
+def test_rho_schedule_and_window():
+    cfg = GuidanceConfig(rho=0.1, schedule="alpha_bar", start=0.2, end=0.6)
+    assert rho_at(cfg, 0, 50, 0.5) == 0.0 and rho_at(cfg, 30, 50, 0.5) == 0.0
+    assert rho_at(cfg, 10, 50, 0.5) == pytest.approx(0.05)
+    assert rho_at(GuidanceConfig(rho=0.1, schedule="sqrt_alpha_bar"), 0, 50, 0.25) == pytest.approx(0.05)
+    assert rho_at(GuidanceConfig(rho=0.1, schedule="constant"), 49, 50, 0.25) == pytest.approx(0.1)
+
+
+def _sample(den, conds, guide=None, steps=10, seed=7, **kw):
+    z_T = initial_noise([seed], (4, D), "cpu")
+    return sample_level(den, conds[0], conds[1], z_T, scheduler=make_scheduler(), steps=steps, guide=guide, **kw)
+
+
+def test_zero_weight_is_exactly_unguided(den, conds):
+    refs = torch.randn(1, 3, 4, D, generator=torch.Generator().manual_seed(5))
+    base = _sample(den, conds)
+    zero = _sample(den, conds, LocalActionGuide(refs, torch.zeros(1, 3), GuidanceConfig(rho=0.5)))
+    assert torch.equal(base, zero)
+    guided = _sample(den, conds, LocalActionGuide(refs, torch.ones(1, 3), GuidanceConfig(rho=0.5)))
+    assert not torch.equal(base, guided)
+
+
+def test_guidance_pulls_result_to_reference(den, conds):
+    ref = torch.randn(1, 1, 4, D, generator=torch.Generator().manual_seed(9))
+    base = _sample(den, conds, steps=20)
+    d0 = energy(base, ref).item()
+    dists = [energy(_sample(den, conds, LocalActionGuide(ref, torch.ones(1, 1), GuidanceConfig(rho=r)), steps=20), ref).item()
+             for r in (0.02, 0.1)]
+    assert dists[0] < d0 and dists[1] < dists[0]
+
+
+def test_same_seed_same_sample_and_batch_independent_noise(den, conds):
+    assert torch.equal(_sample(den, conds, seed=3), _sample(den, conds, seed=3))
+    assert not torch.equal(_sample(den, conds, seed=3), _sample(den, conds, seed=4))
+    a = initial_noise([1, 2], (4, D), "cpu")
+    assert torch.equal(a[1], initial_noise([2], (4, D), "cpu")[0])
+    assert derive_seed(0, 1) == derive_seed(0, 1) != derive_seed(0, 2)
+
+
+def test_callback_counts_and_cancel(den, conds):
+    calls = []
+    _sample(den, conds, steps=7, level="action", callback=lambda *a: calls.append(a))
+    assert calls == [("action", i, 7) for i in range(1, 8)]
+    n = []
+
+    def cancel_after_three():
+        return len(n) >= 3
+
+    with pytest.raises(GenerationCancelled, match="action level, step 3/7"):
+        _sample(den, conds, steps=7, level="action", callback=lambda *a: n.append(a), cancel=cancel_after_three)
+    ev = threading.Event()
+    ev.set()
+    with pytest.raises(GenerationCancelled):
+        _sample(den, conds, steps=7, cancel=ev)
+    with pytest.raises(ValueError, match="steps must be"):
+        _sample(den, conds, steps=0)
+
+
+def test_guide_shape_errors():
+    with pytest.raises(ValueError, match="refs must be"):
+        LocalActionGuide(torch.zeros(1, 4, D), torch.zeros(1, 2), GuidanceConfig())

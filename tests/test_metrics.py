@@ -1,0 +1,218 @@
+"""The T2M metrics and foot skating against closed-form and constructed cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.special import gammaln
+
+from core.eval import footskate, metrics
+
+
+def _sqrtm_psd(a: np.ndarray) -> np.ndarray:
+    w, v = np.linalg.eigh(a)
+    return (v * np.sqrt(np.clip(w, 0, None))) @ v.T
+
+
+def _analytic_frechet(mu1, s1, mu2, s2) -> float:
+    # symmetric form tr(S1 + S2 - 2 (S1^1/2 S2 S1^1/2)^1/2), computed by eigen-decomposition only
+    r1 = _sqrtm_psd(s1)
+    cross = _sqrtm_psd(r1 @ s2 @ r1)
+    return float(np.sum((mu1 - mu2) ** 2) + np.trace(s1 + s2 - 2 * cross))
+
+
+def _random_spd(rng, d):
+    a = rng.normal(size=(d, d))
+    return a @ a.T / d + 0.1 * np.eye(d)
+
+
+def _mean_chi(d: int) -> float:
+    return float(np.sqrt(2.0) * np.exp(gammaln((d + 1) / 2) - gammaln(d / 2)))
+
+
+# ----------------------------------------------------------------------------- FID
+def test_frechet_distance_diagonal_closed_form():
+    mu1, mu2 = np.array([0.0, 1.0, 2.0]), np.array([1.0, 1.0, 0.0])
+    v1, v2 = np.array([1.0, 4.0, 9.0]), np.array([4.0, 1.0, 1.0])
+    expected = np.sum((mu1 - mu2) ** 2) + np.sum((np.sqrt(v1) - np.sqrt(v2)) ** 2)  # = 5 + 1 + 1 + 4
+    assert metrics.frechet_distance(mu1, np.diag(v1), mu2, np.diag(v2)) == pytest.approx(expected, abs=1e-9)
+    assert expected == pytest.approx(11.0)
+
+
+def test_frechet_distance_full_covariance_matches_analytic():
+    rng = np.random.default_rng(0)
+    d = 6
+    mu1, mu2 = rng.normal(size=d), rng.normal(size=d)
+    s1, s2 = _random_spd(rng, d), _random_spd(rng, d)
+    got = metrics.frechet_distance(mu1, s1, mu2, s2)
+    assert got == pytest.approx(_analytic_frechet(mu1, s1, mu2, s2), rel=1e-7)
+    assert metrics.frechet_distance(mu1, s1, mu1, s1) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_fid_of_samples_approaches_the_gaussians_distance():
+    rng = np.random.default_rng(1)
+    d, n = 4, 200_000
+    mu1, mu2 = np.zeros(d), np.array([1.0, -0.5, 0.0, 2.0])
+    s1, s2 = _random_spd(rng, d), _random_spd(rng, d)
+    a = rng.multivariate_normal(mu1, s1, size=n)
+    b = rng.multivariate_normal(mu2, s2, size=n)
+    expected = _analytic_frechet(mu1, s1, mu2, s2)
+    assert metrics.fid(a, b) == pytest.approx(expected, rel=0.02)
+    # same distribution, two draws: close to zero
+    assert metrics.fid(a, rng.multivariate_normal(mu1, s1, size=n)) < 0.01
+
+
+def test_fid_rejects_bad_input():
+    with pytest.raises(ValueError, match="2-D"):
+        metrics.fid(np.zeros(5), np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="at least 2"):
+        metrics.fid(np.zeros((1, 3)), np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        metrics.fid(np.full((4, 3), np.nan), np.zeros((5, 3)))
+
+
+# ----------------------------------------------------------------------------- R-Precision / MM-Dist
+def test_r_precision_identical_embeddings_is_one():
+    rng = np.random.default_rng(2)
+    e = rng.normal(size=(96, 16))
+    s = metrics.r_precision(e, e.copy(), rng=np.random.default_rng(0))
+    np.testing.assert_allclose(s.top_k, [1.0, 1.0, 1.0])
+    assert s.mm_dist == pytest.approx(0.0, abs=1e-6)
+    assert s.n_used == 96 and s.batch_size == 32
+
+
+def test_r_precision_derangement_scores_zero_top1():
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=(32, 8))
+    perm = np.roll(np.arange(32), 1)  # every motion gets another motion's exact description
+    s = metrics.r_precision(e, e[perm])
+    assert s.top_k[0] == 0.0
+
+
+def test_r_precision_true_text_second_nearest():
+    # pairs (a, b) far apart from other pairs: motion a = 0, b = 4; text_a = 3, text_b = 1
+    motions, texts = [], []
+    for p in range(16):
+        o = 100.0 * p
+        motions += [[o], [o + 4.0]]
+        texts += [[o + 3.0], [o + 1.0]]
+    s = metrics.r_precision(np.array(motions), np.array(texts))
+    np.testing.assert_allclose(s.top_k, [0.0, 1.0, 1.0])
+    assert s.mm_dist == pytest.approx(3.0)
+
+
+def test_r_precision_collapsed_embeddings_score_chance():
+    z = np.zeros((32, 4))
+    np.testing.assert_allclose(metrics.r_precision(z, z).top_k, [1 / 32, 2 / 32, 3 / 32])
+
+
+def test_r_precision_small_set_and_remainder():
+    rng = np.random.default_rng(4)
+    e = rng.normal(size=(70, 5))
+    s = metrics.r_precision(e, e, rng=rng)
+    assert s.n_used == 64 and s.batch_size == 32  # remainder of 6 dropped
+    s = metrics.r_precision(e[:10], e[:10])
+    assert s.n_used == 10 and s.batch_size == 10
+    with pytest.raises(ValueError, match="pair up"):
+        metrics.r_precision(e, e[:-1])
+
+
+def test_mm_dist_constant_offset():
+    rng = np.random.default_rng(5)
+    m = rng.normal(size=(40, 3))
+    offset = np.array([0.0, 1.2, 1.6])  # norm 2
+    assert metrics.mm_dist(m, m + offset) == pytest.approx(2.0)
+
+
+# ----------------------------------------------------------------------------- Diversity / MModality
+def test_diversity_gaussian_expectation_and_scaling():
+    rng = np.random.default_rng(6)
+    d = 16
+    x = rng.normal(size=(3000, d))
+    div, used = metrics.diversity(x, rng=np.random.default_rng(0))
+    assert used == 300
+    # |x - y| for x, y ~ N(0, I): sqrt(2) * chi_d
+    assert div == pytest.approx(np.sqrt(2) * _mean_chi(d), rel=0.05)
+    div3, _ = metrics.diversity(3 * x, rng=np.random.default_rng(0))
+    assert div3 == pytest.approx(3 * div)
+    same, _ = metrics.diversity(np.ones((50, d)), rng=rng)
+    assert same == 0.0
+
+
+def test_diversity_small_set_uses_fewer_pairs():
+    _, used = metrics.diversity(np.random.default_rng(0).normal(size=(40, 3)), rng=np.random.default_rng(0))
+    assert used == 40
+
+
+def test_multimodality_gaussian_expectation():
+    rng = np.random.default_rng(7)
+    n_texts, n_gen, d, sigma = 400, 20, 8, 0.5
+    centres = rng.normal(scale=10.0, size=(n_texts, 1, d))  # far apart: only spread within a text counts
+    gens = centres + sigma * rng.normal(size=(n_texts, n_gen, d))
+    mm = metrics.multimodality(gens, rng=np.random.default_rng(0))
+    # two independent draws of 10 of 20 coincide with probability 1/20 (T2M samples them so)
+    expected = (1 - 1 / n_gen) * sigma * np.sqrt(2) * _mean_chi(d)
+    assert mm == pytest.approx(expected, rel=0.05)
+    with pytest.raises(ValueError, match="n_texts, n_generations"):
+        metrics.multimodality(gens[0], rng=rng)
+
+
+def test_mean_ci():
+    m, ci = metrics.mean_ci([1.0, 2.0, 3.0, 4.0])
+    assert m == 2.5
+    assert ci == pytest.approx(1.96 * np.sqrt(1.25) / 2)
+
+
+# ----------------------------------------------------------------------------- foot skating
+def _standing(t: int) -> np.ndarray:
+    j = np.zeros((t, 22, 3), dtype=np.float32)
+    j[:, :, 1] = 1.0  # everything off the floor ...
+    j[:, footskate.FOOT_JOINTS, 1] = 0.02  # ... except the feet
+    return j
+
+
+def test_planted_feet_do_not_skate():
+    assert footskate.foot_skating_ratio(_standing(40)) == 0.0
+
+
+def test_sliding_foot_skates():
+    j = _standing(41)
+    j[:, 10, 0] = np.arange(41) * 0.05  # left toe slides 5 cm per frame on the floor
+    assert footskate.foot_skating_ratio(j) == 1.0
+    half = _standing(41)
+    half[:21, 10, 0] = np.arange(21) * 0.05  # slides for 20 of the 40 transitions, then stops
+    half[21:, 10, 0] = 1.0
+    assert footskate.foot_skating_ratio(half) == pytest.approx(20 / 40)
+    slow = _standing(41)
+    slow[:, 10, 0] = np.arange(41) * 0.01  # 1 cm per frame: under the 2.5 cm threshold
+    assert footskate.foot_skating_ratio(slow) == 0.0
+
+
+def test_lifted_or_flagged_off_foot_is_a_step_not_a_skate():
+    j = _standing(41)
+    j[:, 10, 0] = np.arange(41) * 0.05
+    j[:, 10, 1] = 0.3  # in the air
+    assert footskate.foot_skating_ratio(j) == 0.0
+    j[:, 10, 1] = 0.02
+    flags = np.ones((41, 4))
+    flags[:, 1] = 0.0  # left toe flagged as not in contact
+    assert footskate.foot_skating_ratio(j, flags) == 0.0
+    assert footskate.foot_skating_ratio(j, np.ones((40, 4))) == 1.0
+
+
+def test_foot_skating_rejects_bad_shapes():
+    with pytest.raises(ValueError, match=r"\(T, 22, 3\)"):
+        footskate.foot_skating_ratio(np.zeros((10, 24, 3)))
+    with pytest.raises(ValueError, match="contacts"):
+        footskate.foot_skating_ratio(_standing(10), np.zeros((5, 4)))
+
+
+def test_real_reference_motion_skates_little(hml3d_ref):
+    joints = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
+    feats = np.load(hml3d_ref / "new_joint_vecs" / "012314.npy", allow_pickle=False)
+    contacts = footskate.contacts_from_features(feats)
+    ratio = footskate.foot_skating_ratio(joints, contacts)
+    assert 0.0 <= ratio < 0.1
+    # a copy whose whole body glides 10 cm per frame skates wherever a foot is down
+    glide = joints.copy()
+    glide[:, :, 0] += np.arange(len(joints))[:, None] * 0.10
+    assert footskate.foot_skating_ratio(glide, contacts) > 0.5

@@ -1,0 +1,201 @@
+"""VAE training: checkpoint/resume identity, weight loading errors, manifests, losses, an overfit run
+on real HumanML3D clips, and the CLI end to end."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from core.models.vae import MotionVAE, VAEConfig, vae_preset
+from core.train.common import (
+    CheckpointError, WeightsError, data_hash, find_checkpoint, load_checkpoint, load_weights, save_checkpoint,
+    save_weights, write_manifest,
+)
+from core.train.vae import VAELoss, VAETrainConfig, VAETrainer, load_normalization, load_recipe, load_trained_vae
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ref_clips(hml3d_ref):
+    """Overlapping windows of the real HumanML3D sample 012314, normalised with the dataset's Mean/Std."""
+    feats = np.load(hml3d_ref / "new_joint_vecs" / "012314.npy", allow_pickle=False).astype(np.float32)
+    mean, std = load_normalization(hml3d_ref)
+    x = (feats - mean) / std
+    clips = [x[s: s + n] for s, n in [(0, 96), (20, 80), (40, 120), (60, 64), (10, 150), (90, 79)]]
+    return clips, mean, std
+
+
+def _trainer(out, clips, mean, std, resume=False, **train_kw):
+    tc = VAETrainConfig(**{"batch_size": 4, "crop_min": 32, "crop_max": 80, "warmup_steps": 3, "lr": 1e-3,
+                           "epochs": 100, "val_clips": 2, "latent_scale_clips": 4, "checkpoint_minutes": 1e6,
+                           **train_kw})
+    cfg = vae_preset("tiny", "action", dropout=0.1)  # dropout on: the RNG must be restored on resume
+    return VAETrainer(cfg, tc, clips, clips[:2], mean, std, out, resume=resume, log=lambda s: None)
+
+
+def test_resume_continues_identically(tmp_path, ref_clips):
+    clips, mean, std = ref_clips
+    # 6 clips, batch 4 -> 2 batches per epoch; stopping at step 5 interrupts an epoch in the middle
+    a = _trainer(tmp_path / "a", clips, mean, std)
+    a.train(max_steps=8)
+    b = _trainer(tmp_path / "b", clips, mean, std)
+    b.train(max_steps=5)
+    assert json.loads((tmp_path / "b" / "checkpoint" / "state.json").read_text())["state"]["batch"] == 1
+    b2 = _trainer(tmp_path / "b", clips, mean, std, resume=True)
+    b2.train(max_steps=8)
+    full = [s["total"] for s in a.step_losses]
+    assert [s["total"] for s in b.step_losses] == full[:5]
+    assert [s["total"] for s in b2.step_losses] == full[5:]
+    for (n, p), (_, q) in zip(a.model.named_parameters(), b2.model.named_parameters()):
+        assert torch.equal(p, q), n
+    assert b2.state["step"] == 8 and b2.state["epoch"] == 4
+    # final/ is a usable model with the latent scale written into its config
+    vae = load_trained_vae(tmp_path / "b" / "final")
+    cfg = json.loads((tmp_path / "b" / "final" / "config.json").read_text())
+    assert cfg["latent_scale"] > 0 and cfg["latent_scale"] != 1.0
+    metrics = json.loads((tmp_path / "b" / "final" / "metrics.json").read_text())
+    assert {"rel_cm", "global_cm", "end_global_cm"} <= set(metrics["val"])
+    assert isinstance(vae, MotionVAE)
+
+
+def test_resume_without_checkpoint_says_what_to_do(tmp_path, ref_clips):
+    clips, mean, std = ref_clips
+    with pytest.raises(FileNotFoundError, match="run without --resume"):
+        _trainer(tmp_path / "none", clips, mean, std, resume=True)
+
+
+def test_resume_with_another_config_is_refused(tmp_path, ref_clips):
+    clips, mean, std = ref_clips
+    _trainer(tmp_path / "r", clips, mean, std).train(max_steps=1)
+    tc = VAETrainConfig(batch_size=4, crop_min=32, crop_max=80, val_clips=2)
+    with pytest.raises((ValueError, CheckpointError), match="config"):
+        VAETrainer(vae_preset("tiny", "specific"), tc, clips, clips[:2], mean, std, tmp_path / "r", resume=True,
+                   log=lambda s: None)
+
+
+def test_checkpoint_swap_survives_a_crash_between_renames(tmp_path):
+    torch.manual_seed(0)
+    m = torch.nn.Linear(4, 3)
+    opt = torch.optim.AdamW(m.parameters(), lr=1e-3)
+    m(torch.randn(2, 4)).sum().backward()
+    opt.step()
+    ck = tmp_path / "checkpoint"
+    save_checkpoint(ck, model=m, optimizer=opt, state={"step": 1})
+    os.replace(ck, tmp_path / "checkpoint.old")  # as if killed after the first rename
+    assert find_checkpoint(ck) == tmp_path / "checkpoint.old"
+    m2 = torch.nn.Linear(4, 3)
+    opt2 = torch.optim.AdamW(m2.parameters(), lr=0.5)
+    st = load_checkpoint(ck, model=m2, optimizer=opt2)
+    assert st == {"step": 1}
+    assert torch.equal(m2.weight, m.weight)
+    assert opt2.param_groups[0]["lr"] == 1e-3 and opt2.param_groups[0]["betas"] == (0.9, 0.999)
+    torch.testing.assert_close(opt2.state_dict()["state"][0]["exp_avg"], opt.state_dict()["state"][0]["exp_avg"])
+    with pytest.raises(CheckpointError, match="start without --resume"):
+        load_checkpoint(tmp_path / "elsewhere", model=m2)
+
+
+def test_load_weights_names_what_is_wrong(tmp_path):
+    torch.manual_seed(0)
+    small = MotionVAE(vae_preset("tiny", "motion"))
+    path = tmp_path / "m.safetensors"
+    save_weights(path, small, dtype=torch.float16)
+    fresh = MotionVAE(vae_preset("tiny", "motion"))
+    load_weights(path, fresh)  # fp16 file into an fp32 module
+    assert fresh.to_mu.weight.dtype == torch.float32
+    torch.testing.assert_close(fresh.to_mu.weight, small.to_mu.weight, rtol=1e-3, atol=1e-3)
+
+    with pytest.raises(WeightsError, match=r"shape mismatch.*dist_queries: file \(4, 32\) vs model \(8, 32\)"):
+        load_weights(path, MotionVAE(vae_preset("tiny", "action")))
+    sd = {k: v for k, v in small.state_dict().items() if k != "to_mu.bias"}
+    sd["extra.thing"] = torch.zeros(2)
+    save_weights(path, sd)
+    with pytest.raises(WeightsError) as e:
+        load_weights(path, MotionVAE(vae_preset("tiny", "motion")))
+    assert "1 missing key(s): to_mu.bias" in str(e.value) and "1 unexpected key(s): extra.thing" in str(e.value)
+    assert "config.json" in str(e.value)
+    with pytest.raises(WeightsError, match="not found"):
+        load_weights(tmp_path / "absent.safetensors", small)
+    (tmp_path / "junk.safetensors").write_bytes(b"not a tensor file")
+    with pytest.raises(WeightsError, match="cannot read"):
+        load_weights(tmp_path / "junk.safetensors", small)
+    # prefix selects one part of a combined file
+    save_weights(path, {f"vae.{k}": v for k, v in small.state_dict().items()} | {"other.w": torch.zeros(1)})
+    load_weights(path, MotionVAE(vae_preset("tiny", "motion")), prefix="vae.")
+
+
+def test_manifest_and_data_hash(tmp_path, hml3d_ref):
+    d = tmp_path / "data"
+    shutil.copytree(hml3d_ref, d, ignore=shutil.ignore_patterns("new_*"))
+    h1 = data_hash(d)
+    man = write_manifest(tmp_path / "manifest.json", data_dir=d, command=["python", "-m", "core.train", "vae"],
+                         epochs=3, losses={"feat": 0.1})
+    on_disk = json.loads((tmp_path / "manifest.json").read_text())
+    assert on_disk == man
+    assert man["command"] == "python -m core.train vae" and man["epochs"] == 3 and man["losses"] == {"feat": 0.1}
+    assert man["git_commit"] == "unknown" or len(man["git_commit"]) == 40
+    assert h1.startswith("sha256:")
+    std = np.load(d / "Std.npy")
+    np.save(d / "Std.npy", std * 2)
+    assert data_hash(d) != h1
+    assert data_hash(tmp_path / "empty") == "missing"
+
+
+def test_loss_terms(ref_clips):
+    clips, mean, std = ref_clips
+    x = torch.from_numpy(np.stack([clips[0][:64], clips[1][:64]]))
+    mask = torch.ones(2, 64, dtype=torch.bool)
+    mu = torch.zeros(2, 4, 16)
+    logvar = torch.zeros(2, 4, 16)
+    loss = VAELoss(VAETrainConfig(root_weight=4.0, joint_weight=1.0, vel_weight=1.0), mean, std)
+    total, terms = loss(x, x, mask, mu, logvar)
+    assert float(total) == 0.0 and float(terms["j_global"]) == 0.0
+    # the same error costs more on a root channel than on an ordinary one
+    bump = torch.zeros_like(x)
+    bump[..., 1] = 0.5
+    _, t_root = loss(x + bump, x, mask, mu, logvar)
+    bump2 = torch.zeros_like(x)
+    bump2[..., 100] = 0.5
+    _, t_other = loss(x + bump2, x, mask, mu, logvar)
+    assert float(t_root["feat"]) == pytest.approx(4 * float(t_other["feat"]), rel=1e-5)
+    # a root-velocity error drifts the global trajectory: the global joint error grows, the local one does not
+    assert float(t_root["j_global"]) > 0.01 and float(t_root["j_local"]) == 0.0
+    # padding is ignored
+    mask2 = mask.clone()
+    mask2[1, 40:] = False
+    junk = x.clone()
+    junk[1, 40:] = 100.0
+    _, t_pad = loss(x, junk, mask2, mu, logvar)
+    assert float(t_pad["total"]) == 0.0
+
+
+def test_recipes_parse_for_every_level():
+    for name in ("vae_tiny", "vae_small", "vae_paper"):
+        for level, q in (("motion", 2), ("action", 4), ("specific", 8)):
+            cfg, tc = load_recipe(ROOT / "configs" / f"{name}.json", level)
+            assert cfg.num_tokens == q and tc.batch_size > 0
+    cfg, _ = load_recipe(ROOT / "configs" / "vae_paper.json", "action")
+    assert (cfg.layers, cfg.heads, cfg.ff, cfg.latent_dim) == (9, 4, 1024, 256)
+
+
+def test_overfit_real_clips_reconstruction_error_falls(tmp_path, ref_clips):
+    clips, mean, std = ref_clips
+    torch.manual_seed(0)
+    tc = VAETrainConfig(batch_size=6, crop_min=64, crop_max=120, warmup_steps=10, lr=2e-3, epochs=10_000,
+                        val_clips=6, latent_scale_clips=6, checkpoint_minutes=1e6, kl_weight=1e-4)
+    cfg = vae_preset("tiny", "specific", width=64, ff=128, latent_dim=32)
+    tr = VAETrainer(cfg, tc, clips, clips, mean, std, tmp_path / "o", log=lambda s: None, device="cpu")
+    from core.train.vae import reconstruction_metrics
+    before = reconstruction_metrics(tr.model, tr.loss, clips)
+    after = tr.train(max_steps=150)["val"]
+    assert after["feat"] < 0.5 * before["feat"], (before, after)
+    assert after["rel_cm"] < 0.5 * before["rel_cm"], (before, after)
+    assert after["global_cm"] < before["global_cm"], (before, after)

@@ -137,9 +137,10 @@ def create_smpl_armature(name: str = "SMPL22", collection=None, offsets=None, jo
                 direction = np.asarray(eb.tail) - np.asarray(eb.head)
                 up = (0.0, 0.0, 1.0) if abs(direction[1]) > 0.7 * np.linalg.norm(direction) else (0.0, -1.0, 0.0)
                 eb.align_roll(up)
-                eb.use_connect = False  # children of the pelvis/spine3 are offset from its tail
                 if PARENTS[j] >= 0:
                     eb.parent = bones[PARENTS[j]]
+                    # chain bones start at their parent's tail; the hips and collars are offset from it
+                    eb.use_connect = primary_child(PARENTS[j]) == j
                 bones.append(eb)
     except Exception:
         bpy.data.objects.remove(obj)

@@ -10,15 +10,9 @@ def _user_facing_types() -> tuple[type, ...]:
     # Imported late: blender_ops.backend must not be needed just to register the add-on.
     types: list[type] = [UserError]
     try:
-        from blender_ops.backend import BackendError
+        from blender_ops.errors import BlenderOpsError  # BackendError, TargetError, MotionError, ...
 
-        types.append(BackendError)
-    except Exception:
-        pass
-    try:
-        from blender_ops.errors import TargetError
-
-        types.append(TargetError)
+        types.append(BlenderOpsError)
     except Exception:
         pass
     try:

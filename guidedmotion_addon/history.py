@@ -35,7 +35,8 @@ def delete_take(settings, index: int):
         action.use_fake_user = False  # set by blender_ops when a newer take replaced it
         if action.users == 0:  # nothing else (another take, an NLA strip, a user's object) holds it
             bpy.data.actions.remove(action)
-    settings.active_take = min(settings.active_take, len(settings.takes) - 1) if len(settings.takes) else 0
+    # Raw write: the index's update would put another take on the armature, which a delete must not do.
+    settings["active_take"] = max(0, min(settings.active_take, len(settings.takes) - 1))
 
 
 class GUIDEDMOTION_OT_take_assign(bpy.types.Operator):

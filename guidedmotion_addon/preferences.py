@@ -85,17 +85,37 @@ def precheck(config: BackendConfig) -> list[str]:
 
 
 def format_check(info: dict) -> tuple[bool, list[str]]:
-    """The backend's check() dict as one line per item; ok when nothing reports a problem."""
+    """The backend's check() dict (blender_ops.backend) as lines for the preferences; ok when all is there."""
+    info = dict(info)
     lines, ok = [], True
-    for key, value in info.items():
-        if isinstance(value, dict):
-            good = bool(value.get("ok", True))
-            text = value.get("message") or value.get("version") or value.get("path") or ("ok" if good else "missing")
+    python = info.pop("python_version", None)
+    where = info.pop("python", None)
+    backend = info.pop("backend", None)
+    if python or where:
+        lines.append(f"Python {python or '?'}" + (f" ({where})" if where else "") + (f", {backend} backend" if backend else ""))
+    if "torch" in info:
+        torch, cuda = info.pop("torch"), info.pop("cuda", None)
+        ok = ok and bool(torch)
+        lines.append(f"torch {torch}" + ("" if cuda is None else (", CUDA available" if cuda else ", no CUDA (CPU)"))
+                     if torch else "torch: missing (pip install the project's requirements.lock there)")
+    if "core" in info:
+        core = info.pop("core")
+        ok = ok and bool(core)
+        lines.append("GuidedMotion core: importable" if core else "GuidedMotion core: missing")
+    if "model" in info:
+        model = info.pop("model")
+        if isinstance(model, dict):
+            good = bool(model.get("ok", True)) and not model.get("error")
+            text = model.get("message") or model.get("error") or \
+                " on ".join(str(model[k]) for k in ("model", "device") if model.get(k))
         else:
-            good = value not in (None, False, "") and not (isinstance(value, str) and value.lower().startswith(("missing", "error", "not ")))
-            text = value if value not in (None, False) else "missing"
+            good, text = bool(model), model or "missing"
         ok = ok and good
-        lines.append(f"{key}: {text}")
+        lines.append(f"Model: {text}")
+    for key in ("protocol", "pid", "load_seconds"):
+        info.pop(key, None)
+    for key, value in info.items():  # anything else the backend reports
+        lines.append(f"{key}: {value}")
     return ok, lines
 
 

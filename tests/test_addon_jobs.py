@@ -126,8 +126,12 @@ def test_precheck_and_check_formatting(tmp_path):
     assert precheck(BackendConfig(kind="inprocess")) == []
     wrong = precheck(BackendConfig(kind="worker", python=str(tmp_path / "python3")))
     assert len(wrong) == 1 and wrong[0].startswith("Worker Python not found")
-    ok, lines = format_check({"python": "3.11.9", "torch": "2.13.0", "core": "0.1.0", "model": "tiny"})
-    assert ok and lines == ["python: 3.11.9", "torch: 2.13.0", "core: 0.1.0", "model: tiny"]
-    ok, lines = format_check({"python": "3.11.9", "torch": None,
+    ok, lines = format_check({"backend": "worker", "python": "/v/bin/python", "python_version": "3.11.9",
+                              "torch": "2.13.0", "cuda": False, "core": True, "protocol": 1, "pid": 9,
+                              "model": {"model": "/m", "device": "cpu", "load_seconds": 2.0}})
+    assert ok and lines == ["Python 3.11.9 (/v/bin/python), worker backend", "torch 2.13.0, no CUDA (CPU)",
+                            "GuidedMotion core: importable", "Model: /m on cpu"]
+    ok, lines = format_check({"python_version": "3.11.9", "torch": None, "core": True,
                               "model": {"ok": False, "message": "config.json missing in /m"}})
-    assert not ok and lines[1:] == ["torch: missing", "model: config.json missing in /m"]
+    assert not ok and lines[1:] == ["torch: missing (pip install the project's requirements.lock there)",
+                                    "GuidedMotion core: importable", "Model: config.json missing in /m"]

@@ -38,7 +38,9 @@ def test_join_is_continuous(ref_joints):
     def joint_steps(j):
         return np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1)
 
-    assert joint_steps(out)[s - 1 : s + 11].max() <= max(joint_steps(a).max(), joint_steps(b).max()) + 0.05
+    # ... compared with the same stretch of the two clips it fades between
+    local = max(joint_steps(a[s - 1 :]).max(), joint_steps(b[:12]).max())
+    assert joint_steps(out)[s - 1 : s + 11].max() <= local + 0.05
 
 
 def test_compose_actions_cover_the_sequence_in_order(ref_joints):

@@ -110,25 +110,25 @@ def sentence_encoder():
 
 
 def test_training_learns_to_match_and_resumes_exactly(tmp_path, sentence_encoder):
-    items = _synthetic_items()
+    items = _synthetic_items(6)
     val = _synthetic_items(1, seed=1)  # one clip per caption: no ties
-    kw = dict(cfg=TINY, batch_size=16, lr=3e-3, minutes=5, encode_sentences=sentence_encoder,
-              train_items=items, val_items=val, log=lambda *_: None, threads=None)
+    kw = dict(cfg=TINY, batch_size=12, lr=3e-3, minutes=5, encode_sentences=sentence_encoder,
+              train_items=items, val_items=val, log=lambda *_: None, threads=1)
     data = tmp_path / "data"
     data.mkdir()
     before = validate_fresh(val, sentence_encoder)
-    full = te.train(data, tmp_path / "full", work=tmp_path / "w_full", max_epochs=4, **kw)
+    full = te.train(data, tmp_path / "full", work=tmp_path / "w_full", max_epochs=3, **kw)
     assert full["best"]["val"]["top1"] >= 0.8 and before <= 0.5  # chance: 1/6
     assert full["history"][-1]["loss"] < full["history"][0]["loss"]
-    # 2 epochs, stop, then resume to 4: the same weights as 4 in one go
-    te.train(data, tmp_path / "split", work=tmp_path / "w_split", max_epochs=2, **kw)
-    te.train(data, tmp_path / "split", work=tmp_path / "w_split", max_epochs=4, **kw)
+    # 1 epoch, stop, then resume to 3: the same weights as 3 in one go
+    te.train(data, tmp_path / "split", work=tmp_path / "w_split", max_epochs=1, **kw)
+    te.train(data, tmp_path / "split", work=tmp_path / "w_split", max_epochs=3, **kw)
     a = Evaluator.from_pretrained(tmp_path / "w_full" / ".." / "full")
     b = Evaluator.from_pretrained(tmp_path / "split")
     x = [it["features"] for it in val]
     np.testing.assert_allclose(a.encode_motions(x), b.encode_motions(x), atol=1e-6)
     man = json.loads((tmp_path / "full" / "manifest.json").read_text())
-    assert man["training"]["epochs_done"] == 4 and "CC BY-NC 4.0" in (tmp_path / "full" / "LICENSE").read_text()
+    assert man["training"]["epochs_done"] == 3 and "CC BY-NC 4.0" in (tmp_path / "full" / "LICENSE").read_text()
 
 
 def validate_fresh(val, encode):
@@ -144,13 +144,15 @@ def test_time_budget_stops_training(tmp_path, sentence_encoder):
 
 
 def test_whole_clip_captions(tmp_path):
-    (tmp_path / "texts").mkdir()
-    (tmp_path / "texts" / "a.txt").write_text(
-        "a person walks#a/DET person/NOUN walk/VERB#0.0#0.0\n"
-        "a person stops#a/DET person/NOUN stop/VERB#1.5#3.0\n"
-        "someone walks ahead#someone/PRON walk/VERB ahead/ADV#0.0#0.0\n")
-    assert te.whole_clip_captions(tmp_path, "a") == ["a person walks", "someone walks ahead"]
-    assert te.whole_clip_captions(tmp_path, "missing") == []
+    from core.eval.testset import read_captions
+
+    p = tmp_path / "a.txt"
+    p.write_text("a person walks#a/DET person/NOUN walk/VERB#0.0#0.0\n"
+                 "a person stops#a/DET person/NOUN stop/VERB#1.5#3.0\n"
+                 "someone walks ahead#someone/PRON walk/VERB ahead/ADV#0.0#0.0\n")
+    assert read_captions(p) == ["a person walks", "someone walks ahead"]
+    p.write_text("a person stops#a/DET person/NOUN stop/VERB#1.5#3.0\n")
+    assert read_captions(p) == ["a person stops"]  # only segment captions: use them
 
 
 # ----------------------------------------------------------------------------- the shipped evaluator

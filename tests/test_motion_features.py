@@ -1,6 +1,10 @@
 """The HumanML3D representation, checked against the real reference sample 012314."""
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -94,6 +98,7 @@ def test_torch_recovery_equals_numpy_and_is_differentiable(ref):
         assert np.abs(out[i].detach().numpy() - features_to_joints(batch[i])).max() < 1e-5
     out.square().mean().backward()
     assert torch.isfinite(t.grad).all() and t.grad[..., 0].abs().sum() > 0
+    assert np.array_equal(features_to_joints(batch)[1], features_to_joints(batch[1]))  # numpy batches too
     double = features_to_joints_torch(torch.tensor(vecs, dtype=torch.float64))
     assert double.dtype == torch.float64
 
@@ -113,3 +118,23 @@ def test_bad_input_is_refused_with_a_clear_message():
         features_to_joints(np.zeros((10, 251)))
     with pytest.raises(TypeError, match="torch.Tensor"):
         features_to_joints_torch(np.zeros((10, 263)))
+
+
+def test_gaussian_smoothing_equals_scipy():
+    from scipy.ndimage import gaussian_filter1d
+
+    from core.motion.kinematics import gaussian_smooth
+
+    for n in (1, 7, 300):
+        x = np.random.default_rng(n).normal(size=(n, 3))
+        want = gaussian_filter1d(x, 20, axis=0, mode="nearest")
+        assert np.abs(gaussian_smooth(x, 20.0) - want).max() < 1e-12
+
+
+def test_core_motion_needs_neither_scipy_nor_torch_to_import():
+    """Blender's own Python has numpy only; the add-on reads BVH clips through core.motion."""
+    code = "import sys, core.motion, core.motion.bvh; print(sorted({'scipy', 'torch'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -48,6 +48,10 @@ def main(argv=None) -> int:
         return 2
     print(f"converted {summary['converted_clips']}/{summary['source_clips']} clips, "
           f"failed {len(summary['failed_clips'])}, label mismatches {len(summary['label_mismatches'])}")
+    notes = summary.get("turns_against_label", {})
+    print(f"turn clips whose root path disagrees with the label (captioned from the path): {len(notes)}")
+    for name, note in list(notes.items())[:10]:
+        print(f"  {name}: {note}")
     for err in summary["failed_clips"][:10]:
         print(f"  failed: {err}")
     print(format_stats(folder_stats(a.out)))

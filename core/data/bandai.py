@@ -132,6 +132,8 @@ def iter_clips(
                     yield wanted[m.name], tf.extractfile(m).read().decode("utf-8", errors="replace")
                 elif m.name in label_of or "/cfg/" in m.name:
                     side_file(m.name, tf.extractfile(m).read())
+                if found == len(wanted) and len(raw_labels) == len(label_of):
+                    break  # all there: spare the rest of the xz stream (small builds)
     else:
         for p in sorted(src.glob("Bandai-Namco-Research-Motiondataset-*/cfg/*_label.txt")):
             side_file(p.relative_to(src).as_posix(), p.read_bytes())

@@ -45,6 +45,14 @@ class BuildSettings:
     overlap: int = 10  # transition frames between composed clips
     ratios: tuple[float, float, float] = field(default=DEFAULT_RATIOS)
 
+    def validate(self) -> None:
+        if self.comp_min_actions < 2 or self.comp_max_actions < self.comp_min_actions:
+            raise ValueError("compositions need 2 <= --comp-min-actions <= --comp-max-actions")
+        if self.min_frames < 2 or self.max_frames <= self.min_frames:
+            raise ValueError("need 2 <= --min-frames < --max-frames")
+        if self.compositions < 0 or self.captions_per_clip < 1 or self.workers < 1:
+            raise ValueError("--compositions must be >= 0, --captions-per-clip and --workers >= 1")
+
     def cache_key(self) -> dict:
         """Everything that changes the output (not where it goes, nor how many workers make it)."""
         d = asdict(self)
@@ -84,8 +92,12 @@ def _jobs(src: Path, clips, settings: dict, labels: dict):
         yield fields, text, settings
 
 
-def convert_all(src: Path, clips, settings: BuildSettings, imap, log) -> tuple[list[Item], list[str], dict]:
-    """Convert every clip through `imap` (a process pool's); returns items, errors, JSON labels."""
+def convert_all(src: Path, clips, settings: BuildSettings, imap, log):
+    """Convert every clip through `imap` (a process pool's).
+
+    Returns items, errors, the JSON labels {name: (content, style)}, and {name: note} for turn
+    clips whose root path disagrees with their label.
+    """
     job_settings = {
         "out": settings.out,
         "mirror": settings.mirror,
@@ -97,6 +109,7 @@ def convert_all(src: Path, clips, settings: BuildSettings, imap, log) -> tuple[l
     labels: dict = {}
     items: list[Item] = []
     errors: list[str] = []
+    notes: dict[str, str] = {}
     done = 0
 
     def collect(res):
@@ -105,13 +118,15 @@ def convert_all(src: Path, clips, settings: BuildSettings, imap, log) -> tuple[l
         items.extend(res["items"])
         if res["error"]:
             errors.append(res["error"])
+        if res.get("note"):
+            notes[res["name"]] = res["note"]
         if done % 500 == 0:
             log(f"  converted {done}/{len(clips)} clips")
 
     for res in imap(convert_clip, _jobs(src, clips, job_settings, labels)):
         collect(res)
     items.sort(key=lambda it: it.name)
-    return items, errors, labels
+    return items, errors, labels, dict(sorted(notes.items()))
 
 
 def _write_composition(job) -> int:
@@ -121,6 +136,8 @@ def _write_composition(job) -> int:
 
 def build(settings: BuildSettings, log=print) -> dict:
     """Build (or find up to date) the dataset folder; returns the summary stored in meta.json."""
+    settings.validate()
+    bandai.source_kind(Path(settings.src))  # a clear error before any worker starts
     if is_up_to_date(Path(settings.out), settings):
         summary = json.loads((Path(settings.out) / "meta.json").read_text())["summary"]
         log(f"{settings.out} is up to date (same settings and source); nothing to do")
@@ -134,10 +151,6 @@ def build(settings: BuildSettings, log=print) -> dict:
 
 def _build(settings: BuildSettings, imap, log) -> dict:
     src, out = Path(settings.src), Path(settings.out)
-    if settings.comp_min_actions < 2 or settings.comp_max_actions < settings.comp_min_actions:
-        raise ValueError("compositions need 2 <= comp_min_actions <= comp_max_actions")
-    if settings.min_frames < 2 or settings.max_frames <= settings.min_frames:
-        raise ValueError("need 2 <= min_frames < max_frames")
     t0 = time.time()
     all_clips = bandai.read_index(src)
     clips = select_clips(all_clips, settings.limit)
@@ -147,7 +160,7 @@ def _build(settings: BuildSettings, imap, log) -> dict:
         shutil.rmtree(out / d, ignore_errors=True)
         (out / d).mkdir()
     log(f"converting {len(clips)} clips from {src} with {settings.workers} workers")
-    items, errors, labels = convert_all(src, clips, settings, imap, log)
+    items, errors, labels, path_notes = convert_all(src, clips, settings, imap, log)
     t_convert = time.time() - t0
     found = {it.recording for it in items}
     mislabelled = [c.name for c in clips if c.name in labels and labels[c.name] != (c.content, c.style)]
@@ -175,7 +188,10 @@ def _build(settings: BuildSettings, imap, log) -> dict:
     for it in everything:
         lines = [f"{c}#{tokens[c]}#0.0#0.0" for c in it.captions]
         (out / "texts" / f"{it.name}.txt").write_text("\n".join(lines) + "\n")
-        (out / "actions" / f"{it.name}.json").write_text(json.dumps({"actions": it.actions}))
+        record = {"actions": it.actions}
+        if it.kind == "composition":
+            record["sources"] = it.recording.split("+")  # the clips it was made of, in order
+        (out / "actions" / f"{it.name}.json").write_text(json.dumps(record))
     for s in SPLITS:
         names = sorted(it.name for it in by_split[s] + comps[s])
         (out / f"{s}.txt").write_text("".join(f"{n}\n" for n in names))
@@ -192,7 +208,8 @@ def _build(settings: BuildSettings, imap, log) -> dict:
         "converted_clips": len({it.recording for it in items}),
         "failed_clips": errors,
         "missing_clips": len(clips) - len(found) - len(errors),
-        "label_mismatches": mislabelled,
+        "label_mismatches": mislabelled,  # JSON label vs index.csv
+        "turns_against_label": path_notes,  # captioned from the root path instead
         "items": {s: len(by_split[s]) for s in SPLITS},
         "compositions": {s: len(comps[s]) for s in SPLITS},
         "train_frames_for_mean_std": moments.n,

@@ -44,37 +44,42 @@ def _recompose(root: np.ndarray, heading: np.ndarray, local: np.ndarray) -> np.n
     return out
 
 
-def align_to(joints: np.ndarray, root_xz: np.ndarray, heading: float) -> np.ndarray:
-    """Turn and move a clip about Y so its first frame stands at `root_xz` facing `heading`."""
-    h0 = facing_headings(joints[:1])[0]
+def align_to(joints: np.ndarray, root_xz: np.ndarray, heading: float, frame: int = 0) -> np.ndarray:
+    """Turn and move a clip about Y so that `frame` stands at `root_xz` facing `heading`."""
+    h0 = facing_headings(joints[frame : frame + 1])[0]
     out = rotate_y(joints, heading - h0)
-    out[..., 0] += root_xz[0] - out[0, PELVIS, 0]
-    out[..., 2] += root_xz[1] - out[0, PELVIS, 2]
+    out[..., 0] += root_xz[0] - out[frame, PELVIS, 0]
+    out[..., 2] += root_xz[1] - out[frame, PELVIS, 2]
     return out
 
 
 def join(a: np.ndarray, b: np.ndarray, overlap: int = 10) -> tuple[np.ndarray, int]:
     """Join clip `b` after `a` with a cross-fade of `overlap` frames.
 
+    Poses (root-relative, in the facing frame) are cross-faded; the root's velocity and turning
+    rate are cross-faded and integrated, so a run that fades into a standing clip slows down
+    instead of being pulled back to where the standing clip was placed.
     Returns the joined joints (len(a) + len(b) - overlap frames) and the frame where the
     transition starts in the result (= where b's first frame was placed).
     """
     # short clips (a 1-s hand raise) keep most of their frames out of the fade
     overlap = int(max(1, min(overlap, len(a) // 3, len(b) // 3)))
     s = len(a) - overlap
-    ra, ha, la = _decompose(a[s:])
-    b = align_to(b, ra[0], ha[0])
+    ra, ha, la = _decompose(a[s - 1 :])  # one frame before the fade: its first velocity
+    b = align_to(b, ra[1], ha[1])
     rb, hb, lb = _decompose(b[:overlap])
     # smoothstep weights that never reach 0 or 1 inside the transition
     x = np.arange(1, overlap + 1) / (overlap + 1)
     w = x * x * (3 - 2 * x)
-    hb = ha + np.angle(np.exp(1j * (hb - ha)))  # shortest way round
-    blend = _recompose(
-        (1 - w)[:, None] * ra + w[:, None] * rb,
-        (1 - w) * ha + w * hb,
-        (1 - w)[:, None, None] * la + w[:, None, None] * lb,
-    )
-    out = np.concatenate([a[:s], blend, b[overlap:]]).astype(np.float32)
+    root, head = np.empty((overlap, 2)), np.empty(overlap)
+    root[0], head[0] = ra[1], ha[1]
+    for i in range(1, overlap):
+        root[i] = root[i - 1] + (1 - w[i]) * (ra[i + 1] - ra[i]) + w[i] * (rb[i] - rb[i - 1])
+        head[i] = head[i - 1] + (1 - w[i]) * (ha[i + 1] - ha[i]) + w[i] * (hb[i] - hb[i - 1])
+    blend = _recompose(root, head, (1 - w)[:, None, None] * la[1:] + w[:, None, None] * lb)
+    # the rest of b carries on from where, and facing how, the fade ended
+    tail = align_to(b, root[-1], head[-1], frame=overlap - 1)[overlap:]
+    out = np.concatenate([a[:s], blend, tail]).astype(np.float32)
     return out, s
 
 

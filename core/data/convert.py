@@ -74,8 +74,9 @@ def convert_clip(job: tuple) -> dict:
     try:
         motion = load_bvh_text(text, clip["name"], rig="bandai")
     except ValueError as e:  # BVHError is a ValueError
-        return {"name": clip["name"], "items": [], "error": str(e)}
+        return {"name": clip["name"], "items": [], "error": str(e), "note": None}
     joints = np.asarray(motion.joints, dtype=np.float32)
+    note = _label_check(clip["content"], joints)
     items = []
     variants = [("", joints, clip["content"])]
     if settings["mirror"]:
@@ -103,4 +104,15 @@ def convert_clip(job: tuple) -> dict:
                     joints=seg,
                 )
             )
-    return {"name": clip["name"], "items": items, "error": None}
+    return {"name": clip["name"], "items": items, "error": None, "note": note}
+
+
+def _label_check(content: str, joints: np.ndarray) -> str | None:
+    """A note when a turn label disagrees with what the root does (captions follow the root)."""
+    if not content.startswith("walk-turn-") or len(joints) < 2:
+        return None
+    turn = summarize_path(joints).turn_deg
+    side = "left" if turn > 0 else "right"
+    if abs(turn) < 35 or not content.endswith(side):
+        return f"labelled {content} but turns {abs(turn):.0f} degrees to the {side}"
+    return None

@@ -58,7 +58,8 @@ def format_stats(st: dict) -> str:
         f"splits       " + ", ".join(f"{k} {v}" for k, v in st["splits"].items()),
         f"clips        {st['clips']} (windows and mirrors counted)",
         f"compositions {st['compositions']}",
-        f"frames       {st['frames']} ({st['hours']:.2f} h at 20 fps)",
+        f"frames       {st['frames']}",
+        f"hours        {st['hours']:.2f}",
         f"captions     {st['captions']}",
         "actions per caption (0 = no actions/ record):",
     ]

@@ -5,7 +5,7 @@
 
 The checkpoint (weights, AdamW state, data position, elapsed time) is written to `--work` after
 every epoch and when the time budget runs out; rerunning the same command resumes from it. The
-epoch with the best validation R-Precision Top-3 is what lands in `--out`.
+epoch with the best validation R-Precision (Top-1 + Top-2 + Top-3) is what lands in `--out`.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ import torch
 
 from core.eval import metrics
 from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info_nce
+from core.eval.testset import read_captions
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA_LICENCE = (
@@ -133,25 +134,6 @@ def _pad(feats) -> tuple[torch.Tensor, torch.Tensor]:
     return x, mask
 
 
-def whole_clip_captions(root: Path, name: str) -> list[str]:
-    """Captions of `texts/<name>.txt` (`caption#tokens#start#end`) that describe the whole clip."""
-    p = Path(root) / "texts" / f"{name}.txt"
-    if not p.is_file():
-        return []
-    caps = []
-    for line in p.read_text(encoding="utf-8").splitlines():
-        parts = line.strip().split("#")
-        if not parts[0]:
-            continue
-        try:
-            start, end = (float(parts[2]), float(parts[3])) if len(parts) >= 4 else (0.0, 0.0)
-        except ValueError:
-            start, end = 0.0, 0.0
-        if start == 0.0 and end == 0.0:
-            caps.append(parts[0].strip())
-    return caps
-
-
 def _load_split(root: Path, split: str, max_frames: int) -> list[dict]:
     """Every item of a split, read once (features normalised), with all its whole-clip captions."""
     from core.data import MotionTextDataset
@@ -160,7 +142,8 @@ def _load_split(root: Path, split: str, max_frames: int) -> list[dict]:
     items = []
     for i in range(len(ds)):
         it = dict(ds[i])
-        it["captions"] = whole_clip_captions(root, it["name"]) or [it["text"]]
+        tp = Path(root) / "texts" / f"{it['name']}.txt"
+        it["captions"] = (read_captions(tp) if tp.is_file() else []) or [it["text"]]
         items.append(it)
     return items
 
@@ -180,9 +163,21 @@ def train(data, out, *, cfg: EvaluatorConfig | None = None, work=None, minutes: 
     `train_items` / `val_items` (lists of dataset items) may be given instead of reading `data`;
     `encode_sentences` defaults to `core.text.TextEncoder(cfg.text_encoder).encode_sentences`.
     """
-    t_start = time.monotonic()
+    prev_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
+    try:
+        return _train(data, out, cfg=cfg, work=work, minutes=minutes, max_epochs=max_epochs,
+                      batch_size=batch_size, lr=lr, weight_decay=weight_decay, dup_threshold=dup_threshold,
+                      seed=seed, threads=threads, encode_sentences=encode_sentences, train_items=train_items,
+                      val_items=val_items, command=command, log=log)
+    finally:
+        torch.set_num_threads(prev_threads)  # leave the caller's process as it was
+
+
+def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_decay, dup_threshold,
+           seed, threads, encode_sentences, train_items, val_items, command, log) -> dict:
+    t_start = time.monotonic()
     cfg = cfg or EvaluatorConfig()
     data = Path(data)
     out = Path(out)
@@ -245,7 +240,8 @@ def train(data, out, *, cfg: EvaluatorConfig | None = None, work=None, minutes: 
                       "elapsed_s": round(state["elapsed_s"], 1)}
             if val_items:
                 record["val"] = validate(model, val_items, sentences, seed)
-                score = record["val"]["top3"]
+                v = record["val"]  # all three R-Precisions count; MM-Dist breaks ties
+                score = v["top1"] + v["top2"] + v["top3"] - 1e-3 * v["mm_dist"]
             else:
                 score = -record["loss"]
             if state["best"] is None or score > state["best"]["score"]:

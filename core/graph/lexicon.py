@@ -41,6 +41,7 @@ MOVEMENT_NOUNS: frozenset[str] = frozenset("""
 step jump hop kick punch turn spin rotation squat bow wave lunge leap cartwheel somersault flip
 roll circle motion movement gesture dance walk run jog stride sprint push pull throw swing
 jumping_jack jack stretch crouch twist bend pirouette curtsy salute clap stomp shuffle
+sidestep sidejump handstand somersault u-turn
 """.split())
 
 # Particles kept in the action's verb: "sit down", "turn around", "pick up".
@@ -53,7 +54,7 @@ PHRASAL: frozenset[tuple[str, str]] = frozenset({
     ("bend", "over"), ("crouch", "down"), ("kneel", "down"), ("squat", "down"), ("jump", "up"),
     ("look", "around"), ("step", "back"), ("step", "forward"), ("step", "aside"), ("fall", "down"),
     ("fall", "over"), ("climb", "up"), ("climb", "down"), ("lift", "up"), ("reach", "out"),
-    ("walk", "away"), ("walk", "back"), ("come", "back"), ("go", "back"), ("run", "away"),
+    ("walk", "away"), ("walk", "back"), ("get", "back"), ("turn", "on"), ("come", "back"), ("go", "back"), ("run", "away"),
     ("throw", "away"), ("spin", "around"), ("move", "back"), ("wave", "around"), ("stand", "still"),
     ("warm", "up"), ("cool", "down"), ("calm", "down"), ("kick", "off"), ("take", "off"),
     ("hold", "up"), ("hold", "out"), ("stretch", "out"), ("bow", "down"), ("sit", "back"),
@@ -80,7 +81,10 @@ CONNECTOR_WORDS: frozenset[str] = frozenset(
 # Nouns that make "N times" / "for N seconds" temporal.
 TIME_NOUNS: frozenset[str] = frozenset("time times second seconds minute minutes moment while".split())
 # Nouns of distance or count: "four steps", "90 degrees" (SRL's ARGM-EXT, which maps to OTHERS).
-EXTENT_NOUNS: frozenset[str] = frozenset("step steps meter meters metre metres degree degrees foot feet yard yards lap laps round rounds".split())
+EXTENT_NOUNS: frozenset[str] = frozenset("""
+step steps meter meters metre metres degree degrees foot feet yard yards lap laps round rounds
+centimeter centimeters centimetre centimetres cm m km inch inches mile miles pace paces
+""".split())
 # Nouns that make "in a ... way" / "at a ... speed" a manner.
 MANNER_NOUNS: frozenset[str] = frozenset("way manner fashion style speed pace tempo motion rhythm mood hurry rush".split())
 # Nouns that make "in a circle" / "on the spot" a location.
@@ -95,7 +99,7 @@ thigh thighs heel heels upper lower side
 # Words that name the agent; used to spot a verb mis-tagged right after its subject.
 SUBJECT_WORDS: frozenset[str] = frozenset("""
 person man woman human someone somebody he she they guy lady individual figure character boy girl
-child people subject actor player dancer it one being persons persone
+child people subject actor player dancer it being persons persone
 boxer athlete
 """.split())
 
@@ -146,6 +150,21 @@ def movement_lemma(word: str) -> str | None:
         candidates += [w[:-2], w[:-1]]
     for c in candidates:
         if c in MOVEMENT_VERBS or c in PROMOTABLE_LIGHT_VERBS:
+            return c
+    return None
+
+
+# Movement nouns too vague to name an action ("performs a movement" stays "perform").
+GENERIC_MOVEMENT_NOUNS: frozenset[str] = frozenset("motion movement gesture circle".split())
+
+
+def movement_noun_lemma(word: str) -> str | None:
+    """'steps' -> 'step', 'sidesteps' -> 'sidestep' when the noun names a movement, else None."""
+    w = word.lower()
+    for c in (w, w[:-1] if w.endswith("s") else w, w[:-2] if w.endswith("es") else w):
+        if c in GENERIC_MOVEMENT_NOUNS:
+            return None
+        if c in MOVEMENT_NOUNS or c in MOVEMENT_VERBS:
             return c
     return None
 

@@ -12,7 +12,7 @@ from . import lexicon as lx
 from .clean import clean_text
 from .local import local_description
 from .nlp import get_nlp
-from .roles import adverb_role, noun_phrase_role, prep_role
+from .roles import INTENSIFIERS, adverb_role, noun_phrase_role, prep_role
 from .types import ORDER_THEN, ORDER_WHILE, ActionNode, SemanticGraph, SpecificNode
 
 _SUBJECT_DEPS = ("nsubj", "nsubjpass", "csubj", "csubjpass")
@@ -69,7 +69,7 @@ def _particles(tok: Any, lemma: str) -> list[Any]:
         if c.i <= tok.i:
             continue
         w = c.lower_
-        if c.dep_ == "prt" and w in lx.PARTICLES:
+        if c.dep_ == "prt" and w in lx.PARTICLES and (w not in ("on", "in") or (lemma, w) in lx.PHRASAL):
             out.append(c)
         elif c.dep_ in ("advmod", "prep", "acomp") and (lemma, w) in lx.PHRASAL and not any(
             g.dep_ == "pobj" for g in c.children
@@ -94,7 +94,7 @@ def _verb_like_position(tok: Any) -> bool:
     if subj:
         return True   # "A human walks": the tagger made "walks" the noun and "human" its modifier
     prev = _previous_word(tok)
-    if prev is not None and prev.lower_ in lx.SUBJECT_WORDS and tok.dep_ != "pobj":
+    if prev is not None and prev.lower_ in lx.SUBJECT_WORDS and tok.dep_ not in ("pobj", "dobj"):
         return True   # "a person shrugs shoulders" tagged as one noun compound
     if any(c.dep_ in ("det", "poss", "nummod", "amod") for c in tok.children):
         return False
@@ -122,6 +122,9 @@ def _is_action(tok: Any, limit: int) -> bool:
     if tok.pos_ == "VERB":
         if tok.dep_ in ("amod", "aux", "auxpass", "compound", "nmod"):
             return False
+        if tok.dep_ in ("dobj", "pobj", "attr", "appos", "nsubj") and any(
+                c.dep_ in ("det", "nummod", "poss", "amod") for c in tok.children):
+            return False   # a noun the tagger called a verb: "performs one punch"
         if lemma == "look":
             # "looks to the left" turns the head; "looks like dancing" describes nothing
             return any(c.lower_ in _LOOK_DIRECTIONS for c in tok.children if c.i > tok.i)
@@ -147,17 +150,21 @@ def _find_actions(doc: Any, limit: int) -> tuple[list[Any], dict[int, Any]]:
     cand_ids = {t.i for t in cands}
     frames: dict[int, Any] = {}
     for t in cands:
-        if t.lemma_.lower() not in lx.ASPECTUAL_VERBS and t.lemma_.lower() != "stop":
+        if t.lemma_.lower() not in lx.ASPECTUAL_VERBS:
             continue
         inner = [c for c in t.children if c.i in cand_ids and c.dep_ in ("xcomp", "ccomp")]
-        if not inner and t.lemma_.lower() != "stop":
+        if not inner:
             # "keeps on walking": the verb hangs under a particle or preposition
             for c in t.children:
                 if c.dep_ in ("prt", "prep") and c.lower_ == "on":
                     inner += [g for g in c.children if g.i in cand_ids]
-        if inner and t.lemma_.lower() != "stop":
+        if inner:
             frames[t.i] = inner[0]
-    actions = [t for t in cands if t.i not in frames]
+    # "stops walking": one action, stop, whose object is the gerund
+    objects_of_stop = {c.i for t in cands if t.lemma_.lower() in ("stop", "finish", "quit", "cease")
+                       for c in t.children if c.i in cand_ids and c.dep_ in ("xcomp", "ccomp", "dobj")
+                       and c.tag_ == "VBG"}
+    actions = [t for t in cands if t.i not in frames and t.i not in objects_of_stop]
     return actions, frames
 
 
@@ -207,15 +214,15 @@ def _subject_of(tok: Any, frames_of: dict[int, list[Any]], action_ids: set[int])
                     if c.tag_ in ("WDT", "WP") and o.dep_ == "relcl":
                         return o.head   # "someone who picks up ..."
                     if c.i in action_ids:   # a mis-tagged verb parsed as the subject: "someone waves"
-                        sub = [g for g in c.children if g.dep_ == "compound" and g.lower_ in lx.SUBJECT_WORDS]
+                        sub = [g for g in c.children if g.dep_ in ("compound", "amod", "nmod")
+                               and g.lower_ in lx.SUBJECT_WORDS]
                         if sub:
                             return sub[0]
                         continue
                     return c
-            if o.pos_ not in ("VERB", "AUX"):
-                for c in o.children:   # mis-tagged verb: "someone waves" parsed as a compound noun
-                    if c.i < o.i and c.lower_ in lx.SUBJECT_WORDS:
-                        return c
+            for c in o.children:   # mis-tagged: "someone waves" / "The human walks" as a noun phrase
+                if c.i < o.i and c.dep_ in ("amod", "compound", "nmod") and c.lower_ in lx.SUBJECT_WORDS:
+                    return c
         if cur.dep_ in ("acl",) and cur.head.pos_ in ("NOUN", "PRON", "PROPN"):
             return cur.head   # "a person walking backwards"
         if cur.dep_ not in _CLAUSE_DEPS or cur.head.i == cur.i:
@@ -251,6 +258,9 @@ def _role(child: Any, passive: bool) -> str | None:
         return "ARGM-MNR"   # nominal action: "a big jump", "fast walking"
     if dep == "prep":
         return prep_role(child, passive)
+    if dep in ("xcomp", "ccomp") and child.tag_ == "VBG" and child.head.lemma_.lower() in (
+            "stop", "finish", "quit", "cease"):
+        return "ARG1"   # "stops walking"
     if dep in ("advcl", "acl", "xcomp", "ccomp", "pcomp", "conj", "relcl", "parataxis"):
         if _is_manner_clause(child) or any(
                 c.dep_ in ("mark", "advmod") and c.lower_ in ("as", "if", "like") for c in child.children):
@@ -267,22 +277,28 @@ def _build(doc: Any, text: str, truncated: bool) -> SemanticGraph:
         frames_of.setdefault(inner.i, []).append(doc[fi])
     action_ids = {a.i for a in actions}
 
-    nodes: dict[int, ActionNode] = {}
+    nodes: dict[int, list[ActionNode]] = {}
     for v in actions:
         nodes[v.i] = _action_node(v, doc, text, actions, frames, frames_of, action_ids)
 
     ordered, order = _temporal_order(actions, frames_of, doc)
-    index = {tok.i: k for k, tok in enumerate(ordered)}
-    graph = SemanticGraph(
-        text=text,
-        actions=[nodes[t.i] for t in ordered],
-        order=[(index[a.i], index[b.i], rel) for a, b, rel in order],
-        truncated=truncated,
-    )
-    return graph
+    flat: list[ActionNode] = []
+    first: dict[int, int] = {}
+    last: dict[int, int] = {}
+    relations: list[tuple[int, int, str]] = []
+    for t in ordered:
+        first[t.i] = len(flat)
+        for k, node in enumerate(nodes[t.i]):
+            if k:
+                relations.append((len(flat) - 1, len(flat), ORDER_THEN))   # elliptical repeat
+            flat.append(node)
+        last[t.i] = len(flat) - 1
+    relations += [(last[a.i], first[b.i], rel) for a, b, rel in order]
+    relations.sort()
+    return SemanticGraph(text=text, actions=flat, order=relations, truncated=truncated)
 
 
-def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> ActionNode:
+def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> list[ActionNode]:
     limit = len(text)
     lemma = _lemma(v)
     parts = _particles(v, lemma)
@@ -297,9 +313,9 @@ def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> Action
     if subject is not None:
         inside = {t.i for a in actions if subject.is_ancestor(a) for t in a.subtree}
         toks = _span_tokens(subject, inside | {v.i}, doc, limit) or [subject]
-        if subject.head.i == v.i and subject.i < v.i:
+        if subject.dep_ in ("amod", "compound", "nmod") and subject.i < subject.head.i:
             # mis-tagged verb ("A human walks" as a noun phrase): its determiner is the subject's
-            dets = [c for c in v.children if c.dep_ == "det" and c.i < toks[0].i]
+            dets = [c for c in subject.head.children if c.dep_ == "det" and c.i < toks[0].i]
             if dets:
                 toks = [doc[i] for i in range(dets[0].i, toks[-1].i + 1)]
         role = "ARG1" if passive else "ARG0"
@@ -307,11 +323,15 @@ def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> Action
         seen |= {t.i for t in toks}
 
     owners = [v] + frames_of.get(v.i, []) + parts
+    misparsed_head = (v.pos_ != "VERB" and v.dep_ in ("compound", "amod", "nmod", "nsubj") and v.head.i > v.i
+                      and v.head.pos_ in ("NOUN", "PROPN", "INTJ") and v.head.i not in action_ids)
+    if misparsed_head:
+        owners.append(v.head)   # "waves hello with his left hand": the rest hangs on "hello"
     for o in owners:
         for c in o.children:
             if c.dep_ == "prep" and any(g.i in action_ids for g in c.children):
                 continue   # "after walking": a clause of its own, used for the order
-            if c.i in action_ids or c.i in frames or c.i in seen or c.i in blocked:
+            if c.i in action_ids or c.i in frames or c.i in seen or c.i in blocked or c.i == v.i:
                 continue
             if c.dep_ in _SUBJECT_DEPS or c.dep_ in _SKIP_DEPS:
                 continue
@@ -327,9 +347,17 @@ def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> Action
                 split = [(g, prep_role(g, passive)) for g in c.children
                          if g.dep_ == "prep" and g.lower_ != "of" and g.i > c.i]
             elif c.dep_ == "advmod":
-                # "slowly backward": manner and direction are two nodes
-                split = [(g, adverb_role(g)) for g in c.children
-                         if g.dep_ == "advmod" and adverb_role(g) != role]
+                # "slowly backward", "two steps forward": manner / extent and direction are two nodes
+                split = [(g, adverb_role(g) if g.dep_ == "advmod" else noun_phrase_role(g))
+                         for g in c.children if g.dep_ in ("advmod", "npadvmod")
+                         and g.lower_ not in INTENSIFIERS]
+                split = [(g, r) for g, r in split if r != role]
+            elif c.dep_ == "prep":
+                # "in a 90 degree turn towards the right": the inner phrase has its own role
+                pobj = [g for g in c.children if g.dep_ == "pobj"]
+                if pobj:
+                    split = [(g, prep_role(g, passive)) for g in pobj[0].children
+                             if g.dep_ == "prep" and g.lower_ != "of" and g.i > pobj[0].i]
             if split:
                 blocked_c = blocked | {t.i for g, _ in split for t in g.subtree}
                 for g, g_role in split:
@@ -343,10 +371,10 @@ def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> Action
             if not toks:
                 continue
             seen |= {t.i for t in toks}
-            specifics.append((_specific(role, toks, text), False))
+            for part_role, part in _split_trailing_direction(c, role, toks, passive):
+                specifics.append((_specific(part_role, part, text), False))
 
-    if v.pos_ != "VERB" and v.dep_ in ("compound", "amod", "nmod") and v.head.i > v.i \
-            and v.head.pos_ in ("NOUN", "PROPN") and v.head.i not in action_ids:
+    if misparsed_head:
         # "shrugs shoulders" parsed as one noun: the head noun is the verb's object
         toks = [doc[i] for i in range(v.i + 1, v.head.i + 1) if i not in blocked]
         if toks and toks[0].i not in seen:
@@ -354,30 +382,93 @@ def _action_node(v, doc, text, actions, frames, frames_of, action_ids) -> Action
             specifics.append((_specific(noun_phrase_role(v.head), toks, text), False))
 
     specifics.sort(key=lambda p: p[0].span[0])
-    pieces: list[tuple[int, str, bool]] = []
+    verb_pieces: list[tuple[int, str, bool]] = []
     for t in verb_toks:
         if t.i == v.i and not aux_pass:
-            pieces.append((t.idx, lemma, True))
+            verb_pieces.append((t.idx, lemma, True))
         elif t.dep_ == "auxpass":
-            pieces.append((t.idx, _AUX_LEMMA.get(t.lower_, t.lemma_.lower()), True))
+            verb_pieces.append((t.idx, _AUX_LEMMA.get(t.lower_, t.lemma_.lower()), True))
         else:
-            pieces.append((t.idx, t.lower_, False))
-    for node, is_subject in specifics:
-        if is_subject or (node.role == "ARGM-TMP" and node.text.lower() in lx.CONNECTOR_WORDS):
-            continue
-        if v.pos_ != "VERB" and node.span[1] <= v.idx:
-            continue   # a nominal action's adjectives ("big jump") do not fit before the verb
-        pieces.append((node.span[0], node.text, False))
+            verb_pieces.append((t.idx, t.lower_, False))
 
+    verb = " ".join([lemma] + [p.lower_ for p in parts])
+    pooled = list(verb_toks)
+    if lemma in lx.LIGHT_VERBS and not parts:
+        # "performs a punch", "takes two steps": the slider is named after the movement noun, and
+        # the action node pools the light verb with that noun
+        nouns = [c for c in v.children if c.dep_ in ("dobj", "attr") and c.i not in action_ids]
+        noun = lx.movement_noun_lemma(nouns[0].text) if nouns else None
+        if noun:
+            verb = noun
+            pooled.append(nouns[0])
     span = (verb_toks[0].idx, verb_toks[-1].idx + len(verb_toks[-1].text))
-    return ActionNode(
-        verb=" ".join([lemma] + [p.lower_ for p in parts]),
-        text=" ".join(text[t.idx:t.idx + len(t.text)] for t in verb_toks),
-        span=span,
-        specifics=[n for n, _ in specifics],
-        local_description=local_description(pieces),
-        verb_spans=[(t.idx, t.idx + len(t.text)) for t in verb_toks],
-    )
+    verb_text = " ".join(text[t.idx:t.idx + len(t.text)] for t in verb_toks)
+    verb_spans = [(t.idx, t.idx + len(t.text)) for t in sorted(pooled, key=lambda t: t.i)]
+
+    out = []
+    for k, group in enumerate(_split_elliptical(specifics, text)):
+        # a repeated verb ("walks forward, then backward") has no words of its own: its caption
+        # puts the verb first, then the attributes that follow "then"
+        pieces = list(verb_pieces) if k == 0 else [(-1, p[1], p[2]) for p in verb_pieces]
+        for node, is_subject in group:
+            if is_subject or (node.role == "ARGM-TMP" and node.text.lower() in lx.CONNECTOR_WORDS):
+                continue
+            if v.pos_ != "VERB" and node.span[1] <= v.idx:
+                continue   # a nominal action's adjectives ("big jump") do not fit before the verb
+            pieces.append((node.span[0], node.text, False))
+        out.append(ActionNode(
+            verb=verb, text=verb_text, span=span,
+            specifics=[n for n, _ in group],
+            local_description=local_description(pieces),
+            verb_spans=list(verb_spans),
+        ))
+    return out
+
+
+_REPEATABLE_ROLES = frozenset({"ARGM-DIR", "ARGM-LOC", "ARG4", "ARG3", "OTHERS"})
+
+
+def _split_elliptical(specifics: list[tuple[SpecificNode, bool]], text: str):
+    """'jumps to the left, then to the right' -> two jumps: split the attributes at a 'then'
+    that stands between two directions / places of the same verb."""
+    nodes: list[tuple[SpecificNode, bool]] = []
+    for node, is_subject in specifics:
+        low = node.text.lower()
+        if not is_subject and node.role in _REPEATABLE_ROLES and low.startswith("then ") and len(low) > 5:
+            s0 = node.span[0]
+            nodes.append((SpecificNode("ARGM-TMP", text[s0:s0 + 4], (s0, s0 + 4)), False))
+            rest = s0 + 5
+            nodes.append((SpecificNode(node.role, text[rest:node.span[1]], (rest, node.span[1])), False))
+        else:
+            nodes.append((node, is_subject))
+    subjects = [p for p in nodes if p[1]]
+    groups: list[list[tuple[SpecificNode, bool]]] = [[]]
+    seen_place = False
+    for i, (node, is_subject) in enumerate(nodes):
+        is_then = node.role == "ARGM-TMP" and node.text.lower() == "then"
+        later_place = any(n.role in _REPEATABLE_ROLES and not sub for n, sub in nodes[i + 1:])
+        if is_then and seen_place and later_place:
+            groups.append(list(subjects))
+            seen_place = False
+        groups[-1].append((node, is_subject))
+        if not is_subject and node.role in _REPEATABLE_ROLES:
+            seen_place = True
+    return groups
+
+
+_CLOCK_WORDS = frozenset("clockwise counterclockwise anticlockwise counter-clockwise anti-clockwise".split())
+_TRAILING_DIRECTIONS = _CLOCK_WORDS | {"forward", "forwards", "backward", "backwards"}
+
+
+def _split_trailing_direction(c: Any, role: str, toks: list[Any], passive: bool):
+    """'in a small circle counterclockwise' -> LOC 'in a small circle' + DIR 'counterclockwise'."""
+    last = toks[-1]
+    if c.dep_ == "prep" and len(toks) > 2 and last.lower_ in _TRAILING_DIRECTIONS:
+        rest = toks[:-1]
+        nouns = [t for t in rest if t.pos_ in ("NOUN", "PROPN")]
+        if nouns:
+            return [(prep_role(c, passive, nouns[-1]), rest), ("ARGM-DIR", [last])]
+    return [(role, toks)]
 
 
 def _specific(role: str, toks: list[Any], text: str) -> SpecificNode:
@@ -434,6 +525,8 @@ def _temporal_order(actions: list[Any], frames_of: dict[int, list[Any]], doc: An
                 key[a.i] = key[other.i] + 0.5
             elif marker in _WHILE_MARKS:
                 simultaneous.add(frozenset((a.i, other.i)))
+        if marker is None and a.dep_ == "advcl" and a.tag_ == "VBG" and a.head.i in action_ids:
+            simultaneous.add(frozenset((a.i, a.head.i)))   # "walks forward, slowly turning left"
         if any(c.lower_ in _SIMULTANEOUS_ADVERBS for c in a.children):
             earlier = [b for b in actions if b.i < a.i]
             if earlier:

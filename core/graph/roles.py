@@ -22,6 +22,11 @@ def _noun_lemma(tok: Any | None) -> str:
     return "" if tok is None else tok.lemma_.lower()
 
 
+INTENSIFIERS = frozenset("very so too really quite more less rather pretty extremely slightly bit".split())
+# Nouns after "in the": time, not place.
+_TIME_POBJ = frozenset("end beginning start meantime meanwhile middle process".split())
+
+
 def adverb_role(tok: Any) -> str:
     w = tok.lower_
     if w in lx.DIRECTION_WORDS:
@@ -36,6 +41,10 @@ def adverb_role(tok: Any) -> str:
 def noun_phrase_role(tok: Any) -> str:
     """Role of a bare noun phrase after the verb: 'three times', 'four steps', 'both arms'."""
     lemma = tok.lemma_.lower()
+    if tok.head.lemma_.lower() in lx.LIGHT_VERBS and tok.dep_ == "dobj":
+        return "ARG1"   # "takes two steps", "performs a kick": the movement itself
+    if lemma in ("way", "direction", "side"):
+        return "ARGM-DIR"   # "walks the other way"
     if tok.lower_ in lx.TIME_NOUNS or lemma in lx.TIME_NOUNS:
         return "ARGM-TMP"
     if tok.lower_ in lx.EXTENT_NOUNS or lemma in lx.EXTENT_NOUNS:
@@ -45,21 +54,27 @@ def noun_phrase_role(tok: Any) -> str:
     return "ARG1"
 
 
-def prep_role(prep: Any, passive: bool) -> str:
+def prep_role(prep: Any, passive: bool, obj: Any | None = None) -> str:
     """Role of a prepositional phrase attached to the verb, from the preposition and its object."""
     p = prep.lower_
-    obj = _object_of(prep)
+    obj = _object_of(prep) if obj is None else obj
     head = _noun_lemma(obj)
     head_word = "" if obj is None else obj.lower_
     if obj is not None and obj.dep_ == "pcomp" and obj.pos_ == "VERB" and p in ("by", "like", "as"):
         return "ARGM-MNR"   # "by making circles", "like swimming"
     if p in ("like", "as") or head in lx.MANNER_NOUNS or head_word in lx.MANNER_NOUNS:
         return "ARGM-MNR"   # "in a tired way", "at a slow speed", "in a hurry", "like a robot"
+    if p in ("for", "during", "after", "before", "until", "till", "since"):
+        return "ARGM-TMP"
+    if head in lx.EXTENT_NOUNS or head_word in lx.EXTENT_NOUNS:
+        return "OTHERS"     # extent: "by 180 degrees", "at 100 degrees" (SRL's ARGM-EXT)
+    if head_word in _TIME_POBJ and p in ("in", "at"):
+        return "ARGM-TMP"   # "in the end"
     if p == "with":
         return "ARG2"       # body part / instrument: "with his left hand"
     if p == "by":
         return "ARG0" if passive else "ARGM-MNR"
-    if p in ("for", "during", "after", "before", "until", "till", "since") :
+    if p in ("for", "during", "after", "before", "until", "till", "since"):
         return "ARGM-TMP"
     if p in ("to", "towards", "toward"):
         if head in lx.DIRECTION_WORDS or head_word in lx.DIRECTION_WORDS:

@@ -5,6 +5,7 @@ OFFSET, as Blender's importer and the Bandai-Namco data read them), any frame ti
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,9 +124,10 @@ def parse_bvh(text: str, name: str = "<bvh>") -> BVHData:
     """Parse BVH text. Raises BVHError (naming `name`) for malformed, truncated or empty files."""
     if not isinstance(text, str):
         raise BVHError(name, f"expected BVH text (str), got {type(text).__name__}; decode bytes first")
-    head, sep, motion = text.partition("MOTION")
-    if not sep:
+    split_at = re.search(r"^\s*MOTION\s*$", text, flags=re.MULTILINE | re.IGNORECASE)
+    if split_at is None:
         raise BVHError(name, "no MOTION section (truncated file, or not a BVH)")
+    head, motion = text[: split_at.start()], text[split_at.end():]
     tk = _Tokens(name, head)
     if (tk.peek() or "").upper() != "HIERARCHY":
         raise BVHError(name, "does not start with HIERARCHY; not a BVH file")
@@ -154,6 +156,8 @@ def parse_bvh(text: str, name: str = "<bvh>") -> BVHData:
         raise BVHError(name, f"truncated: header says {n_frames} frames but only {len(rows)} are present")
     split = [r.split() for r in rows[:n_frames]]
     for i, values in enumerate(split):
+        if i == len(rows) - 1 and len(values) < ncols[0]:
+            raise BVHError(name, f"truncated: the last frame ({i}) has {len(values)} of {ncols[0]} values")
         if len(values) != ncols[0]:
             raise BVHError(
                 name, f"frame {i} has {len(values)} values but the hierarchy declares {ncols[0]} channels"

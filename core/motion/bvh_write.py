@@ -94,8 +94,11 @@ def bvh_text(joints, fps: float = FPS, offsets: str | np.ndarray = "frame0") -> 
     if short:
         raise ValueError(f"bones of zero length in the rest pose: {', '.join(short)}")
 
-    local = solve_rotations(joints, rest)
-    euler = matrix_to_euler(local, _ORDER)  # (T, 22, 3) degrees
+    with np.errstate(invalid="ignore", divide="ignore"):  # coinciding joints are reported below
+        euler = matrix_to_euler(solve_rotations(joints, rest), _ORDER)  # (T, 22, 3) degrees
+    if not np.all(np.isfinite(euler)):
+        bad = int(np.argwhere(~np.isfinite(euler))[0, 0])
+        raise ValueError(f"joints coincide in frame {bad}, so a bone has no direction; check the motion")
     lines = ["HIERARCHY"]
     written: list[int] = []  # frame columns follow the hierarchy's depth-first order
     _write_joint(lines, 0, rest, 0, written)

@@ -51,9 +51,9 @@ def _check_joints(joints) -> np.ndarray:
     return joints
 
 
-def _check_features(features, xp_shape) -> None:
-    if len(xp_shape) < 2 or xp_shape[-1] != N_FEATURES:
-        raise ValueError(f"features must have shape (..., T, 263), got {tuple(xp_shape)}")
+def _check_features(shape) -> None:
+    if len(shape) < 2 or shape[-1] != N_FEATURES:
+        raise ValueError(f"features must have shape (..., T, 263), got {tuple(shape)}")
 
 
 def joints_to_features(joints, feet_threshold: float = FOOT_CONTACT_THRESHOLD) -> np.ndarray:
@@ -122,7 +122,7 @@ def features_to_joints(features) -> np.ndarray:
     rotated linear velocity; the other joints come from the root-invariant positions.
     """
     f = np.asarray(features, dtype=np.float64)
-    _check_features(f, f.shape)
+    _check_features(f.shape)
     ang = np.zeros(f.shape[:-1])
     ang[..., 1:] = f[..., :-1, 0]
     ang = np.cumsum(ang, axis=-1)
@@ -145,7 +145,7 @@ def features_to_joints_torch(features):
 
     if not isinstance(features, torch.Tensor):
         raise TypeError(f"features_to_joints_torch wants a torch.Tensor, got {type(features).__name__}")
-    _check_features(features, features.shape)
+    _check_features(features.shape)
     f = features
     zero = torch.zeros_like(f[..., :1, 0])
     ang = torch.cumsum(torch.cat([zero, f[..., :-1, 0]], dim=-1), dim=-1)

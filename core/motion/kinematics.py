@@ -6,7 +6,6 @@ made here line up with real HumanML3D features.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from .quaternion import IDENTITY, qbetween, qinv, qmul, qrot
 from .skeleton import KINEMATIC_CHAIN, LEG_JOINTS, N_JOINTS, RAW_OFFSETS, offsets_from_joints
@@ -17,6 +16,23 @@ _FORWARD = np.array([[0.0, 0.0, 1.0]])
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian filter along axis 0, edges extended with the end values, kernel cut at 4 sigma.
+
+    The same numbers as scipy.ndimage.gaussian_filter1d(x, sigma, axis=0, mode="nearest"); written
+    out with numpy so that core.motion runs inside a stock Blender, which has no scipy.
+    """
+    radius = int(4.0 * sigma + 0.5)
+    taps = np.arange(-radius, radius + 1)
+    kernel = np.exp(-0.5 * (taps / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.concatenate([np.repeat(x[:1], radius, 0), x, np.repeat(x[-1:], radius, 0)], axis=0)
+    out = np.zeros_like(x, dtype=np.float64)
+    for k, w in enumerate(kernel):
+        out += w * padded[k : k + len(x)]
+    return out
 
 
 def facing_rotation(across: np.ndarray) -> np.ndarray:
@@ -38,7 +54,7 @@ def inverse_kinematics(joints: np.ndarray, smooth_forward: bool = False) -> np.n
     across = (joints[:, 1] - joints[:, 2]) + (joints[:, 17] - joints[:, 16])
     forward = np.cross(_UP, _unit(across))
     if smooth_forward:
-        forward = gaussian_filter1d(forward, 20, axis=0, mode="nearest")
+        forward = gaussian_smooth(forward, 20.0)
     forward = _unit(forward)
     root = qbetween(forward, np.broadcast_to(_FORWARD, forward.shape)).copy()
     root[0] = IDENTITY

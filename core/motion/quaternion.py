@@ -132,11 +132,6 @@ def quat_to_cont6d(q: np.ndarray) -> np.ndarray:
     return np.concatenate([m[..., 0], m[..., 1]], axis=-1)
 
 
-def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
-    """Intrinsic Euler angles in degrees for a BVH channel order such as "ZXY" (R = R_Z R_X R_Y)."""
-    return matrix_to_euler(quat_to_matrix(q), order)
-
-
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
     """Degrees (..., 3), angle k about axis order[k], with m = R_order[0] @ R_order[1] @ R_order[2].
 

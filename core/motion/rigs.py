@@ -66,6 +66,8 @@ del _n
 PRESETS: dict[str, dict[str, list[str]]] = {
     "smpl": _SMPL, "bandai": _BANDAI, "mixamo": _MIXAMO, "cc": _CC, "cmu": _CMU,
 }
+# names only one rig uses: they settle ties between presets that map equally many joints
+SIGNATURES = {"cmu": {"lhipjoint", "rhipjoint", "lowerback", "neck1", "lthumb"}, "bandai": {"jointroot"}}
 # metres per file unit where a rig's convention is known (CMU: 1/0.45 inch)
 PRESET_UNITS = {"cmu": 0.0254 / 0.45}
 
@@ -158,11 +160,14 @@ def map_rig(source_names: list[str], rig: str | dict = "auto") -> RigMapping:
         table = {j: [normalize_name(rig[j])] if j in rig else [] for j in JOINT_NAMES}
         name, found = "custom", _resolve(table, norm)
     elif rig == "auto":
-        # the preset that maps every required joint and resolves the most names; ties: PRESETS order
-        tried = [(n, _resolve(t, norm)) for n, t in PRESETS.items()]
-        name, found = max(
-            tried, key=lambda nf: (not _missing(nf[1]), sum(v is not None for v in nf[1].values()))
-        )
+        # the preset that maps every required joint and resolves the most names; ties go to the
+        # rig whose signature names are present, then to PRESETS order
+        def score(item):
+            preset, found = item
+            marks = len(SIGNATURES.get(preset, set()) & set(norm))
+            return (not _missing(found), sum(v is not None for v in found.values()), marks)
+
+        name, found = max(((n, _resolve(t, norm)) for n, t in PRESETS.items()), key=score)
     elif rig in PRESETS:
         name, found = rig, _resolve(PRESETS[rig], norm)
     else:

@@ -1,0 +1,256 @@
+"""Headless batch generation: one take per prompt, written to a folder.
+
+    blender -b --factory-startup --python-exit-code 1 --python blender_ops/batch.py -- \\
+        --prompt "a person walks forward then sits down" --out out/ --blend --bvh
+    .venv/bin/python blender_ops/batch.py --prompt "..." --out out/ --fbx      (the bpy wheel)
+
+Options (after `--` under Blender): --prompt TEXT (repeatable) | --prompts FILE (one per line,
+'#' comments), --lambda VERB=W or INDEX=W (repeatable), --seed N, --frames N, --steps 50,50,50,
+--model DIR, --backend auto|inprocess|worker, --python PATH (worker Python), --device auto|cpu|cuda,
+--scene FILE.blend + --target OBJECT (animate a rig in a file instead of a new SMPL-22 armature),
+--fps N (scene frame rate; keys are resampled from the model's 20 fps), --out DIR (required),
+--blend (takes.blend with every take), --bvh, --fbx, --glb (Blender's exporters, one file per take),
+--png (a stick-figure strip per take, core.render_preview: drawn with matplotlib in this Python
+or, when it has none, by the worker; Workbench/EEVEE need an OpenGL context `blender -b` lacks on
+a headless machine, and an armature alone renders nothing).
+Progress goes to stdout; takes.json lists what was written. Any failure prints "error: ..." and
+exits non-zero (1; 2 for bad arguments), leaving the scene as it was and saving nothing for it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parents[1]
+# Run as a script, this folder is sys.path[0]; its module names must not shadow anything.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "blender_ops"]
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+
+class BatchError(Exception):
+    """A problem with the arguments or the output folder (exit code 2)."""
+
+
+def script_args(argv: list[str]) -> list[str]:
+    """The arguments meant for this script: everything after `--` (Blender's own come before)."""
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def parse_lambdas(items: list[str]) -> dict | None:
+    out: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise BatchError(f"--lambda wants VERB=WEIGHT or INDEX=WEIGHT (e.g. walk=1.5); got {item!r}")
+        try:
+            weight = float(value)
+        except ValueError:
+            raise BatchError(f"--lambda weight must be a number; got {value!r} in {item!r}") from None
+        key = key.strip()
+        out[int(key) if key.isdigit() else key] = weight
+    return out or None
+
+
+def parse_steps(text: str) -> tuple[int, int, int]:
+    try:
+        steps = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        steps = ()
+    if len(steps) != 3 or min(steps) < 1:
+        raise BatchError(f"--steps wants three positive step counts like 50,50,50; got {text!r}")
+    return steps
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="blender_ops/batch.py", description="GuidedMotion headless batch generation")
+    ap.add_argument("--prompt", action="append", default=[], help="a description (repeatable)")
+    ap.add_argument("--prompts", type=Path, help="a text file with one description per line")
+    ap.add_argument("--lambda", dest="lambdas", action="append", default=[], metavar="VERB=W")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--frames", type=int, default=None, help="frames at 20 fps (default: the model's choice)")
+    ap.add_argument("--steps", default="50,50,50")
+    ap.add_argument("--model", default=None, help="model folder (default models/default)")
+    ap.add_argument("--backend", default="auto", choices=["auto", "inprocess", "worker"])
+    ap.add_argument("--python", default=None, help="the worker's Python (default .venv/bin/python)")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--scene", type=Path, default=None, help="a .blend to open first")
+    ap.add_argument("--target", default=None, help="object to animate (default: a new SMPL-22 armature per take)")
+    ap.add_argument("--fps", type=int, default=None, help="scene frame rate")
+    ap.add_argument("--out", type=Path, required=True)
+    for flag in ("blend", "bvh", "fbx", "glb", "png"):
+        ap.add_argument(f"--{flag}", action="store_true")
+    return ap
+
+
+def read_prompts(args) -> list[str]:
+    prompts = [p.strip() for p in args.prompt if p.strip()]
+    if args.prompts is not None:
+        try:
+            lines = args.prompts.read_text(encoding="utf-8").splitlines()
+        except OSError as exc:
+            raise BatchError(f"cannot read --prompts {args.prompts}: {exc.strerror}") from None
+        prompts += [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+    if not prompts:
+        raise BatchError("no prompt: give --prompt \"a person walks forward\" or --prompts FILE")
+    return prompts
+
+
+def check_out_dir(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".guidedmotion-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise BatchError(f"cannot write to the output folder {out}: {exc.strerror or exc}; choose a writable --out") \
+            from None
+    return out
+
+
+def slug(text: str, n: int = 40) -> str:
+    s = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+    return s[:n].rstrip("_") or "take"
+
+
+def action_name(prompt: str, number: int) -> str:
+    """'walks forward then sits down #01': prompt + take number, within Blender's 63-byte names."""
+    short = re.sub(r"^(a|the) (person|man|woman|human)\s+", "", prompt.strip(), flags=re.I)
+    suffix = f" #{number:02d}"
+    while len((short + suffix).encode()) > 63:
+        short = short[:-1]
+    return short.rstrip() + suffix
+
+
+def _progress_printer(index: int, total: int):
+    last = {}
+
+    def report(level, step, steps):
+        # one line per level at 0/25/50/75/100 %: readable in a CI log
+        quarter = (4 * step) // max(steps, 1)
+        if last.get(level) != quarter:
+            last[level] = quarter
+            print(f"[{index}/{total}]   {level:<8} {step:>3}/{steps}", flush=True)
+
+    return report
+
+
+def run(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    prompts = read_prompts(args)
+    lambdas = parse_lambdas(args.lambdas)
+    steps = parse_steps(args.steps)
+    if args.frames is not None and args.frames < 1:
+        raise BatchError(f"--frames {args.frames} would make a zero-length motion; give 1 or more frames")
+    out = check_out_dir(args.out)
+
+    import bpy
+
+    from blender_ops.armature import create_smpl_armature
+    from blender_ops.backend import get_backend
+    from blender_ops.errors import MotionError
+    from blender_ops.export import export_take
+    from blender_ops.retarget import apply_motion
+
+    if args.scene is not None:
+        if not args.scene.is_file():
+            raise BatchError(f"--scene {args.scene} not found")
+        bpy.ops.wm.open_mainfile(filepath=str(args.scene))
+    scene = bpy.context.scene
+    if args.fps:
+        scene.render.fps, scene.render.fps_base = args.fps, 1.0
+    target = None
+    if args.target:
+        target = bpy.data.objects.get(args.target)
+        if target is None:
+            raise BatchError(f"--target {args.target!r} is not an object of the scene "
+                             f"(objects: {sorted(o.name for o in bpy.data.objects)[:10]})")
+    print(f"GuidedMotion batch: Blender {bpy.app.version_string}, {len(prompts)} prompt(s) -> {out}", flush=True)
+    backend = get_backend(args.backend, python=args.python, model_dir=args.model, device=args.device)
+    manifest = []
+    try:
+        t0 = time.perf_counter()
+        print(f"backend: {backend.kind} ({backend.check().get('python', '')})", flush=True)
+        print(f"backend ready in {time.perf_counter() - t0:.1f} s", flush=True)
+        for i, prompt in enumerate(prompts, 1):
+            print(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}", flush=True)
+            t = time.perf_counter()
+            result = backend.generate(prompt, lambdas=lambdas, seed=args.seed, n_frames=args.frames, steps=steps,
+                                      progress=_progress_printer(i, len(prompts)))
+            if len(result.joints) == 0:
+                raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
+            rig, created = target, None
+            if rig is None:
+                rig = created = create_smpl_armature(f"GM_{slug(prompt, 24)}_{i:02d}", joints=result.joints)
+                rig.location.x = 1.5 * (i - 1)  # takes side by side in takes.blend
+            try:
+                take = apply_motion(rig, result.joints, fps=result.fps, action_name=action_name(prompt, i))
+            except Exception:
+                if created is not None:
+                    bpy.data.objects.remove(created, do_unlink=True)
+                raise
+            entry = {"prompt": prompt, "seed": args.seed, "action": take.action.name, "object": rig.name,
+                     "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
+                     "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
+                     "unmapped_bones": take.unmapped_bones, "files": {}}
+            base = out / f"{i:02d}_{slug(prompt)}"
+            for fmt in ("bvh", "fbx", "glb"):
+                if getattr(args, fmt):
+                    entry["files"][fmt] = export_take(rig, base.with_suffix("." + fmt), fmt).name
+            if args.png:
+                entry["files"]["png"] = _preview(backend, result.joints, base.with_suffix(".png"), prompt).name
+            entry["seconds"] = round(time.perf_counter() - t, 3)
+            manifest.append(entry)
+            print(f"[{i}/{len(prompts)}] done: action {take.action.name!r} on {rig.name!r}, "
+                  f"frames {take.frame_start}-{take.frame_end}, {entry['seconds']:.1f} s"
+                  + (f", files {sorted(entry['files'].values())}" if entry["files"] else ""), flush=True)
+        if args.blend:
+            path = out / "takes.blend"
+            bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False, copy=True)
+            print(f"saved {path}", flush=True)
+    finally:
+        backend.close()
+    (out / "takes.json").write_text(json.dumps({"blender": bpy.app.version_string, "takes": manifest}, indent=1))
+    print(f"done: {len(manifest)} take(s) in {out}", flush=True)
+    return 0
+
+
+def _preview(backend, joints, path: Path, label: str) -> Path:
+    try:
+        import matplotlib  # noqa: F401
+        import scipy  # noqa: F401  (core.motion's package import needs it)
+    except ImportError:
+        if hasattr(backend, "render_preview") and backend.kind == "worker":
+            return backend.render_preview(joints, path, label=label)
+        raise BatchError("--png needs matplotlib in this Python or the worker backend (--backend worker)") from None
+    from core.render_preview import render_rows
+
+    return Path(render_rows([joints], path, labels=[label]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = script_args(sys.argv if argv is None else argv)
+    try:
+        return run(argv)
+    except BatchError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except SystemExit as exc:  # argparse: usage already printed
+        return int(exc.code or 0)
+    except Exception as exc:
+        from blender_ops.errors import BlenderOpsError
+
+        kind = "" if isinstance(exc, (BlenderOpsError, ValueError)) else f"{type(exc).__name__}: "
+        print(f"error: {kind}{exc}", file=sys.stderr, flush=True)
+        return 1
+
+
+if __name__ == "__main__":
+    code = main()
+    if code:
+        sys.exit(code)

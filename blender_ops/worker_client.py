@@ -1,0 +1,258 @@
+"""The Blender side of the worker backend: starts `python -m core.worker`, keeps it warm, talks
+the protocol of docs/WORKER_PROTOCOL.md and turns every failure into a BackendError.
+
+Nothing here blocks without a deadline: a reader thread moves the worker's replies into a queue,
+another drains its stderr (kept for error messages), and every wait has a timeout after which
+the worker is killed. The add-on calls generate() from a job thread and polls that job from a
+timer, so Blender's main thread never waits on the worker.
+"""
+from __future__ import annotations
+
+import collections
+import itertools
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from core.worker import PROTOCOL, ProtocolError, encode_message, read_message
+
+from .backend import ROOT, Backend, GenerationOutput, resolve_model_dir
+from .errors import BackendError, GenerationCancelled
+
+_EOF = object()
+
+
+def default_python() -> Path:
+    sub = ("Scripts", "python.exe") if os.name == "nt" else ("bin", "python")
+    return ROOT / ".venv" / sub[0] / sub[1]
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+class WorkerBackend(Backend):
+    kind = "worker"
+
+    def __init__(self, python=None, model_dir=None, device: str = "auto", *, start_timeout: float = 300.0,
+                 hello_timeout: float = 60.0, stall_timeout: float = 300.0, cancel_grace: float = 15.0):
+        """stall_timeout: longest silence (no progress, no reply) before the worker counts as stuck."""
+        self.python = Path(python).expanduser() if python else default_python()
+        self.model_dir = resolve_model_dir(model_dir)
+        self.device = device
+        self.start_timeout, self.hello_timeout = start_timeout, hello_timeout
+        self.stall_timeout, self.cancel_grace = stall_timeout, cancel_grace
+        self._proc: subprocess.Popen | None = None
+        self._inbox: queue.Queue = queue.Queue()
+        self._stderr: collections.deque = collections.deque(maxlen=60)
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()  # one request at a time: the worker serves sequentially
+        self.info: dict = {}
+
+    # ------------------------------------------------------------------------- process life
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    def _stderr_tail(self, n: int = 12) -> str:
+        lines = [ln for ln in list(self._stderr)[-n:] if ln.strip()]
+        return ("\n" + "\n".join(lines)) if lines else ""
+
+    def _died(self, what: str) -> BackendError:
+        proc, self._proc = self._proc, None
+        code = proc.wait(5) if proc is not None else None
+        how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
+        return BackendError(f"the worker ({self.python}) {how} {what}; it restarts on the next request."
+                            f"{self._stderr_tail()}")
+
+    def _start(self) -> None:
+        if not self.python.is_file() or not os.access(self.python, os.X_OK):
+            raise BackendError(f"worker Python {self.python} not found: run scripts/bootstrap.sh to make the "
+                               "project's .venv, or set the worker Python to one with GuidedMotion installed")
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        env["PYTHONUNBUFFERED"] = "1"
+        for var in ("PYTHONHOME", "PYTHONSTARTUP"):  # Blender's own would break another interpreter
+            env.pop(var, None)
+        cmd = [str(self.python), "-m", "core.worker", "--model", str(self.model_dir), "--device", self.device]
+        try:
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    cwd=str(ROOT), env=env, start_new_session=True)
+        except OSError as exc:
+            raise BackendError(f"cannot start the worker {self.python}: {exc.strerror}") from None
+        self._proc, self._inbox, self._stderr = proc, queue.Queue(), collections.deque(maxlen=60)
+        weakref.finalize(self, _kill, proc)  # no orphan worker outlives its client
+        threading.Thread(target=self._read_replies, args=(proc, self._inbox), daemon=True,
+                         name="guidedmotion-worker-stdout").start()
+        threading.Thread(target=self._read_stderr, args=(proc, self._stderr), daemon=True,
+                         name="guidedmotion-worker-stderr").start()
+        hello = self._next(self.hello_timeout, "to start (no hello)")
+        if hello.get("type") != "hello":
+            raise self._fail(f"sent {hello.get('type')!r} instead of hello")
+        if hello.get("protocol") != PROTOCOL:
+            _kill(proc)
+            self._proc = None
+            raise BackendError(f"the worker speaks protocol {hello.get('protocol')} but this add-on speaks {PROTOCOL}: "
+                               "update the project in the worker's environment (or the add-on) so they match")
+        ready = self._next(self.start_timeout, "to load the model")
+        if ready.get("type") == "fatal":
+            self._died("")
+            raise BackendError(ready.get("message", "the worker could not start"))
+        if ready.get("type") != "ready":
+            raise self._fail(f"sent {ready.get('type')!r} instead of ready")
+        self.info = {k: v for k, v in ready.items() if k != "type"}
+
+    def _fail(self, what: str) -> BackendError:
+        if self._proc is not None:
+            _kill(self._proc)
+        return self._died(f"after it {what}")
+
+    @staticmethod
+    def _read_replies(proc, inbox) -> None:
+        try:
+            while True:
+                msg = read_message(proc.stdout)
+                if msg is None:
+                    break
+                inbox.put(msg)
+        except (ProtocolError, OSError, ValueError) as exc:
+            inbox.put(({"type": "garbled", "message": str(exc)}, {}))
+        inbox.put(_EOF)
+
+    @staticmethod
+    def _read_stderr(proc, sink) -> None:
+        for raw in iter(proc.stderr.readline, b""):
+            sink.append(raw.decode("utf-8", "replace").rstrip())
+
+    def _next(self, timeout: float, waiting_for: str):
+        """The next message header (arrays stashed in self._arrays); kills the worker on timeout."""
+        try:
+            msg = self._inbox.get(timeout=timeout)
+        except queue.Empty:
+            _kill(self._proc)
+            raise self._died(f"after it took longer than {timeout:.0f} s {waiting_for}; it was stuck and was killed") \
+                from None
+        if msg is _EOF:
+            raise self._died(f"while waiting for it {waiting_for}")
+        header, self._arrays = msg
+        if header.get("type") == "garbled":
+            raise self._fail(f"sent a garbled message ({header['message']})")
+        return header
+
+    def _ensure(self) -> None:
+        if not self.running:
+            self._proc = None
+            self._start()
+
+    # ------------------------------------------------------------------------------ requests
+    def _send(self, header: dict, arrays=None) -> None:
+        try:
+            self._proc.stdin.write(encode_message(header, arrays))
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            raise self._died("before it took the request") from None
+
+    def _request(self, header: dict, arrays=None, progress=None, cancel=None):
+        with self._lock:
+            self._ensure()
+            rid = next(self._ids)
+            self._send({**header, "id": rid}, arrays)
+            cancel_sent = None
+            last_heard = time.monotonic()
+            while True:
+                now = time.monotonic()
+                if cancel is not None and cancel_sent is None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+                    self._send({"type": "cancel", "id": rid})
+                    cancel_sent = now
+                if cancel_sent is not None and now - cancel_sent > self.cancel_grace:
+                    _kill(self._proc)
+                    self._died("")
+                    raise GenerationCancelled("generation cancelled (the worker did not stop in time and was killed)")
+                if now - last_heard > self.stall_timeout:
+                    _kill(self._proc)
+                    raise self._died(f"after {self.stall_timeout:.0f} s without a word (stuck); it was killed")
+                try:
+                    msg = self._inbox.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                if msg is _EOF:
+                    raise self._died(f"during a {header['type']} request")
+                reply, arrays_in = msg
+                last_heard = time.monotonic()
+                if reply.get("type") == "garbled":
+                    raise self._fail(f"sent a garbled message ({reply['message']})")
+                if reply.get("id") not in (rid, None):
+                    continue  # a late reply to a request that was given up on
+                kind = reply.get("type")
+                if kind == "progress":
+                    if progress is not None:
+                        progress(reply.get("level", ""), int(reply.get("step", 0)), int(reply.get("total", 0)))
+                elif kind == "result":
+                    return reply, arrays_in
+                elif kind == "error":
+                    if reply.get("kind") == "cancelled":
+                        raise GenerationCancelled("generation cancelled")
+                    if reply.get("kind") == "ValueError":
+                        raise ValueError(reply.get("message", ""))
+                    raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}")
+
+    # ----------------------------------------------------------------------------- interface
+    def check(self) -> dict:
+        reply, _ = self._request({"type": "check"})
+        return {"backend": self.kind, **{k: v for k, v in reply.items() if k not in ("type", "id")}}
+
+    def parse(self, text: str) -> dict:
+        reply, _ = self._request({"type": "parse", "text": text})
+        return {"actions": reply["actions"], "graph": reply["graph"]}
+
+    def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
+                 progress=None, cancel=None) -> GenerationOutput:
+        arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
+        header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],
+                  "n_frames": None if n_frames is None else int(n_frames)}
+        if lambdas is not None:
+            header["lambdas"] = ({str(k): float(v) for k, v in lambdas.items()} if isinstance(lambdas, dict)
+                                 else [float(v) for v in lambdas])
+        reply, arrays_in = self._request(header, arrays or None, progress, cancel)
+        return GenerationOutput(joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=reply["actions"],
+                                timings=reply.get("timings", {}), seed=reply.get("seed", seed), fps=reply.get("fps", 20))
+
+    def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
+        reply, _ = self._request({"type": "preview", "path": str(path), "label": label, "fps": fps},
+                                 {"joints": np.asarray(joints, dtype=np.float32)})
+        return Path(reply["path"])
+
+    def encode_sentences(self, texts):
+        _, arrays = self._request({"type": "encode", "texts": list(texts)})
+        return arrays["embeddings"]
+
+    def close(self, timeout: float = 5.0) -> None:
+        proc = self._proc
+        if proc is None:
+            return
+        with self._lock:
+            if proc.poll() is None:
+                try:
+                    proc.stdin.write(encode_message({"type": "shutdown"}))
+                    proc.stdin.flush()
+                    proc.stdin.close()
+                    proc.wait(timeout)
+                except (OSError, ValueError, subprocess.TimeoutExpired):
+                    _kill(proc)
+            self._proc = None

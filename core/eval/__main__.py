@@ -1,0 +1,83 @@
+"""python -m core.eval --model models/default --split test [--reps 20] [--data DIR] ...
+
+Prints one markdown table (real motion, VAE reconstruction per level, generated without and with
+local-action guidance, the complex subset), the reconstruction errors and the controllability
+line; `--results docs/RESULTS.md` also writes them there with the command and the date.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _steps(text: str) -> tuple[int, int, int]:
+    try:
+        s = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        s = ()
+    if len(s) != 3 or min(s) < 1:
+        raise argparse.ArgumentTypeError(f"--steps wants three positive numbers m,a,s (e.g. 10,10,20), got {text!r}")
+    return s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m core.eval", description=__doc__.split("\n")[0])
+    ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
+    ap.add_argument("--evaluator", default=str(ROOT / "models" / "evaluator"), help="evaluator folder")
+    ap.add_argument("--data", default=str(ROOT / ".cache" / "datasets" / "bandai"), help="HumanML3D-layout dataset folder")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--reps", type=int, default=20, help="metric repetitions (mean ± 95%% CI)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=_steps, default=(50, 50, 50), help="DDIM steps per level m,a,s")
+    ap.add_argument("--limit", type=int, default=None, help="generate for N test clips (default: all)")
+    ap.add_argument("--complex-limit", type=int, default=None, help="generate for N complex clips (default: all)")
+    ap.add_argument("--mm-texts", type=int, default=8, help="texts for MModality")
+    ap.add_argument("--mm-gens", type=int, default=20, help="generations per MModality text")
+    ap.add_argument("--ctrl-prompts", type=int, default=4, help="prompts for the controllability sweep (0: skip)")
+    ap.add_argument("--no-generate", action="store_true", help="only the real and VAE rows")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the pipeline's choice)")
+    ap.add_argument("--results", default=None, help="also write the table into this markdown file (docs/RESULTS.md)")
+    args = ap.parse_args(argv)
+    if args.reps < 1:
+        ap.error("--reps must be >= 1")
+
+    from core.eval.benchmark import Settings, run
+    from core.eval.evaluator import Evaluator
+    from core.eval.table import render, write_results
+    from core.eval.testset import load_split
+    from core.pipeline import GuidedMotionPipeline
+
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
+    try:
+        pipe = GuidedMotionPipeline.from_pretrained(args.model, device=args.device, num_threads=args.threads)
+        evaluator = Evaluator.from_pretrained(args.evaluator)
+        clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"core.eval: {e}", file=sys.stderr)
+        return 2
+    settings = Settings(reps=args.reps, seed=args.seed, steps=args.steps, limit=args.limit,
+                        complex_limit=args.complex_limit, mm_texts=args.mm_texts, mm_gens=args.mm_gens,
+                        ctrl_prompts=args.ctrl_prompts, generate=not args.no_generate)
+    t = time.perf_counter()
+    report = run(pipe, evaluator, clips, settings, log=log)
+    body = render(report)
+    print(body)
+    log(f"[eval] done in {time.perf_counter() - t:.0f} s")
+    if args.results:
+        cmd = "python -m core.eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+        date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        write_results(args.results, body, command=cmd, date=date, model=args.model,
+                      evaluator=args.evaluator, data=args.data)
+        log(f"[eval] wrote {args.results}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

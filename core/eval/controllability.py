@@ -1,0 +1,124 @@
+"""Controllability: does raising λ_k pull the generated motion toward local action k?
+
+For a prompt with K local actions and one action k, λ_k takes `n_values` values from 0 to
+`max_factor` x its default (the GAT weight), the others stay at their defaults. For each
+setting we encode the generated motion with VAE_a and measure the ℓ2 distance of its action-level
+latent to c_k, the VAE_a latent of local action k (the same encoder on both sides). A working
+guidance gives a distance that falls as λ_k grows: Spearman(λ, distance) near -1 (target <= -0.9).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy import stats
+
+from core.eval.metrics import mean_ci
+
+TARGET_SPEARMAN = -0.9
+
+
+def lambda_sweep(default: float, n_values: int = 5, max_factor: float = 2.0) -> list[float]:
+    """[0, ..., max_factor * default], evenly spaced."""
+    if n_values < 2:
+        raise ValueError(f"a sweep needs at least 2 values, got {n_values}")
+    return [float(v) for v in np.linspace(0.0, max_factor * float(default), n_values)]
+
+
+def spearman(x, y) -> float:
+    """Spearman rank correlation; NaN when either side is constant (no ranking to compare)."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if x.shape != y.shape or x.ndim != 1 or len(x) < 2:
+        raise ValueError(f"spearman needs two 1-D sequences of the same length >= 2, got {x.shape} and {y.shape}")
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    return float(stats.spearmanr(x, y).statistic)
+
+
+@torch.no_grad()
+def action_latent(pipe, features: np.ndarray) -> np.ndarray:
+    """VAE_a posterior mean (scaled, flattened) of un-normalised (T, 263) features."""
+    f = torch.as_tensor(np.asarray(features, dtype=np.float32)[: pipe.cfg.max_frames], device=pipe.device)
+    x = (f - pipe.mean) / pipe.std
+    mask = torch.ones(1, len(f), dtype=torch.bool, device=pipe.device)
+    return pipe.model.encode("action", x[None], mask)[0].flatten().double().cpu().numpy()
+
+
+def joints_latent(pipe, joints: np.ndarray) -> np.ndarray:
+    from core.motion.features import joints_to_features
+
+    return action_latent(pipe, joints_to_features(np.asarray(joints, dtype=np.float32)))
+
+
+@dataclass
+class Curve:
+    text: str
+    action: int
+    verb: str
+    lambdas: list[float]
+    distances: list[float]
+
+    @property
+    def spearman(self) -> float:
+        return spearman(self.lambdas, self.distances)
+
+
+def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=(50, 50, 50),
+                          n_frames: int | None = None, n_values: int = 5, max_factor: float = 2.0) -> Curve:
+    parsed = pipe.parse(text)
+    k = len(parsed.graph.actions)
+    if not 0 <= action < k:
+        raise ValueError(f"action {action} out of range: {text!r} has {k} local action(s)")
+    default = parsed.weights[action]
+    if default == 0.0:
+        default = 1.0  # a zero GAT weight would make every setting the same; sweep 0..2 instead
+    # c_k from a run with default weights (the local action set does not depend on the lambdas)
+    ref = pipe.generate(text, seed=seed, steps=steps, n_frames=n_frames)
+    if ref.local_actions[action] is None:
+        raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
+    c_k = joints_latent(pipe, ref.local_actions[action])
+    lams = lambda_sweep(default, n_values, max_factor)
+    dists = []
+    for lam in lams:
+        res = pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames)
+        dists.append(float(np.linalg.norm(action_latent(pipe, res.features) - c_k)))
+    return Curve(text, action, parsed.graph.actions[action].verb, lams, dists)
+
+
+@dataclass
+class ControllabilitySummary:
+    curves: list[Curve]
+
+    @property
+    def spearmans(self) -> np.ndarray:
+        return np.array([c.spearman for c in self.curves])
+
+    def mean_ci(self) -> tuple[float, float]:
+        s = self.spearmans[np.isfinite(self.spearmans)]
+        return mean_ci(s) if s.size else (float("nan"), float("nan"))
+
+    @property
+    def share_on_target(self) -> float:
+        s = self.spearmans
+        return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
+
+    def mean_distance_by_step(self) -> list[float]:
+        """Mean distance at each sweep position (0, 0.5x, 1x, 1.5x, 2x default), relative to λ=0."""
+        d = np.array([c.distances for c in self.curves])
+        return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
+
+
+def controllability(pipe, prompts, *, seed: int = 0, steps=(50, 50, 50), n_frames=None,
+                    max_actions: int = 2, n_values: int = 5, max_factor: float = 2.0) -> ControllabilitySummary:
+    """Curves for the first `max_actions` local actions of each (text, n_frames) prompt."""
+    curves = []
+    for item in prompts:
+        text, frames = (item, n_frames) if isinstance(item, str) else item
+        k = len(pipe.parse(text).graph.actions)
+        for a in range(min(k, max_actions)):
+            curves.append(controllability_curve(pipe, text, a, seed=seed, steps=steps, n_frames=frames,
+                                                n_values=n_values, max_factor=max_factor))
+    if not curves:
+        raise ValueError("no prompt with a local action to sweep; give prompts with at least one action verb")
+    return ControllabilitySummary(curves)

@@ -1,0 +1,96 @@
+"""Format a benchmark Report as markdown, and put it into docs/RESULTS.md between markers."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from core.eval.benchmark import Report
+
+BEGIN = "<!-- core.eval table: begin -->"
+END = "<!-- core.eval table: end -->"
+HEADER = ("| | n | R-Precision Top-1 ↑ | Top-2 ↑ | Top-3 ↑ | FID ↓ | MM-Dist ↓ | Diversity → | "
+          "MModality ↑ | Foot skating ↓ |")
+
+
+def _pm(v, digits: int = 3) -> str:
+    if v is None:
+        return "–"
+    mean, ci = v
+    if mean is None or (isinstance(mean, float) and math.isnan(mean)):
+        return "–"
+    return f"{mean:.{digits}f}" if ci == 0 else f"{mean:.{digits}f} ± {ci:.{digits}f}"
+
+
+def metrics_table(report: Report) -> str:
+    lines = [HEADER, "|" + "---|" * 10]
+    for r in report.rows:
+        fid = "0 (ref.)" if r.name == "Real motion" else _pm(r.fid)
+        lines.append(f"| {r.name} | {r.n} | {_pm(r.top[0])} | {_pm(r.top[1])} | {_pm(r.top[2])} | {fid} | "
+                     f"{_pm(r.mm_dist)} | {_pm(r.diversity)} | {_pm(r.mmodality)} | {r.skate:.3f} |")
+    return "\n".join(lines)
+
+
+def recon_table(report: Report) -> str:
+    if not report.recon_errors:
+        return ""
+    lines = ["| VAE level | joint error, root-relative (cm) | joint error, global (cm) |", "|---|---|---|"]
+    for level, e in report.recon_errors.items():
+        lines.append(f"| {level} | {e['root_relative_cm']:.2f} | {e['global_cm']:.2f} |")
+    return "\n".join(lines)
+
+
+def controllability_lines(report: Report) -> str:
+    c = report.controllability
+    if c is None:
+        return "Controllability: not measured (no generated prompt with >= 2 local actions, or --ctrl-prompts 0)."
+    mean, ci = c.mean_ci()
+    rel = ", ".join(f"{d:.3f}" for d in c.mean_distance_by_step())
+    out = [f"Controllability: Spearman(λ_k, ‖VAE_a(generated) − c_k‖) = {mean:.3f} ± {ci:.3f} over "
+           f"{len(c.curves)} sweeps (λ_k = 0, 0.5, 1, 1.5, 2 × default); {100 * c.share_on_target:.0f}% of sweeps "
+           f"<= -0.9 (target); mean distance relative to λ_k = 0: [{rel}]."]
+    for cv in c.curves:
+        d = ", ".join(f"{x:.3f}" for x in cv.distances)
+        out.append(f"- {cv.text!r}, action {cv.action} ({cv.verb}): λ {cv.lambdas[-1] / 2:.3f}×[0..2] → "
+                   f"distance [{d}], Spearman {cv.spearman:.2f}")
+    return "\n".join(out)
+
+
+def settings_line(report: Report) -> str:
+    i = report.info
+    parts = [f"{i.get('clips')} test clips (real and VAE rows)"]
+    if "generated_clips" in i:
+        parts += [f"{i['generated_clips']} generated clips per generated row", f"DDIM steps m/a/s = {i['steps']}",
+                  f"MModality on {i['mm_texts']} texts × {i['mm_gens']} generations",
+                  f"complex subset: {i['complex_clips']} of {i['complex_available']} clips",
+                  f"{i['reps']} repetitions (± = 95% CI)",
+                  f"time {i['seconds']} s (generation {i['generation_seconds']} s, MModality {i['mmodality_seconds']} s, "
+                  f"controllability {i['controllability_seconds']} s)"]
+    else:
+        parts.append(f"time {i.get('seconds')} s; generated rows skipped")
+    return "Settings: " + "; ".join(parts) + "."
+
+
+def render(report: Report) -> str:
+    parts = [metrics_table(report), "", settings_line(report), ""]
+    rt = recon_table(report)
+    if rt:
+        parts += ["VAE reconstruction error on the same clips:", "", rt, ""]
+    parts.append(controllability_lines(report))
+    return "\n".join(parts)
+
+
+def write_results(path, body: str, *, command: str, date: str, model: str, evaluator: str, data: str) -> Path:
+    """Replace the text between the markers in `path` (created with a heading if missing)."""
+    path = Path(path)
+    block = "\n".join([BEGIN, f"Command: `{command}`  ", f"Date: {date}  ",
+                       f"Model: `{model}`; evaluator: `{evaluator}`; data: `{data}`", "", body, END])
+    text = path.read_text(encoding="utf-8") if path.is_file() else "# Results\n\n"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path

@@ -1,0 +1,478 @@
+"""Training of the three denoisers + GAT: `python -m core.train diffusion --config F --data DIR --run RUN`.
+
+1. Loads the trained VAEs from RUN/vae_{motion,action,specific}/final/ (frozen).
+2. Precomputes, once, into RUN/diffusion/cache/ (safetensors + JSON, keyed by a hash of the data,
+   the VAE weights and the text encoder): every clip's posterior means mu / latent_scale at the
+   three levels, and the semantic graph + frozen text-encoder node features of every caption.
+3. Trains phi_m, phi_a, phi_s, the GAT and the node projections jointly on the sum of the three
+   epsilon losses. Teacher forcing: phi_a is conditioned on the ground-truth z^m and phi_s on the
+   ground-truth z^a of the same clip (the paper trains the levels together; at sampling time the
+   previous level's sample takes their place). Conditions are dropped with p = cond_drop for
+   classifier-free guidance. AdamW, fixed lr (1e-4).
+4. Fits the length rule (frames ~ actions + specifics of the parsed caption, least squares).
+Writes RUN/diffusion/checkpoint/ (resumable; see core.train.common) and RUN/diffusion/final/
+(config.json = the whole GuidedMotionConfig, model.safetensors = GAT + denoisers, metrics.json,
+manifest.json) after every epoch. Determinism: batch order, caption choice, timesteps, noise and
+condition dropout all come from generators seeded with (seed, epoch, batch).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
+from ..models.guidedmotion import GuidedMotion
+from .common import (
+    atomic_write_json, find_checkpoint, load_checkpoint, load_weights, save_checkpoint, save_weights,
+    seed_everything, write_manifest,
+)
+
+CACHE_VERSION = 1
+LICENCE_NOTE = ("trained on the Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
+                "Kobayashi et al. 2023, arXiv 2306.08861)")
+
+
+@dataclass
+class DiffusionTrainConfig:
+    batch_size: int = 64
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    epochs: int = 500
+    grad_clip: float = 1.0
+    seed: int = 0
+    checkpoint_minutes: float = 3.0
+    val_batches: int = 4
+    threads: int = 0           # 0 = leave torch's default
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DiffusionTrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"diffusion train config: unknown key(s) {unknown}; known keys are {sorted(known)}")
+        return cls(**d)
+
+
+def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfig]:
+    """`configs/diffusion_*.json`: {"preset", "denoiser": {sizes}, "gat": {...}, "guidance": {...},
+    "cfg_scale", "cond_drop", "train": {...}}. The VAEs come from the trained runs."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file not found: {path} (see configs/README.md, section diffusion)")
+    raw = json.loads(path.read_text())
+    allowed = {"preset", "denoiser", "gat", "guidance", "cfg_scale", "cond_drop", "train", "comment"}
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level key(s) {unknown}; allowed: {sorted(allowed)}")
+    cfg = preset(raw.get("preset", "small"), vae_cfgs=vae_cfgs)
+    d = cfg.to_dict()
+    for lvl in LEVELS:
+        d[f"denoiser_{lvl}"].update(raw.get("denoiser", {}))
+    if "gat" in raw:
+        d["gat"].update(raw["gat"])
+        for lvl in LEVELS:
+            d[f"denoiser_{lvl}"]["node_dim"] = d["gat"]["out_dim"]
+    if "guidance" in raw:
+        d["guidance"] = {**d["guidance"], **raw["guidance"]}
+    for k in ("cfg_scale", "cond_drop"):
+        if k in raw:
+            d[k] = raw[k]
+    return GuidedMotionConfig.from_dict(d), DiffusionTrainConfig.from_dict(raw.get("train", {}))
+
+
+# --------------------------------------------------------------------------- precomputation
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def load_vaes(run: Path, device="cpu"):
+    from .vae import load_trained_vae
+
+    vaes = {}
+    for lvl in LEVELS:
+        final = run / f"vae_{lvl}" / "final"
+        if not (final / "model.safetensors").is_file():
+            raise FileNotFoundError(f"{final}/model.safetensors missing: train the {lvl} VAE first "
+                                    f"(python -m core.train vae --level {lvl} --config configs/vae_small.json "
+                                    f"--data DIR --run {run})")
+        vaes[lvl] = load_trained_vae(final, device=device)
+    return vaes
+
+
+def _dataset_items(data: Path, split: str, max_frames: int):
+    from ..data import MotionTextDataset
+
+    ds = MotionTextDataset(data, split, max_frames=max_frames, seed=0)
+    ds.set_epoch(0)
+    return ds
+
+
+@torch.no_grad()
+def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=print) -> dict:
+    """mu / latent_scale of every item (epoch-0 crop of long clips) at each level."""
+    from ..data import collate
+
+    out = {lvl: [] for lvl in LEVELS}
+    lengths, caps, names = [], [], []
+    t0 = time.monotonic()
+    for start in range(0, len(ds), batch_size):
+        batch = collate([ds[i] for i in range(start, min(start + batch_size, len(ds)))])
+        x, mask = batch["features"].to(device), batch["mask"].to(device)
+        for lvl, vae in vaes.items():
+            mu, _ = vae.encode(x, mask)
+            out[lvl].append((mu / vae.cfg.latent_scale).cpu())
+        lengths += batch["lengths"].tolist()
+        for i in range(start, min(start + batch_size, len(ds))):
+            it = ds.items[i]
+            names.append(it["name"])
+            caps.append([c for c, _ in it["captions"]])
+    log(f"[diffusion] encoded {len(ds)} clips at 3 levels in {time.monotonic() - t0:.0f}s")
+    return {"latents": {lvl: torch.cat(v) for lvl, v in out.items()}, "lengths": lengths,
+            "captions": caps, "names": names}
+
+
+def precompute_text(captions: list[str], encoder_name: str, log=print) -> tuple[list, list[torch.Tensor]]:
+    """Parse + encode every caption: graphs and (num_nodes, D) node features."""
+    from ..graph import parse_many
+    from ..text import TextEncoder
+
+    t0 = time.monotonic()
+    graphs = parse_many(captions)
+    enc = TextEncoder(encoder_name, device="cpu", cache_size=16)
+    feats = []
+    for s in range(0, len(graphs), 256):
+        feats += [f.stacked().float() for f in enc.encode_many(graphs[s: s + 256])]
+    log(f"[diffusion] parsed and encoded {len(captions)} captions in {time.monotonic() - t0:.0f}s")
+    return graphs, feats
+
+
+class TrainingCache:
+    """Latents per item and graphs/features per caption, saved under RUN/diffusion/cache/."""
+
+    def __init__(self, latents, lengths, item_captions, names, graphs, feats):
+        self.latents, self.lengths, self.item_captions, self.names = latents, lengths, item_captions, names
+        self.graphs, self.feats = graphs, feats
+
+    def __len__(self):
+        return len(self.lengths)
+
+    def save(self, folder: Path, split: str, key: str) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        tensors = {f"z_{l}": v.contiguous() for l, v in self.latents.items()}
+        offsets = np.cumsum([0] + [len(f) for f in self.feats]).tolist()
+        tensors["node_features"] = (torch.cat(self.feats) if self.feats else torch.zeros(0, 1)).half().contiguous()
+        save_file(tensors, str(folder / f"{split}.safetensors"))
+        atomic_write_json(folder / f"{split}.json", {
+            "version": CACHE_VERSION, "key": key, "lengths": self.lengths, "item_captions": self.item_captions,
+            "names": self.names, "offsets": offsets, "graphs": [g.to_dict() for g in self.graphs]})
+
+    @classmethod
+    def load(cls, folder: Path, split: str, key: str) -> "TrainingCache | None":
+        from ..graph import SemanticGraph
+
+        meta_p, ten_p = folder / f"{split}.json", folder / f"{split}.safetensors"
+        if not (meta_p.is_file() and ten_p.is_file()):
+            return None
+        meta = json.loads(meta_p.read_text())
+        if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+            return None
+        t = load_file(str(ten_p))
+        nf, off = t["node_features"].float(), meta["offsets"]
+        feats = [nf[off[i]: off[i + 1]] for i in range(len(off) - 1)]
+        graphs = [SemanticGraph.from_dict(g) for g in meta["graphs"]]
+        return cls({l: t[f"z_{l}"] for l in LEVELS}, meta["lengths"], meta["item_captions"], meta["names"], graphs, feats)
+
+
+def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=print) -> TrainingCache:
+    """Load the cache for `split` or compute and save it."""
+    from .common import data_hash
+
+    vae_key = "".join(_file_digest(run / f"vae_{l}" / "final" / "model.safetensors") for l in LEVELS)
+    key = hashlib.sha256(f"{data_hash(data)}|{vae_key}|{encoder_name}|{split}".encode()).hexdigest()[:24]
+    folder = run / "diffusion" / "cache"
+    hit = TrainingCache.load(folder, split, key)
+    if hit is not None:
+        log(f"[diffusion] {split}: {len(hit)} items from the cache {folder}")
+        return hit
+    ds = _dataset_items(data, split, max_frames=min(v.cfg.max_frames for v in vaes.values()))
+    if len(ds) == 0:
+        raise ValueError(f"{data}: the {split} split has no usable clip (see its {split}.txt and texts/)")
+    lat = precompute_latents(vaes, ds, log=log)
+    unique = sorted({c for cs in lat["captions"] for c in cs})
+    index = {c: i for i, c in enumerate(unique)}
+    graphs, feats = precompute_text(unique, encoder_name, log=log)
+    cache = TrainingCache(lat["latents"], lat["lengths"], [[index[c] for c in cs] for cs in lat["captions"]],
+                          lat["names"], graphs, feats)
+    cache.save(folder, split, key)
+    # Train on what was stored (fp16 node features), so a resumed run sees the very same inputs.
+    return TrainingCache.load(folder, split, key)
+
+
+def fit_length_rule(cache: TrainingCache, base: LengthConfig) -> LengthConfig:
+    """Least squares frames ~ 1 + actions + specifics over (item, caption) pairs."""
+    rows, ys = [], []
+    for n, caps in zip(cache.lengths, cache.item_captions):
+        for c in caps:
+            g = cache.graphs[c]
+            rows.append([1.0, len(g.actions), len(g.specifics)])
+            ys.append(float(n))
+    if len(rows) < 3:
+        return base
+    coef, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(ys), rcond=None)
+    return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
+                        min_frames=base.min_frames, max_frames=base.max_frames)
+
+
+# --------------------------------------------------------------------------- trainer
+
+class Trainable(nn.Module):
+    """The parts trained here (the VAEs stay frozen and are not checkpointed)."""
+
+    def __init__(self, model: GuidedMotion):
+        super().__init__()
+        self.gat = model.gat
+        self.denoisers = model.denoisers
+
+
+def make_batch(cache: TrainingCache, idx: list[int], rng: np.random.Generator, device):
+    from ..models.gat import GraphBatch
+
+    caps = [cache.item_captions[i][int(rng.integers(len(cache.item_captions[i])))] for i in idx]
+    gb = GraphBatch.from_graphs([cache.graphs[c] for c in caps], [cache.feats[c] for c in caps]).to(device)
+    lat = {l: cache.latents[l][idx].to(device) for l in LEVELS}
+    return lat, gb
+
+
+class DiffusionTrainer:
+    def __init__(self, cfg: GuidedMotionConfig, tcfg: DiffusionTrainConfig, model: GuidedMotion,
+                 train: TrainingCache, val: TrainingCache | None, out_dir: Path, *, data_dir: Path,
+                 resume: bool = False, device="cpu", command=None, log=print):
+        from ..diffusion.scheduler import make_scheduler
+
+        self.cfg, self.tcfg, self.model = cfg, tcfg, model.to(device)
+        self.train_cache, self.val_cache = train, val
+        self.out_dir, self.data_dir, self.device, self.log = Path(out_dir), data_dir, device, log
+        self.command = command
+        for p in model.vaes.parameters():
+            p.requires_grad_(False)
+        self.trainable = Trainable(model)
+        self.opt = torch.optim.AdamW(self.trainable.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        self.scheduler = make_scheduler(cfg.scheduler)
+        self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "epoch_sums": {}}
+        if resume:
+            self._resume()
+
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.out_dir / "checkpoint"
+
+    def _resume(self) -> None:
+        if find_checkpoint(self.ckpt_dir) is None:
+            raise FileNotFoundError(f"--resume: no checkpoint in {self.ckpt_dir}; run without --resume to start")
+        st = load_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt)
+        if st.get("model_config") and st["model_config"] != self._config_key():
+            raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with another model config; "
+                             "use the same --config (and the same trained VAEs)")
+        self.state.update({k: st[k] for k in self.state if k in st})
+        self.log(f"[diffusion] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
+
+    def _config_key(self) -> dict:
+        d = self.cfg.to_dict()
+        d.pop("length", None)
+        return d
+
+    def save(self) -> None:
+        save_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt,
+                        state={**self.state, "model_config": self._config_key()})
+
+    def epoch_batches(self, epoch: int) -> list[list[int]]:
+        order = np.random.default_rng([self.tcfg.seed, epoch]).permutation(len(self.train_cache)).tolist()
+        B = self.tcfg.batch_size
+        return [order[i: i + B] for i in range(0, len(order), B)]
+
+    def train_step(self, idx, epoch: int, batch: int) -> dict:
+        rng = np.random.default_rng([self.tcfg.seed, epoch, batch, 1])
+        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        lat, gb = make_batch(self.train_cache, idx, rng, self.device)
+        self.model.train()
+        self.model.vaes.eval()
+        torch.manual_seed(int(rng.integers(2**62)))  # dropout inside the transformers
+        losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=gen)
+        self.opt.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        if self.tcfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), self.tcfg.grad_clip)
+        self.opt.step()
+        return {k: float(v.detach()) for k, v in losses.items()}
+
+    @torch.no_grad()
+    def validate(self) -> dict:
+        """Mean epsilon losses on fixed val batches, timesteps and noise (comparable across epochs)."""
+        cache = self.val_cache
+        if cache is None or len(cache) == 0:
+            return {}
+        self.model.eval()
+        sums, n = {}, 0
+        B = self.tcfg.batch_size
+        for b in range(min(self.tcfg.val_batches, (len(cache) + B - 1) // B)):
+            idx = list(range(b * B, min((b + 1) * B, len(cache))))
+            rng = np.random.default_rng([self.tcfg.seed, 10**6, b])
+            lat, gb = make_batch(cache, idx, rng, self.device)
+            losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=torch.Generator().manual_seed(b))
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v)
+            n += 1
+        return {k: v / n for k, v in sums.items()}
+
+    def train(self, epochs: int | None = None, max_minutes: float | None = None, max_steps: int | None = None) -> dict:
+        epochs = self.tcfg.epochs if epochs is None else epochs
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        t_start = last_ckpt = time.monotonic()
+        t0_seconds = self.state["train_seconds"]
+        n_params = sum(p.numel() for p in self.trainable.parameters())
+        self.log(f"[diffusion] {n_params / 1e6:.2f} M trainable params, {len(self.train_cache)} train items, "
+                 f"batch {self.tcfg.batch_size}, epochs {epochs}")
+        stopped = False
+        while self.state["epoch"] < epochs and not stopped:
+            epoch = self.state["epoch"]
+            batches = self.epoch_batches(epoch)
+            sums = self.state["epoch_sums"]
+            while self.state["batch"] < len(batches):
+                b = self.state["batch"]
+                terms = self.train_step(batches[b], epoch, b)
+                for k, v in terms.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                sums["n"] = sums.get("n", 0) + 1
+                self.state["batch"] += 1
+                self.state["step"] += 1
+                now = time.monotonic()
+                self.state["train_seconds"] = t0_seconds + now - t_start
+                if ((max_minutes is not None and now - t_start >= max_minutes * 60)
+                        or (max_steps is not None and self.state["step"] >= max_steps)):
+                    stopped = True
+                    break
+                if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
+                    self.save()
+                    last_ckpt = now
+            if not stopped:
+                n = max(sums.pop("n", 1), 1)
+                rec = {"epoch": epoch + 1, "step": self.state["step"], "seconds": round(self.state["train_seconds"], 1),
+                       "train": {k: v / n for k, v in sums.items()}, "val": self.validate()}
+                self.state["history"].append(rec)
+                self.state.update(epoch=epoch + 1, batch=0, epoch_sums={})
+                tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
+                va = " ".join(f"{k}={v:.4f}" for k, v in rec["val"].items())
+                self.log(f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s | {tr} | val {va}")
+                self.save()
+                last_ckpt = time.monotonic()
+                self.export()
+        if stopped:
+            self.log(f"[diffusion] stopped at epoch {self.state['epoch']} batch {self.state['batch']} "
+                     f"step {self.state['step']} ({'time' if max_minutes is not None else 'step'} limit)")
+            self.save()
+        return self.export()
+
+    def export(self) -> dict:
+        """final/: config.json (whole model), model.safetensors (GAT + denoisers), metrics, manifest."""
+        final = self.out_dir / "final"
+        final.mkdir(parents=True, exist_ok=True)
+        hist = self.state["history"]
+        metrics = {"epoch": self.state["epoch"], "step": self.state["step"],
+                   "train_seconds": round(self.state["train_seconds"], 1),
+                   "train_last_epoch": hist[-1]["train"] if hist else {}, "val": hist[-1]["val"] if hist else {},
+                   "history": hist}
+        save_weights(final / "model.safetensors", self.trainable, metadata={"format": "guidedmotion-diffusion/1"})
+        atomic_write_json(final / "config.json", self.cfg.to_dict())
+        atomic_write_json(final / "metrics.json", metrics)
+        write_manifest(final / "manifest.json", data_dir=self.data_dir, command=self.command,
+                       epochs=self.state["epoch"], losses={"train": metrics["train_last_epoch"], "val": metrics["val"]},
+                       extra={"stage": "diffusion", "step": self.state["step"], "train_config": asdict(self.tcfg),
+                              "teacher_forcing": True, "licence": LICENCE_NOTE})
+        return metrics
+
+
+def load_trained_diffusion(run: Path, device="cpu") -> GuidedMotion:
+    """The whole GuidedMotion model from RUN/diffusion/final + RUN/vae_*/final."""
+    final = Path(run) / "diffusion" / "final"
+    if not (final / "config.json").is_file():
+        raise FileNotFoundError(f"{final}/config.json missing: train the diffusion stage first "
+                                f"(python -m core.train diffusion --run {run} ...)")
+    cfg = GuidedMotionConfig.from_json(final / "config.json")
+    model = GuidedMotion(cfg)
+    vaes = load_vaes(Path(run))
+    for lvl in LEVELS:
+        model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
+    load_weights(final / "model.safetensors", Trainable(model))
+    return model.to(device).eval()
+
+
+# --------------------------------------------------------------------------- CLI
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m core.train diffusion", description=__doc__.splitlines()[0])
+    p.add_argument("--config", required=True, help="recipe JSON, e.g. configs/diffusion_small.json")
+    p.add_argument("--data", required=True, help="dataset folder in HumanML3D layout (e.g. .cache/datasets/bandai)")
+    p.add_argument("--run", default=None, help="run root (default runs/default): reads RUN/vae_*/final, writes RUN/diffusion/")
+    p.add_argument("--out", default=None, help="alias of --run")
+    p.add_argument("--resume", action="store_true", help="continue from RUN/diffusion/checkpoint")
+    p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + final/) after M minutes")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.run and args.out and args.run != args.out:
+        raise SystemExit("give --run or --out, not two different folders")
+    run, data = Path(args.run or args.out or "runs/default"), Path(args.data)
+    if not data.is_dir():
+        raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    out_dir = run / "diffusion"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log_file = open(out_dir / "train.log", "a")
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+        log_file.write(msg + "\n")
+        log_file.flush()
+
+    vaes = load_vaes(run)
+    cfg, tcfg = load_recipe(args.config, {l: v.cfg for l, v in vaes.items()})
+    if args.seed is not None:
+        tcfg.seed = args.seed
+    if args.threads is not None:
+        tcfg.threads = args.threads
+    if tcfg.threads:
+        torch.set_num_threads(tcfg.threads)
+    seed_everything(tcfg.seed)
+    train = build_cache(run, data, "train", vaes, cfg.text_encoder, log=log)
+    val = build_cache(run, data, "val", vaes, cfg.text_encoder, log=log) if (data / "val.txt").is_file() else None
+    cfg.length = fit_length_rule(train, cfg.length)
+    log(f"[diffusion] length rule: {cfg.length.to_dict()}")
+    torch.manual_seed(tcfg.seed)
+    model = GuidedMotion(cfg)
+    for lvl in LEVELS:
+        model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
+    trainer = DiffusionTrainer(cfg, tcfg, model, train, val, out_dir, data_dir=data, resume=args.resume,
+                               device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
+                                                       *(sys.argv[2:] if argv is None else argv)], log=log)
+    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
+    log(f"[diffusion] done: epoch {metrics['epoch']} step {metrics['step']} val {metrics['val']} -> {out_dir / 'final'}")
+    log_file.close()
+    return 0

@@ -1,0 +1,90 @@
+"""Assemble a model folder from a training run:
+`python -m core.train export --run runs/default --out models/default [--fp16] [--data DIR]`.
+
+Reads RUN/vae_*/final and RUN/diffusion/final, takes the normalisation (Mean/Std) of the data
+folder the diffusion stage was trained on (its manifest names it; --data overrides), and writes
+config.json, one safetensors per component, normalization.safetensors, manifest.json (commands,
+git commit, data hash, losses of every stage) and LICENSE (CC BY-NC 4.0, inherited from the
+Bandai-Namco data)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..models.config import LEVELS
+from ..models.io import save_model
+from .common import data_hash, git_commit
+
+SIZE_LIMIT_MB = 40.0
+
+MODEL_LICENSE = """GuidedMotion model weights — licence
+
+These weights were trained on the Bandai-Namco Research Motion Dataset 1 and 2 and inherit its
+licence: Creative Commons Attribution-NonCommercial 4.0 International (CC BY-NC 4.0),
+https://creativecommons.org/licenses/by-nc/4.0/ . Non-commercial use only; give credit.
+
+Please cite the dataset:
+  Kobayashi, M., Liao, C.-C., Inoue, K., Yojima, S., Takahashi, M. (2023).
+  Motion Capture Dataset for Practical Use of AI-based Motion Editing and Stylization.
+  arXiv:2306.08861.
+
+The model implements: Jin, P., Li, H., Cheng, Z., Li, K., Yu, R., Liu, C., Ji, X., Yuan, L.,
+Chen, J. (2024). Local Action-Guided Motion Diffusion Model for Text-to-Motion Generation. ECCV 2024.
+
+The code that produced and runs these weights is GPL-3.0-or-later (see the repository's LICENSE).
+"""
+
+
+def _read_json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def export_model(run, out, *, fp16: bool = False, data=None, command=None) -> dict:
+    from .diffusion import load_trained_diffusion
+
+    run, out = Path(run), Path(out)
+    dman = _read_json(run / "diffusion" / "final" / "manifest.json")
+    data_dir = Path(data) if data is not None else (Path(dman["data_dir"]) if dman.get("data_dir") else None)
+    if data_dir is None or not (data_dir / "Mean.npy").is_file() or not (data_dir / "Std.npy").is_file():
+        raise FileNotFoundError(f"normalisation not found: {data_dir}/Mean.npy and Std.npy are needed; "
+                                "pass --data with the dataset folder the run was trained on")
+    mean = np.load(data_dir / "Mean.npy", allow_pickle=False)
+    std = np.load(data_dir / "Std.npy", allow_pickle=False)
+    model = load_trained_diffusion(run)
+    stages = {}
+    for stage in [f"vae_{l}" for l in LEVELS] + ["diffusion"]:
+        m = _read_json(run / stage / "final" / "manifest.json")
+        stages[stage] = {k: m.get(k) for k in ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")}
+    manifest = {
+        "git_commit": git_commit(),
+        "data_dir": str(data_dir),
+        "data_hash": data_hash(data_dir),
+        "export_command": " ".join(command or [Path(sys.executable).name, "-m", "core.train", "export", *sys.argv[2:]]),
+        "stages": stages,
+        "licence": "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)",
+        "random": False,
+    }
+    save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16)
+    info = _read_json(out / "manifest.json")
+    size_mb = info["size_bytes"] / 2**20
+    info["size_mb"] = round(size_mb, 2)
+    if size_mb > SIZE_LIMIT_MB:
+        print(f"warning: the model folder's weights take {size_mb:.1f} MB (> {SIZE_LIMIT_MB:.0f} MB); "
+              "export with --fp16 or use a smaller preset", file=sys.stderr)
+    return info
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m core.train export", description="assemble a model folder from a run")
+    p.add_argument("--run", default="runs/default", help="run root holding vae_*/final and diffusion/final")
+    p.add_argument("--out", default="models/default", help="model folder to write")
+    p.add_argument("--fp16", action="store_true", help="store weights as float16 (loaded back as float32)")
+    p.add_argument("--data", default=None, help="dataset folder for Mean/Std (default: the one in the diffusion manifest)")
+    args = p.parse_args(sys.argv[2:] if argv is None else argv)
+    info = export_model(args.run, args.out, fp16=args.fp16, data=args.data)
+    print(f"[export] {args.out}: {info['size_mb']} MB of weights ({info['dtype']}), preset {info['preset']}")
+    return 0

@@ -1,0 +1,192 @@
+"""Parse / Generate / Regenerate / Cancel through the real backends (in-process and worker) with a
+random-weight model in the real format; bad input leaves the scene as it was."""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+import addon_utils  # noqa: E402
+
+pytestmark = pytest.mark.bpy
+MODULE = "guidedmotion_addon"
+PROMPT = "a person walks forward then jumps"
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    from core.models import save_random_model
+
+    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+
+
+@pytest.fixture(scope="module", params=["inprocess", pytest.param("worker", marks=pytest.mark.slow)])
+def addon(request, model_dir):
+    """The add-on enabled once per backend kind (the backend then stays warm between tests)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
+    prefs = bpy.context.preferences.addons[MODULE].preferences
+    prefs.backend = {"inprocess": "INPROCESS", "worker": "WORKER"}[request.param]
+    prefs.worker_python = sys.executable
+    prefs.model_dir = str(model_dir)
+    prefs.device = "CPU"
+    mod.test_kind = request.param
+    yield mod
+    addon_utils.disable(MODULE, default_set=True)
+
+
+@pytest.fixture()
+def gm(addon):
+    """A clean scene with draft settings; yields (addon module, settings)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    settings = bpy.context.scene.guidedmotion
+    settings.prompt, settings.seconds, settings.steps_preset, settings.seed = PROMPT, 2.0, "DRAFT", 7
+    yield addon, settings
+    addon.jobs.SLOT.cancel(wait=30)
+    addon.jobs.SLOT.clear()
+
+
+def snapshot():
+    return (sorted(o.name for o in bpy.data.objects), sorted(a.name for a in bpy.data.actions),
+            sorted(m.name for m in bpy.context.scene.timeline_markers))
+
+
+def parse(addon, settings):
+    job = addon.generation.start_parse(bpy.context)
+    assert addon.generation.run_to_end(bpy.context, job, timeout=300) == "DONE", settings.error
+    return job
+
+
+def generate(addon, regenerate=False):
+    job = addon.generation.start_generate(bpy.context, regenerate=regenerate)
+    return addon.generation.run_to_end(bpy.context, job, timeout=300)
+
+
+def test_parse_fills_one_slider_per_action_with_the_gat_weights(gm):
+    addon, settings = gm
+    parse(addon, settings)
+    config = addon.session.config_from_context(bpy.context)
+    reference = addon.session.SESSION.get(config).parse(PROMPT)["actions"]
+    assert [a.verb for a in settings.actions] == [a["verb"] for a in reference] == ["walk", "jump"]
+    assert [a.lam for a in settings.actions] == pytest.approx([a["weight"] for a in reference], abs=1e-6)
+    assert [a.gat_weight for a in settings.actions] == pytest.approx([a.lam for a in settings.actions])
+    assert all(a.enabled and a.variant == 0 for a in settings.actions)
+    assert settings.parsed_prompt == PROMPT and settings.error == ""
+
+
+def test_generate_and_regenerate_make_new_actions_and_keep_history(gm):
+    addon, settings = gm
+    from blender_ops.armature import create_smpl_armature
+
+    rig = create_smpl_armature("Hero")
+    users = bpy.data.actions.new("hero idle (user's)")
+    users.use_fake_user = True
+    addon.history.assign_action(rig, users)
+    settings.target = rig
+    parse(addon, settings)
+
+    assert generate(addon) == "DONE", settings.error
+    assert len(settings.takes) == 1
+    first = settings.takes[0]
+    assert first.action.name == "GM walks forward then jumps #01" and first.action.get("guidedmotion_take") == 1
+    assert rig.animation_data.action == first.action
+    assert (first.prompt, first.seed, first.n_frames, json.loads(first.steps)) == (PROMPT, 7, 40, [10, 10, 20])
+    assert json.loads(first.lambdas) == pytest.approx([a.lam for a in settings.actions], abs=1e-4)
+
+    settings.actions[0].lam = 0.0  # new λ, same seed: the fast path
+    settings.actions[1].lam = 1.5
+    assert generate(addon, regenerate=True) == "DONE", settings.error
+    assert len(settings.takes) == 2 and settings.active_take == 1
+    second = settings.takes[1]
+    assert second.action != first.action and second.action.name.endswith("#02")
+    assert (second.seed, second.prompt) == (7, PROMPT)
+    assert json.loads(second.lambdas) == pytest.approx([0.0, 1.5], abs=1e-4)
+    assert rig.animation_data.action == second.action and first.action.name in bpy.data.actions
+
+    settings.active_take = 0  # selecting a take in the history puts it back on the armature
+    assert rig.animation_data.action == first.action
+    assert users.name in bpy.data.actions and users.get("guidedmotion_take") is None
+    assert not any(len(getattr(l, "strips", [])) for l in getattr(users, "layers", []))  # still empty
+
+
+def test_generate_without_parse_creates_the_armature_and_fills_sliders(gm):
+    addon, settings = gm
+    before = snapshot()
+    assert generate(addon) == "DONE", settings.error
+    take = settings.takes[0]
+    assert take.target is not None and take.target.name not in before[0]
+    assert take.target.get("guidedmotion_skeleton") or take.target.type == "ARMATURE"
+    assert [a.verb for a in settings.actions] == ["walk", "jump"]
+    assert take.target.animation_data.action == take.action
+
+
+def test_same_seed_same_motion(gm):
+    addon, settings = gm
+    from blender_ops.keyframes import action_fcurves
+
+    assert generate(addon) == "DONE" and generate(addon) == "DONE", settings.error
+    a, b = (settings.takes[i].action for i in (0, 1))
+    va = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(a)])
+    vb = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(b)])
+    assert a != b and np.allclose(va, vb, atol=1e-5)
+
+
+def test_cancel_leaves_no_action(gm):
+    addon, settings = gm
+    settings.steps_preset = "FINAL"
+    before = snapshot()
+    job = addon.generation.start_generate(bpy.context)
+    addon.generation.cancel_job()
+    assert addon.generation.run_to_end(bpy.context, job, timeout=300) == "CANCELLED"
+    assert snapshot() == before and len(settings.takes) == 0
+    assert settings.status == "Generation cancelled: nothing was changed" and not settings.busy
+    assert generate(addon) == "DONE", settings.error  # the backend still works afterwards
+
+
+@pytest.mark.parametrize("setup, message", [
+    (lambda s: setattr(s, "prompt", "   "), "Type a description of the motion first"),
+    (lambda s: setattr(s, "create_armature", False), "No armature to animate"),
+    (lambda s: setattr(s, "seconds", 9.8) or setattr(s, "duration_unit", "FRAMES") or setattr(s, "frames", 400),
+     "longer than the model's 9.8 s"),
+])
+def test_bad_input_is_refused_before_starting(gm, setup, message):
+    addon, settings = gm
+    setup(settings)
+    before = snapshot()
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.guidedmotion.generate()
+    assert message in settings.error and snapshot() == before and not addon.jobs.SLOT.busy
+
+
+def test_prompt_without_actions(gm):
+    addon, settings = gm
+    settings.prompt = "the sky is blue"
+    before = snapshot()
+    with pytest.raises(RuntimeError, match="No actions found in 'the sky is blue'"):
+        bpy.ops.guidedmotion.parse()
+    with pytest.raises(RuntimeError, match="No actions found"):
+        bpy.ops.guidedmotion.generate()
+    assert snapshot() == before and len(settings.actions) == 0 and len(settings.takes) == 0
+
+
+def test_regenerate_needs_a_take_and_matching_sliders(gm):
+    addon, settings = gm
+    with pytest.raises(RuntimeError, match="Nothing to regenerate yet"):
+        bpy.ops.guidedmotion.generate(regenerate=True)
+    assert generate(addon) == "DONE", settings.error
+    settings.prompt = "a person waves"
+    parse(addon, settings)
+    with pytest.raises(RuntimeError, match="The λ sliders belong to another prompt"):
+        bpy.ops.guidedmotion.generate(regenerate=True)
+    assert len(settings.takes) == 1
+
+
+def test_operator_execute_runs_parse_and_generate(gm):
+    addon, settings = gm
+    assert bpy.ops.guidedmotion.parse() == {"FINISHED"}
+    assert len(settings.actions) == 2
+    assert bpy.ops.guidedmotion.generate() == {"FINISHED"}
+    assert len(settings.takes) == 1 and settings.status.startswith("GM walks forward then jumps #01")

@@ -1,0 +1,204 @@
+"""GuidedMotionPipeline on a tiny random-weight model folder (core.models.save_random_model)."""
+import json
+import threading
+
+import numpy as np
+import pytest
+import torch
+
+from core.models import save_random_model
+from core.models.io import ModelFolderError, load_model
+from core.pipeline import GenerationCancelled, GuidedMotionPipeline, MotionResult
+
+TEXT = "a person walks forward then sits down slowly"
+FAST = (4, 4, 4)
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny", seed=0)
+
+
+@pytest.fixture(scope="module")
+def pipe(model_dir):
+    return GuidedMotionPipeline.from_pretrained(model_dir, device="cpu")
+
+
+def test_folder_format(model_dir):
+    names = {p.name for p in model_dir.iterdir()}
+    for n in ("config.json", "normalization.safetensors", "manifest.json", "LICENSE", "gat.safetensors",
+              "vae_motion.safetensors", "vae_action.safetensors", "vae_specific.safetensors",
+              "denoiser_motion.safetensors", "denoiser_action.safetensors", "denoiser_specific.safetensors"):
+        assert n in names
+    manifest = json.loads((model_dir / "manifest.json").read_text())
+    assert manifest["random"] is True and set(manifest["components"]) >= {"gat", "vae_specific"}
+
+
+def test_random_model_is_seeded(tmp_path, model_dir):
+    a = load_model(save_random_model(tmp_path / "a", seed=0)).model.state_dict()
+    b = load_model(model_dir).model.state_dict()
+    c = load_model(save_random_model(tmp_path / "c", seed=1)).model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+def test_parse_gives_gat_weights(pipe):
+    p = pipe.parse(TEXT)
+    assert [a.verb for a in p.graph.actions] == ["walk", "sit down"]
+    assert len(p.weights) == 2 and all(0.0 < w < 1.0 for w in p.weights)
+
+
+def test_generate_result(pipe):
+    r = pipe.generate(TEXT, seed=1, n_frames=60, steps=FAST)
+    assert isinstance(r, MotionResult)
+    assert r.joints.shape == (60, 22, 3) and r.joints.dtype == np.float32 and np.isfinite(r.joints).all()
+    assert r.features.shape == (60, 263)
+    assert r.lambdas == pytest.approx(pipe.parse(TEXT).weights)
+    assert len(r.local_actions) == 2 and all(j.ndim == 3 and j.shape[1:] == (22, 3) for j in r.local_actions)
+    assert r.fps == 20 and r.seed == 1 and r.text == TEXT
+    assert {"text", "motion", "local", "action", "specific", "decode", "total"} <= set(r.timings)
+
+
+def test_predicted_length_in_range(pipe):
+    r = pipe.generate(TEXT, steps=FAST)
+    assert 40 <= len(r.joints) <= 196
+    assert len(r.joints) == pipe.cfg.length.predict(2, len(r.graph.specifics))
+
+
+def test_same_seed_identical_other_seed_differs(pipe, model_dir):
+    a = pipe.generate(TEXT, seed=3, n_frames=50, steps=FAST)
+    fresh = GuidedMotionPipeline(load_model(model_dir), pipe.text_encoder, pipe.device)
+    b = fresh.generate(TEXT, seed=3, n_frames=50, steps=FAST)
+    c = pipe.generate(TEXT, seed=4, n_frames=50, steps=FAST)
+    assert np.array_equal(a.joints, b.joints)
+    assert not np.allclose(a.joints, c.joints)
+
+
+def test_zero_lambda_is_exactly_unguided(pipe, model_dir):
+    unguided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[0.0, 0.0])
+    assert unguided.local_actions == [None, None]  # nothing to guide: locals not sampled
+    guided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
+    assert not np.array_equal(unguided.joints, guided.joints)
+    # with rho = 0 the local actions are sampled and the guide runs, but nothing may change
+    loaded = load_model(model_dir)
+    loaded.config.guidance.rho = 0.0
+    no_rho = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    r = no_rho.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
+    assert r.local_actions[0] is not None
+    assert np.array_equal(r.joints, unguided.joints)
+
+
+def test_zero_weight_switches_one_action_off(pipe, hml3d_ref):
+    clip = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
+    a = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0])
+    b = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0], local_actions={0: clip})
+    # Action 0's reference is irrelevant at weight 0. (Not bit-equal: with the clip, action 1's
+    # local sample runs in a batch of one instead of two, which moves the last float bits.)
+    np.testing.assert_allclose(a.joints, b.joints, atol=1e-5)
+    c = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[1.0, 1.0], local_actions={0: clip})
+    d = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
+    assert np.abs(c.joints - d.joints).max() > 100 * np.abs(a.joints - b.joints).max()
+    assert len(c.local_actions[0]) == len(clip) - 1  # the user's clip, through VAE_a
+
+
+def test_cached_regeneration_equals_full_regeneration(pipe, model_dir):
+    calls = []
+    pipe.generate(TEXT, seed=6, n_frames=50, steps=FAST, lambdas=[0.3, 0.2])
+    regen = pipe.generate(TEXT, seed=6, n_frames=50, steps=FAST, lambdas=[0.9, 0.1],
+                          callback=lambda lvl, i, n: calls.append(lvl))
+    assert set(calls) == {"action", "specific"}  # motion level and local actions came from the cache
+    fresh = GuidedMotionPipeline(load_model(model_dir), pipe.text_encoder, pipe.device)
+    full = fresh.generate(TEXT, seed=6, n_frames=50, steps=FAST, lambdas=[0.9, 0.1])
+    assert np.array_equal(regen.joints, full.joints) and np.array_equal(regen.features, full.features)
+    for x, y in zip(regen.local_actions, full.local_actions):
+        assert np.array_equal(x, y)
+
+
+def test_callback_counts_every_step_and_cancel(pipe):
+    pipe.clear_cache()
+    calls = []
+    pipe.generate(TEXT, seed=7, n_frames=40, steps=(2, 3, 4), callback=lambda *a: calls.append(a))
+    levels = [c[0] for c in calls]
+    assert levels == ["motion"] * 2 + ["local_motion"] * 2 + ["local_action"] * 3 + ["action"] * 3 + ["specific"] * 4
+    assert calls[-1] == ("specific", 4, 4)
+    seen = []
+    with pytest.raises(GenerationCancelled):
+        pipe.generate(TEXT, seed=8, steps=(3, 3, 3), callback=lambda *a: seen.append(a),
+                      cancel=lambda: len(seen) >= 2)
+    assert len(seen) == 2
+    ev = threading.Event()
+    ev.set()
+    with pytest.raises(GenerationCancelled):
+        pipe.generate(TEXT, seed=9, steps=FAST, cancel=ev)
+
+
+def test_lambda_forms_and_errors(pipe):
+    by_verb = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, lambdas={"sit down": 0.0})
+    by_index = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, lambdas={1: 0.0})
+    assert by_verb.lambdas == by_index.lambdas and by_verb.lambdas[1] == 0.0
+    assert np.array_equal(by_verb.joints, by_index.joints)
+    with pytest.raises(ValueError, match="2 action"):
+        pipe.generate(TEXT, steps=FAST, lambdas=[1.0])
+    with pytest.raises(ValueError, match="neither an action index nor a verb"):
+        pipe.generate(TEXT, steps=FAST, lambdas={"jump": 1.0})
+    with pytest.raises(ValueError, match="n_frames"):
+        pipe.generate(TEXT, steps=FAST, n_frames=500)
+    with pytest.raises(ValueError, match="steps"):
+        pipe.generate(TEXT, steps=(5, 5))
+    with pytest.raises(ValueError, match="non-empty"):
+        pipe.generate("  ")
+    with pytest.raises(ValueError, match="local_actions"):
+        pipe.generate(TEXT, steps=FAST, local_actions={5: np.zeros((10, 22, 3))})
+
+
+def test_variants(pipe):
+    r0 = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2, variant=0)
+    r1 = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2, variant=1)
+    rall = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2)
+    assert not np.array_equal(r0.local_actions[0], r1.local_actions[0])
+    assert not np.array_equal(r0.joints, r1.joints) and not np.array_equal(rall.joints, r0.joints)
+    with pytest.raises(ValueError, match="variant"):
+        pipe.generate(TEXT, steps=FAST, n_variants=2, variant=2)
+
+
+def test_generate_many_matches_generate(pipe):
+    texts = [TEXT, "a man jumps"]
+    many = pipe.generate_many(texts, seed=2, n_frames=40, steps=FAST)
+    assert [r.text for r in many] == texts
+    assert np.array_equal(many[1].joints, pipe.generate("a man jumps", seed=2, n_frames=40, steps=FAST).joints)
+
+
+def test_from_pretrained_errors(tmp_path, model_dir):
+    with pytest.raises(ModelFolderError, match="model folder not found"):
+        GuidedMotionPipeline.from_pretrained(tmp_path / "nowhere", device="cpu")
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(model_dir, broken)
+    (broken / "denoiser_action.safetensors").unlink()
+    with pytest.raises(ModelFolderError, match="missing denoiser_action.safetensors"):
+        load_model(broken)
+    (broken / "denoiser_action.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(ModelFolderError, match="component 'denoiser_action'.*cannot read"):
+        load_model(broken)
+    from core.models.gat import GAT
+    from core.train.common import save_weights
+
+    save_weights(broken / "gat.safetensors", GAT(384, 48))  # the tiny preset's GAT is 384 -> 32
+    shutil.copy(model_dir / "denoiser_action.safetensors", broken / "denoiser_action.safetensors")
+    with pytest.raises(ModelFolderError, match="component 'gat'.*shape mismatch"):
+        load_model(broken)
+    shutil.copy(model_dir / "gat.safetensors", broken / "gat.safetensors")
+    (broken / "config.json").write_text("{}")
+    with pytest.raises(ModelFolderError, match="config"):
+        load_model(broken)
+
+
+def test_device_auto_resolves(monkeypatch):
+    from core.pipeline import resolve_device
+
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type in ("cpu", "cuda", "mps")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA"):
+            resolve_device("cuda")

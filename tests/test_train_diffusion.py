@@ -1,0 +1,129 @@
+"""Diffusion training stage + export on a tiny fixture dataset, loaded back through the pipeline."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from core.models.vae import MotionVAE, vae_preset
+from core.train.common import atomic_write_json, save_weights
+
+ROOT = Path(__file__).resolve().parents[1]
+CAPTIONS = [
+    "a person walks forward then sits down",
+    "a man jumps up and down",
+    "someone waves the right hand slowly",
+    "a person turns around and walks back",
+    "a person kicks with the left leg",
+    "the man crouches then stands up",
+]
+
+
+@pytest.fixture(scope="module")
+def run_and_data(tmp_path_factory, hml3d_ref):
+    """A 6-clip HumanML3D-layout folder cut from the reference sample, and random tiny VAEs
+    written as trained-stage outputs (RUN/vae_<level>/final)."""
+    root = tmp_path_factory.mktemp("diffusion")
+    data, run = root / "data", root / "run"
+    feats = np.load(hml3d_ref / "new_joint_vecs" / "012314.npy", allow_pickle=False).astype(np.float32)
+    (data / "new_joint_vecs").mkdir(parents=True)
+    (data / "texts").mkdir()
+    names = []
+    for i, (s, n) in enumerate([(0, 96), (20, 80), (40, 120), (60, 64), (10, 150), (90, 79)]):
+        name = f"clip{i:02d}"
+        np.save(data / "new_joint_vecs" / f"{name}.npy", feats[s: s + n])
+        (data / "texts" / f"{name}.txt").write_text(f"{CAPTIONS[i]}#x#0.0#0.0\n{CAPTIONS[(i + 1) % 6]}#x#0.0#0.0\n")
+        names.append(name)
+    (data / "train.txt").write_text("\n".join(names[:5]) + "\n")
+    (data / "val.txt").write_text(names[5] + "\n")
+    (data / "test.txt").write_text(names[5] + "\n")
+    for f in ("Mean.npy", "Std.npy"):
+        (data / f).write_bytes((hml3d_ref / f).read_bytes())
+    torch.manual_seed(0)
+    for lvl in ("motion", "action", "specific"):
+        cfg = vae_preset("tiny", lvl, latent_scale=0.5)
+        final = run / f"vae_{lvl}" / "final"
+        save_weights(final / "model.safetensors", MotionVAE(cfg))
+        atomic_write_json(final / "config.json", cfg.to_dict())
+    return run, data
+
+
+def _train(run, data, *extra):
+    from core.train.__main__ import main
+
+    return main(["diffusion", "--config", str(ROOT / "configs" / "diffusion_tiny.json"), "--data", str(data),
+                 "--run", str(run), "--threads", "1", *extra])
+
+
+def test_train_export_and_generate(run_and_data, tmp_path):
+    run, data = run_and_data
+    assert _train(run, data, "--epochs", "2") == 0
+    final = run / "diffusion" / "final"
+    metrics = json.loads((final / "metrics.json").read_text())
+    assert metrics["epoch"] == 2 and len(metrics["history"]) == 2
+    assert {"motion", "action", "specific", "total"} <= set(metrics["val"])
+    cfg = json.loads((final / "config.json").read_text())
+    assert cfg["vae_action"]["latent_scale"] == 0.5
+    assert (run / "diffusion" / "cache" / "train.safetensors").is_file()
+    manifest = json.loads((final / "manifest.json").read_text())
+    assert manifest["stage"] == "diffusion" and manifest["data_hash"].startswith("sha256:")
+
+    from core.train.__main__ import main
+    out = tmp_path / "model"
+    assert main(["export", "--run", str(run), "--out", str(out), "--fp16"]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["dtype"] == "float16" and "diffusion" in man["stages"] and man["random"] is False
+    assert "CC BY-NC 4.0" in (out / "LICENSE").read_text() and "2306.08861" in (out / "LICENSE").read_text()
+
+    from core.models.io import load_model
+    from core.pipeline import GuidedMotionPipeline
+    from core.train.diffusion import load_trained_diffusion
+
+    loaded = load_model(out)
+    ref = load_trained_diffusion(run)
+    for k, v in ref.state_dict().items():  # fp16 on disk, fp32 in memory, equal up to fp16 rounding
+        assert torch.allclose(loaded.model.state_dict()[k], v, atol=1e-2, rtol=1e-2), k
+    mean = np.load(data / "Mean.npy")
+    assert np.allclose(loaded.mean.numpy(), mean)
+    pipe = GuidedMotionPipeline.from_pretrained(out, device="cpu")
+    r = pipe.generate("a person walks forward then sits down", seed=0, steps=(3, 3, 3))
+    assert r.joints.shape[1:] == (22, 3) and np.isfinite(r.joints).all()
+    assert 40 <= len(r.joints) <= 196  # the fitted length rule, clipped
+
+
+def test_resume_continues_identically(run_and_data, tmp_path):
+    import shutil
+
+    run, data = run_and_data
+    a, b = tmp_path / "a", tmp_path / "b"
+    for r in (a, b):
+        for lvl in ("motion", "action", "specific"):
+            shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+    _train(a, data, "--max-steps", "3")
+    _train(b, data, "--max-steps", "2")
+    _train(b, data, "--max-steps", "3", "--resume")
+    from safetensors.torch import load_file
+
+    wa = load_file(str(a / "diffusion" / "final" / "model.safetensors"))
+    wb = load_file(str(b / "diffusion" / "final" / "model.safetensors"))
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_errors_say_what_to_do(run_and_data, tmp_path):
+    run, data = run_and_data
+    with pytest.raises(FileNotFoundError, match="train the motion VAE first"):
+        _train(tmp_path / "empty", data)
+    with pytest.raises(SystemExit, match="data folder not found"):
+        _train(run, tmp_path / "nodata")
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        import shutil
+        r = tmp_path / "fresh"
+        for lvl in ("motion", "action", "specific"):
+            shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+        _train(r, data, "--resume")
+    from core.train.export import export_model
+    with pytest.raises(FileNotFoundError, match="train the diffusion stage first|normalisation"):
+        export_model(tmp_path / "empty", tmp_path / "out", data=data)

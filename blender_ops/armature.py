@@ -19,6 +19,7 @@ from .skeleton import (
 )
 
 SKELETON_TAG = "guidedmotion_skeleton"  # custom property marking armatures made here
+MIN_BONE = 0.005  # metres; shorter fitted bones are taken as collapsed
 
 # The reference offsets put hips and collars straight out sideways, but in every HumanML3D motion
 # they sit below (hips) or above (collars) the side line, rigidly. The default rest pose uses
@@ -53,19 +54,20 @@ def rest_offsets_from_motion(joints: np.ndarray) -> np.ndarray:
     ref = reference_offsets()
     raw = ref / np.maximum(np.linalg.norm(ref, axis=-1, keepdims=True), 1e-12)
     offsets = np.zeros((N_JOINTS, 3))
+    ref_len = np.linalg.norm(ref, axis=-1)
     for j in range(1, N_JOINTS):
-        seg = joints[:, j] - joints[:, PARENTS[j]]
-        offsets[j] = raw[j] * np.median(np.linalg.norm(seg, axis=-1))
+        length = np.median(np.linalg.norm(joints[:, j] - joints[:, PARENTS[j]], axis=-1))
+        # a collapsed bone (an untrained model's output) keeps the reference length
+        offsets[j] = raw[j] * (length if length > MIN_BONE else ref_len[j])
     for p, pairs in TWIST_PAIRS.items():
         left, right = (JOINT_INDEX[n] for n in pairs[0])
         aim = primary_child(p)
         frames = triad(joints[:, aim] - joints[:, p], joints[:, left] - joints[:, right])
         rest = triad(raw[aim], raw[left] - raw[right])
         for c in children(p):
-            if c == aim:
-                continue
-            local = np.einsum("tji,tj->ti", frames, joints[:, c] - joints[:, p])
-            offsets[c] = rest @ np.median(local, axis=0)
+            local = np.median(np.einsum("tji,tj->ti", frames, joints[:, c] - joints[:, p]), axis=0)
+            if c != aim and np.linalg.norm(local) > MIN_BONE:
+                offsets[c] = rest @ local
     return offsets
 
 
@@ -106,7 +108,9 @@ def _tail(heads: np.ndarray, j: int) -> np.ndarray:
     if c is not None and np.linalg.norm(heads[c] - heads[j]) > 1e-4:
         return heads[c]
     # A leaf (head, wrists, toes): continue its parent's direction by half the parent's length.
-    d = heads[j] - heads[PARENTS[j]]
+    d = heads[j] - heads[PARENTS[j]] if PARENTS[j] >= 0 else np.array([0.0, 0.0, 0.1])
+    if np.linalg.norm(d) < 1e-4:
+        d = np.array([0.0, 0.0, 0.1])
     length = float(np.clip(0.5 * np.linalg.norm(d), 0.04, 0.15))
     return heads[j] + d / max(np.linalg.norm(d), 1e-9) * length
 
@@ -140,7 +144,7 @@ def create_smpl_armature(name: str = "SMPL22", collection=None, offsets=None, jo
                 if PARENTS[j] >= 0:
                     eb.parent = bones[PARENTS[j]]
                     # chain bones start at their parent's tail; the hips and collars are offset from it
-                    eb.use_connect = primary_child(PARENTS[j]) == j
+                    eb.use_connect = primary_child(PARENTS[j]) == j and (eb.head - eb.parent.tail).length < 1e-6
                 bones.append(eb)
     except Exception:
         bpy.data.objects.remove(obj)

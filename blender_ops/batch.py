@@ -155,7 +155,7 @@ def run(argv: list[str]) -> int:
     from blender_ops.backend import get_backend
     from blender_ops.errors import MotionError
     from blender_ops.export import export_take
-    from blender_ops.retarget import apply_motion
+    from blender_ops.retarget import apply_motion, check_target
 
     if args.scene is not None:
         if not args.scene.is_file():
@@ -170,6 +170,7 @@ def run(argv: list[str]) -> int:
         if target is None:
             raise BatchError(f"--target {args.target!r} is not an object of the scene "
                              f"(objects: {sorted(o.name for o in bpy.data.objects)[:10]})")
+        check_target(target)  # a mesh or an unmappable rig fails now, not after the generation
     print(f"GuidedMotion batch: Blender {bpy.app.version_string}, {len(prompts)} prompt(s) -> {out}", flush=True)
     backend = get_backend(args.backend, python=args.python, model_dir=args.model, device=args.device)
     manifest = []
@@ -180,7 +181,7 @@ def run(argv: list[str]) -> int:
         for i, prompt in enumerate(prompts, 1):
             print(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}", flush=True)
             t = time.perf_counter()
-            result = backend.generate(prompt, lambdas=lambdas, seed=args.seed, n_frames=args.frames, steps=steps,
+            result = backend.generate(prompt, lambdas=_lambdas_for(backend, prompt, lambdas), seed=args.seed, n_frames=args.frames, steps=steps,
                                       progress=_progress_printer(i, len(prompts)))
             if len(result.joints) == 0:
                 raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
@@ -218,6 +219,19 @@ def run(argv: list[str]) -> int:
     (out / "takes.json").write_text(json.dumps({"blender": bpy.app.version_string, "takes": manifest}, indent=1))
     print(f"done: {len(manifest)} take(s) in {out}", flush=True)
     return 0
+
+
+def _lambdas_for(backend, prompt: str, lambdas: dict | None) -> dict | None:
+    """The --lambda weights that apply to this prompt: one --lambda list serves every prompt."""
+    if not lambdas:
+        return None
+    actions = backend.parse(prompt)["actions"]
+    verbs = {a["verb"] for a in actions}
+    keep = {k: w for k, w in lambdas.items() if (k in verbs if isinstance(k, str) else k < len(actions))}
+    dropped = sorted(map(str, set(lambdas) - set(keep)))
+    if dropped:
+        print(f"  (--lambda {', '.join(dropped)} not in this prompt; its actions: {sorted(verbs)})", flush=True)
+    return keep or None
 
 
 def _preview(backend, joints, path: Path, label: str) -> Path:

@@ -19,6 +19,8 @@ from .pose_solver import PoseSolution, linear_resample, slerp_resample
 from .rig_presets import resolve_mapping
 from .skeleton import FPS, JOINT_INDEX, JOINT_NAMES, LEGS, check_joints, to_blender
 
+MIN_LEG = 0.05  # metres, in the source's and the target's own units
+
 
 @dataclass
 class TakeResult:
@@ -43,6 +45,23 @@ def _armature_of(target) -> bpy.types.Object:
     hint = f"; it is deformed by the armature {rigs[0]!r}: select that instead" if rigs else \
         "; select an armature, or create one (blender_ops.armature.create_smpl_armature)"
     raise TargetError(f"{target.name!r} is a {target.type.lower()}, not an armature{hint}")
+
+
+def check_target(target, mapping="auto"):
+    """(armature object, rest pose, {joint: bone}, preset) or TargetError saying what to pick instead."""
+    obj = _armature_of(target)
+    rest = rig_rest(obj)
+    if not rest.names:
+        raise TargetError(f"the armature {obj.name!r} has no bones; pick a character rig")
+    joint_to_bone, preset = resolve_mapping(rest.names, mapping)
+    if not joint_to_bone:
+        raise TargetError(
+            f"no bone of {obj.name!r} matches a body joint ({len(rest.names)} bones, e.g. "
+            f"{rest.names[:4]}); rename its bones or pass mapping={{joint: bone}} with joints {JOINT_NAMES}")
+    if "pelvis" not in joint_to_bone:
+        raise TargetError(f"no bone of {obj.name!r} matches the pelvis/hips (matched {sorted(joint_to_bone)}); "
+                          "pass mapping={'pelvis': '<root bone>', ...}")
+    return obj, rest, joint_to_bone, preset
 
 
 def leg_length(points: np.ndarray, index: dict[str, int]) -> float | None:
@@ -93,20 +112,11 @@ def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "Guided
     from `frame_start` (default: scene.frame_start), resampled to the scene's frame rate.
     Raises TargetError for a non-armature or an armature none of whose bones maps to a joint.
     """
-    obj = _armature_of(target)
+    obj, rest, joint_to_bone, preset = check_target(target, mapping)
     joints = check_joints(joints)
     scene = scene or bpy.context.scene
     if fps <= 0:
         raise ValueError(f"fps must be positive; got {fps}")
-    rest = rig_rest(obj)
-    joint_to_bone, preset = resolve_mapping(rest.names, mapping)
-    if not joint_to_bone:
-        raise TargetError(
-            f"no bone of {obj.name!r} matches a body joint ({len(rest.names)} bones, e.g. "
-            f"{rest.names[:4]}); rename its bones or pass mapping={{joint: bone}} with joints {JOINT_NAMES}")
-    if "pelvis" not in joint_to_bone:
-        raise TargetError(f"no bone of {obj.name!r} matches the pelvis/hips (matched {sorted(joint_to_bone)}); "
-                          "pass mapping={'pelvis': '<root bone>', ...}")
     bone_index = {n: i for i, n in enumerate(rest.names)}
     bone_of = {JOINT_INDEX[j]: bone_index[b] for j, b in joint_to_bone.items()}
 
@@ -119,7 +129,8 @@ def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "Guided
     src_leg = leg_length(src, JOINT_INDEX)
     heads_world = rest.rest_head @ world[:3, :3].T + world[:3, 3]
     tgt_leg = leg_length(heads_world, {j: bone_index[b] for j, b in joint_to_bone.items()})
-    scale = tgt_leg / src_leg if (tgt_leg and src_leg) else 1.0
+    # no scaling when either side has no usable legs (unmapped, or collapsed in the motion)
+    scale = tgt_leg / src_leg if (tgt_leg and src_leg and min(tgt_leg, src_leg) > MIN_LEG) else 1.0
     placed = world[:3, 3] + scale * src
     inv = np.linalg.inv(world)
     local = placed @ inv[:3, :3].T + inv[:3, 3]

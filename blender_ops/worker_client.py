@@ -60,6 +60,8 @@ class WorkerBackend(Backend):
         self._ids = itertools.count(1)
         self._lock = threading.Lock()  # one request at a time: the worker serves sequentially
         self.info: dict = {}
+        self.last_pid: int | None = None
+        self._stderr_thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------------- process life
     @property
@@ -77,6 +79,8 @@ class WorkerBackend(Backend):
     def _died(self, what: str) -> BackendError:
         proc, self._proc = self._proc, None
         code = proc.wait(5) if proc is not None else None
+        if proc is not None and self._stderr_thread is not None:
+            self._stderr_thread.join(2)  # its last words (a traceback) are what the user needs
         how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
         return BackendError(f"the worker ({self.python}) {how} {what}; it restarts on the next request."
                             f"{self._stderr_tail()}")
@@ -97,11 +101,13 @@ class WorkerBackend(Backend):
         except OSError as exc:
             raise BackendError(f"cannot start the worker {self.python}: {exc.strerror}") from None
         self._proc, self._inbox, self._stderr = proc, queue.Queue(), collections.deque(maxlen=60)
+        self.last_pid = proc.pid
         weakref.finalize(self, _kill, proc)  # no orphan worker outlives its client
         threading.Thread(target=self._read_replies, args=(proc, self._inbox), daemon=True,
                          name="guidedmotion-worker-stdout").start()
-        threading.Thread(target=self._read_stderr, args=(proc, self._stderr), daemon=True,
-                         name="guidedmotion-worker-stderr").start()
+        self._stderr_thread = threading.Thread(target=self._read_stderr, args=(proc, self._stderr), daemon=True,
+                                               name="guidedmotion-worker-stderr")
+        self._stderr_thread.start()
         hello = self._next(self.hello_timeout, "to start (no hello)")
         if hello.get("type") != "hello":
             raise self._fail(f"sent {hello.get('type')!r} instead of hello")

@@ -111,7 +111,7 @@ class GuidedMotionPipeline:
         self.text_encoder = text_encoder
         self.mean, self.std = loaded.mean, loaded.std
         self.schedulers = {lvl: make_scheduler(self.cfg.scheduler) for lvl in LEVEL_ID}
-        self.local_schedulers = {lvl: make_scheduler(self.cfg.scheduler) for lvl in ("motion", "action")}
+        self.local_scheduler = make_scheduler(self.cfg.scheduler)  # the local actions' action level
         width = max(self.cfg.denoiser(l).width for l in LEVEL_ID)
         if num_threads is None and device.type == "cpu" and width <= SINGLE_THREAD_MAX_WIDTH:
             num_threads = 1
@@ -268,35 +268,70 @@ class GuidedMotionPipeline:
         mask = torch.ones(1, len(f), dtype=torch.bool, device=self.device)
         return self.model.encode("action", x[None], mask)[0], len(f)
 
-    def _local_set(self, text, prompt, seed, steps, n_variants, clips, callback, cancel):
-        """References c (K, n_variants, Q, D) (user clips repeated), their display joints and lengths."""
+    def _local_prompts(self, text: str, prompt: _Prompt, auto: tuple[int, ...]) -> _Prompt | None:
+        """Graphs + GAT embeddings of the local descriptions of actions `auto` (one batch)."""
         from .graph import parse
 
+        if not auto:
+            return None
+        key = (text, auto)
+        hit = _lru_get(self._prompts, key)
+        if hit is None:
+            acts = prompt.graph.actions
+            graphs = [parse(acts[i].local_description or acts[i].text) for i in auto]
+            hit = self._embed_graphs(graphs)
+            _lru_put(self._prompts, key, hit)
+        return hit
+
+    def _motion_level(self, text, prompt, locals_prompt, auto, seed, steps, n_variants, callback, cancel):
+        """Motion level of the prompt and of every auto local-action sample, in one batch:
+        returns (z^m of the prompt (1, Q, D), z^m of the samples (len(auto) * n_variants, Q, D) or None).
+        The batch is the same whatever the lambdas, so the cached result equals a fresh one."""
+        key = (text, seed, steps[0], n_variants, auto)
+        hit = _lru_get(self._motion, key)
+        if hit is not None:
+            return hit
+        V, kinds = [prompt.V], [prompt.kinds]
+        seeds = [derive_seed(seed, LEVEL_ID["motion"])]
+        if locals_prompt is not None:
+            V.append(locals_prompt.V.repeat_interleave(n_variants, 0))
+            kinds.append(locals_prompt.kinds.repeat_interleave(n_variants, 0))
+            seeds += [derive_seed(seed, LOCAL_STREAM + i, v, 0) for i in auto for v in range(n_variants)]
+        n = max(x.shape[1] for x in V)
+        V = torch.cat([torch.nn.functional.pad(x, (0, 0, 0, n - x.shape[1])) for x in V])
+        kinds = torch.cat([torch.nn.functional.pad(x, (0, n - x.shape[1]), value=-1) for x in kinds])
+        z = self._cfg_sample("motion", V, kinds, None, self._noise("motion", seeds), steps[0],
+                             self.schedulers["motion"], callback=callback, cancel=cancel)
+        hit = (z[:1], z[1:] if locals_prompt is not None else None)
+        _lru_put(self._motion, key, hit)
+        return hit
+
+    def local_action_steps(self, steps) -> int:
+        return max(1, round(steps[1] * self.cfg.guidance.local_steps))
+
+    def _local_set(self, text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants, clips,
+                   callback, cancel):
+        """References c (K, n_variants, Q, D) (user clips repeated over the variants) and lengths."""
         graph = prompt.graph
         k = len(graph.actions)
-        key = (text, seed, steps[0], steps[1], n_variants, tuple(sorted((i, _clip_digest(c)) for i, c in clips.items())))
+        n_la = self.local_action_steps(steps)
+        key = (text, seed, steps[0], n_la, n_variants, tuple(sorted((i, _clip_digest(c)) for i, c in clips.items())))
         hit = _lru_get(self._locals, key)
         if hit is not None:
             return hit
-        auto = [i for i in range(k) if i not in clips]
         d = self.cfg.denoiser("action")
         refs = torch.zeros(k, n_variants, d.num_tokens, d.latent_dim, device=self.device)
         lengths = [0] * k
         if auto:
-            local_graphs = [parse(graph.actions[i].local_description or graph.actions[i].text) for i in auto]
-            lp = self._embed_graphs(local_graphs)
-            rows = [(i, v) for i in range(len(auto)) for v in range(n_variants)]
+            lp = locals_prompt
             V = lp.V.repeat_interleave(n_variants, 0)
             kinds = lp.kinds.repeat_interleave(n_variants, 0)
-            seeds_m = [derive_seed(seed, LOCAL_STREAM + auto[i], v, 0) for i, v in rows]
-            seeds_a = [derive_seed(seed, LOCAL_STREAM + auto[i], v, 1) for i, v in rows]
-            z_m = self._cfg_sample("motion", V, kinds, None, self._noise("motion", seeds_m), steps[0],
-                                   self.local_schedulers["motion"], name="local_motion", callback=callback, cancel=cancel)
-            z_a = self._cfg_sample("action", V, kinds, z_m, self._noise("action", seeds_a), steps[1],
-                                   self.local_schedulers["action"], name="local_action", callback=callback, cancel=cancel)
-            refs[auto] = z_a.view(len(auto), n_variants, d.num_tokens, d.latent_dim)
+            seeds_a = [derive_seed(seed, LOCAL_STREAM + i, v, 1) for i in auto for v in range(n_variants)]
+            z_a = self._cfg_sample("action", V, kinds, z_m_locals, self._noise("action", seeds_a), n_la,
+                                   self.local_scheduler, name="local_action", callback=callback, cancel=cancel)
+            refs[list(auto)] = z_a.view(len(auto), n_variants, d.num_tokens, d.latent_dim)
             for j, i in enumerate(auto):
-                g = local_graphs[j]
+                g = lp.graph[j]
                 lengths[i] = self.cfg.length.predict(max(1, len(g.actions)), len(g.specifics))
         for i, joints in clips.items():
             z, n = self._encode_clip(joints)
@@ -341,20 +376,18 @@ class GuidedMotionPipeline:
             timings["text"] = time.perf_counter() - t0
 
             t = time.perf_counter()
-            mkey = (text, seed, steps[0])
-            z_m = _lru_get(self._motion, mkey)
-            if z_m is None:
-                z_m = self._cfg_sample("motion", prompt.V, prompt.kinds, None,
-                                       self._noise("motion", [derive_seed(seed, LEVEL_ID["motion"])]), steps[0],
-                                       self.schedulers["motion"], callback=callback, cancel=cancel)
-                _lru_put(self._motion, mkey, z_m)
+            auto = tuple(i for i in range(k) if i not in clips)
+            locals_prompt = self._local_prompts(text, prompt, auto)
+            z_m, z_m_locals = self._motion_level(text, prompt, locals_prompt, auto, seed, steps, n_variants,
+                                                 callback, cancel)
             timings["motion"] = time.perf_counter() - t
 
             # Local actions: only when some action is guided (w != 0) or a clip is given.
             t = time.perf_counter()
             guide, local_joints = None, [None] * k
             if k and (any(w != 0.0 for w in weights) or clips):
-                local = self._local_set(text, prompt, seed, steps, n_variants, clips, callback, cancel)
+                local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants,
+                                        clips, callback, cancel)
                 w = torch.tensor(weights, dtype=torch.float32, device=self.device)
                 if variant is None:
                     ref_w = (w[:, None] / n_variants).expand(k, n_variants)

@@ -1,7 +1,7 @@
 """Start / poll / finish of the add-on's jobs (parse, generate, regenerate).
 
-The operators only drive these: a modal operator polls from its timer, `execute` waits, and tests
-call them directly (in background mode Blender runs no modal handlers or timers). Everything that
+The operators only drive these (through driver.JobDriver): a modal operator ticks from its timer,
+`execute` waits, and tests call them directly (background mode runs no modal handlers or timers). Everything that
 touches bpy happens here on the main thread; the job thread only talks to the backend.
 """
 from __future__ import annotations
@@ -13,12 +13,12 @@ import bpy
 
 from . import clips
 from .errors import UserError, user_message
+from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job
 from .preferences import precheck
 from .properties import MODEL_FPS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 
-from .history import TAKE_TAG  # noqa: E402 - marks the Actions the add-on made (and may delete)
 MARKER_PREFIX = "GM: "
 
 
@@ -197,8 +197,9 @@ def take_name(prompt: str, number: int) -> str:
     return f"GM {short}{suffix}"
 
 
-def finish_generate(context, job: Job):
-    """Apply a finished job: a new Action on the armature and a history entry; nothing on failure."""
+def finish_generate_steps(context, job: Job):
+    """Apply a finished job in main-thread slices (armature, keys, history), yielding between them
+    so the modal timer can let Blender redraw; returns (state, take). Nothing is left on failure."""
     settings = settings_of(context)
     state, ctx = job.state, SLOT.context
     SLOT.clear()
@@ -210,35 +211,47 @@ def finish_generate(context, job: Job):
             SESSION.close()  # a crashed or confused backend: start afresh next time
         _fail(context, job.error)
         return state, None
+    created = None
     try:
-        take = _apply_take(context, settings, ctx, job)
+        target = bpy.data.objects.get(ctx["target"]) if ctx["target"] else None
+        if ctx["target"] and target is None:
+            raise UserError(f"The armature '{ctx['target']}' was deleted during the generation: pick another one")
+        if target is None:
+            from blender_ops.armature import create_smpl_armature
+
+            target = created = create_smpl_armature(name="SMPL22", collection=context.scene.collection)
+            yield
+        from blender_ops.retarget import apply_motion
+
+        number = settings.take_counter + 1
+        result = apply_motion(target, job.result["output"].joints, fps=MODEL_FPS,
+                              action_name=take_name(ctx["prompt"], number))
+        yield
+        take = _record_take(context, settings, ctx, job, target, result, number)
     except Exception as exc:
+        if created is not None:  # leave the scene as it was
+            data = created.data
+            bpy.data.objects.remove(created, do_unlink=True)
+            if data is not None and data.users == 0:
+                bpy.data.armatures.remove(data)
         _fail(context, exc)
         return FAILED, None
     _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
-    return state, take
+    return DONE, take
 
 
-def _apply_take(context, settings, ctx, job):
-    from blender_ops.retarget import apply_motion
+def finish_generate(context, job: Job):
+    """All of finish_generate_steps at once (scripts, tests, execute)."""
+    steps = finish_generate_steps(context, job)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
 
+
+def _record_take(context, settings, ctx, job, target, result, number):
     output, parsed = job.result["output"], job.result["parsed"]
-    target = bpy.data.objects.get(ctx["target"]) if ctx["target"] else None
-    if ctx["target"] and target is None:
-        raise UserError(f"The armature '{ctx['target']}' was deleted during the generation: pick another one")
-    created = None
-    if target is None:
-        from blender_ops.armature import create_smpl_armature
-
-        target = created = create_smpl_armature(name="SMPL22", collection=context.scene.collection)
-    number = settings.take_counter + 1
-    name = take_name(ctx["prompt"], number)
-    try:
-        result = apply_motion(target, output.joints, fps=MODEL_FPS, action_name=name)
-    except Exception:
-        if created is not None:  # leave the scene as it was
-            bpy.data.objects.remove(created, do_unlink=True)
-        raise
     action = result.action
     action[TAKE_TAG] = number
     settings.take_counter = number
@@ -251,7 +264,7 @@ def _apply_take(context, settings, ctx, job):
     take.steps = json.dumps(ctx["steps"])
     take.lambdas = json.dumps([round(float(x), 4) for x in (output.lambdas or [])])
     take.seconds = time.perf_counter() - job.started  # click to keyframes
-    settings.active_take = len(settings.takes) - 1
+    settings["active_take"] = len(settings.takes) - 1  # raw: apply_motion already assigned it
     if settings.add_markers:
         _mark_actions(context.scene, output)
     if getattr(result, "unmapped_bones", None):
@@ -287,22 +300,6 @@ def poll_job(context) -> str:
     step = f" level {p.level} {p.step}/{p.total}" if p.total and p.level else ""
     settings.status = f"{verb}:{step} ({job.elapsed:.1f} s)"
     return job.state
-
-
-def finish(context, job: Job):
-    """The finishing step for whichever kind of job this is."""
-    if SLOT.kind == "parse":
-        return finish_parse(context, job)
-    return finish_generate(context, job)[0]
-
-
-def run_to_end(context, job: Job, timeout: float | None = None):
-    """Scripts and tests: wait for the job on the calling thread, then finish it."""
-    if not job.wait(timeout):
-        job.cancel()
-        job.wait(30)
-    poll_job(context)
-    return finish(context, job)
 
 
 def cancel_job():

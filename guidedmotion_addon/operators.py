@@ -10,8 +10,9 @@ import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from . import generation, library
+from .driver import JobDriver, generate_steps, one_slice
 from .errors import user_message
-from .jobs import DONE, RUNNING, SLOT
+from .jobs import DONE, SLOT
 
 POLL_SECONDS = 0.05
 STATS = {"max_modal_ms": 0.0, "modal_calls": 0}  # main-thread time spent per modal tick (benchmarks)
@@ -25,15 +26,15 @@ def _redraw(context):
 
 
 class _JobOperator:
-    """Shared driving of a job; subclasses give `start_job` and `finish_job`."""
+    """Shared driving of a job; subclasses give `start_job` and `finish_steps`."""
 
     _timer = None
-    _job = None
+    _driver = None
 
     def start_job(self, context):
         raise NotImplementedError
 
-    def finish_job(self, context, job) -> str:
+    def finish_steps(self, context, job):
         raise NotImplementedError
 
     def _error(self, context, exc):
@@ -60,14 +61,13 @@ class _JobOperator:
         except Exception as exc:
             return self._error(context, exc)
         job.wait()
-        generation.poll_job(context)
-        return self._outcome(context, self.finish_job(context, job))
+        return self._outcome(context, JobDriver(job, self.finish_steps).run_out(context))
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            self._job = self.start_job(context)
+            self._driver = JobDriver(self.start_job(context), self.finish_steps)
         except Exception as exc:
             return self._error(context, exc)
         wm = context.window_manager
@@ -80,30 +80,34 @@ class _JobOperator:
         t0 = time.perf_counter()
         try:
             if event.type == "ESC" and event.value == "PRESS":
-                self._job.cancel()
+                self._driver.escape()
                 return {"RUNNING_MODAL"}
-            if event.type != "TIMER" or event.timer is not self._timer:
+            if event.type != "TIMER":
                 return {"PASS_THROUGH"}
-            state = generation.poll_job(context)
-            if context.workspace is not None:
-                context.workspace.status_text_set(f"GuidedMotion — {context.scene.guidedmotion.status}   Esc: cancel")
-            _redraw(context)
-            if state == RUNNING:
+            try:
+                state = self._driver.tick(context)
+            except Exception as exc:  # a bug must not leave the panel busy forever
+                self._end(context)
+                SLOT.clear()
+                return self._error(context, exc)
+            if state is None:
+                if context.workspace is not None:
+                    status = context.scene.guidedmotion.status
+                    context.workspace.status_text_set(f"GuidedMotion: {status}   (Esc: cancel)")
+                _redraw(context)
                 return {"PASS_THROUGH"}
             self._end(context)
-            return self._outcome(context, self.finish_job(context, self._job))
+            return self._outcome(context, state)
         finally:
-            ms = (time.perf_counter() - t0) * 1000.0
-            STATS["max_modal_ms"] = max(STATS["max_modal_ms"], ms)
+            STATS["max_modal_ms"] = max(STATS["max_modal_ms"], (time.perf_counter() - t0) * 1000.0)
             STATS["modal_calls"] += 1
 
     def cancel(self, context):
-        # Blender ends the modal (a file is loaded, the window closes): stop the job, change nothing.
-        if self._job is not None:
-            self._job.cancel()
+        # Blender ends the modal (a file is loaded, the window closes): stop the job and finish at once.
+        if self._driver is not None:
+            self._driver.escape()
+            self._driver.run_out(context)
         self._end(context)
-        if SLOT.job is self._job:
-            SLOT.clear()
 
     def _end(self, context):
         if self._timer is not None:
@@ -123,8 +127,7 @@ class GUIDEDMOTION_OT_parse(_JobOperator, bpy.types.Operator):
     def start_job(self, context):
         return generation.start_parse(context)
 
-    def finish_job(self, context, job):
-        return generation.finish_parse(context, job)
+    finish_steps = staticmethod(one_slice(generation.finish_parse))
 
 
 class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
@@ -146,8 +149,7 @@ class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
     def start_job(self, context):
         return generation.start_generate(context, regenerate=self.regenerate)
 
-    def finish_job(self, context, job):
-        return generation.finish_generate(context, job)[0]
+    finish_steps = staticmethod(generate_steps)
 
 
 class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
@@ -159,8 +161,7 @@ class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
     def start_job(self, context):
         return library.semantic_search_job(context)
 
-    def finish_job(self, context, job):
-        return library.finish_search(context, job)
+    finish_steps = staticmethod(one_slice(library.finish_search))
 
 
 class GUIDEDMOTION_OT_cancel(bpy.types.Operator):

@@ -56,13 +56,13 @@ def snapshot():
 
 def parse(addon, settings):
     job = addon.generation.start_parse(bpy.context)
-    assert addon.generation.run_to_end(bpy.context, job, timeout=300) == "DONE", settings.error
+    assert addon.driver.run_to_end(bpy.context, job, timeout=300) == "DONE", settings.error
     return job
 
 
 def generate(addon, regenerate=False):
     job = addon.generation.start_generate(bpy.context, regenerate=regenerate)
-    return addon.generation.run_to_end(bpy.context, job, timeout=300)
+    return addon.driver.run_to_end(bpy.context, job, timeout=300)
 
 
 def test_parse_fills_one_slider_per_action_with_the_gat_weights(gm):
@@ -140,7 +140,7 @@ def test_cancel_leaves_no_action(gm):
     before = snapshot()
     job = addon.generation.start_generate(bpy.context)
     addon.generation.cancel_job()
-    assert addon.generation.run_to_end(bpy.context, job, timeout=300) == "CANCELLED"
+    assert addon.driver.run_to_end(bpy.context, job, timeout=300) == "CANCELLED"
     assert snapshot() == before and len(settings.takes) == 0
     assert settings.status == "Generation cancelled: nothing was changed" and not settings.busy
     assert generate(addon) == "DONE", settings.error  # the backend still works afterwards
@@ -190,3 +190,25 @@ def test_operator_execute_runs_parse_and_generate(gm):
     assert len(settings.actions) == 2
     assert bpy.ops.guidedmotion.generate() == {"FINISHED"}
     assert len(settings.takes) == 1 and settings.status.startswith("GM walks forward then jumps #01")
+
+
+def test_modal_tick_driver_polls_then_applies_in_slices(gm):
+    """operators.JobDriver is what the modal operator runs on each timer event."""
+    addon, settings = gm
+    before = snapshot()
+    job = addon.generation.start_generate(bpy.context)
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    job.wait(300)
+    assert snapshot() == before  # the scene is untouched until the finishing ticks
+    results = [driver.tick(bpy.context) for _ in range(3)]
+    assert results == [None, None, "DONE"]  # armature, keys, history: one slice per tick
+    assert len(settings.takes) == 1 and len(bpy.data.objects) == len(before[0]) + 1
+
+    job = addon.generation.start_generate(bpy.context)
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    driver.escape()  # Esc
+    state = None
+    while state is None:
+        state = driver.tick(bpy.context)
+        job.wait(0.05)
+    assert state == "CANCELLED" and len(settings.takes) == 1 and not addon.jobs.SLOT.busy

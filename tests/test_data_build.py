@@ -105,8 +105,11 @@ def test_compositions_are_continuous(built):
             accel = np.abs(np.diff(step[max(b - 8, 0) : b + 8]))
             assert accel.max() <= 0.05, (n, b, accel.max())
         cap = parse_text_file(out / "texts" / f"{n}.txt")[0][0]
-        pos = [cap.find(a["text"]) for a in acts]
-        assert all(p >= 0 for p in pos) and pos == sorted(pos), (cap, acts)
+        at = 0
+        for a in acts:  # each action's wording appears in the caption, in order
+            at = cap.find(a["text"], at)
+            assert at >= 0, (cap, acts)
+            at += len(a["text"])
 
 
 def test_mean_std(built):

@@ -54,6 +54,9 @@ def test_compose_actions_cover_the_sequence_in_order(ref_joints):
     assert len(joints) == 80 + 40 + 60 - 2 * 10
     assert [a.verb for a in actions] == ["walk", "raise", "bow"]
     assert actions[0].text == "walks forward proudly"
+    assert actions[1].text == "raises both hands in a tired way"
+    same = compose([pieces[0], Piece("w2", walk, "bow", "proud")], overlap=10)[1]
+    assert [a.text for a in same] == ["walks forward proudly", "bows"]  # the manner is said once
     assert actions[0].start == 0 and actions[-1].end == len(joints)
     for x, y in zip(actions, actions[1:]):
         assert x.end == y.start and x.start < x.end

@@ -92,6 +92,7 @@ def test_rho_schedule_and_window():
     cfg = GuidanceConfig(rho=0.1, schedule="alpha_bar", start=0.2, end=0.6)
     assert rho_at(cfg, 0, 50, 0.5) == 0.0 and rho_at(cfg, 30, 50, 0.5) == 0.0
     assert rho_at(cfg, 10, 50, 0.5) == pytest.approx(0.05)
+    assert rho_at(cfg, 5, 25, 0.5) == pytest.approx(0.1)  # fewer steps, larger steps: same total pull
     assert rho_at(GuidanceConfig(rho=0.1, schedule="sqrt_alpha_bar"), 0, 50, 0.25) == pytest.approx(0.05)
     assert rho_at(GuidanceConfig(rho=0.1, schedule="constant"), 49, 50, 0.25) == pytest.approx(0.1)
 

@@ -169,3 +169,133 @@ def test_shipped_evaluator_matches_text_to_real_motion(hml3d_ref):
     z = ev.encode_motions([feats])
     assert z.shape == (1, ev.cfg.latent_dim) and np.all(np.isfinite(z))
     assert sum(p.numel() for p in ev.parameters()) < 5_000_000
+
+
+# ----------------------------------------------------------------------------- the table, end to end
+CAPTIONS = ["a person walks forward", "a person waves the right hand", "someone bows then walks forward",
+            "a person walks forward, then waves, then bows"]
+
+
+def _mini_dataset(root: Path, ref_dir: Path, n: int = 12) -> Path:
+    """A HumanML3D-layout folder cut from the real reference sample (windows of its 170 frames)."""
+    from core.motion.features import joints_to_features
+
+    ref = np.load(ref_dir / "new_joints" / "012314.npy", allow_pickle=False)
+    for d in ("new_joints", "new_joint_vecs", "texts", "actions"):
+        (root / d).mkdir(parents=True, exist_ok=True)
+    names = []
+    for i in range(n):
+        complex_ = i % 4 == 3
+        length = 170 if complex_ else 60 + 8 * i
+        j = ref[:length].copy()
+        j[..., [0, 2]] -= j[:1, :1, [0, 2]]
+        name = f"clip{i:03d}"
+        np.save(root / "new_joints" / f"{name}.npy", j)
+        np.save(root / "new_joint_vecs" / f"{name}.npy", joints_to_features(j))
+        cap = CAPTIONS[i % 4]
+        (root / "texts" / f"{name}.txt").write_text(f"{cap}#x#0.0#0.0\n{cap} slowly#x#0.0#0.0\n")
+        acts = [{"text": "walks forward", "verb": "walk", "start": 0, "end": 60},
+                {"text": "waves", "verb": "wave", "start": 60, "end": 120},
+                {"text": "bows", "verb": "bow", "start": 120, "end": 169}] if complex_ else []
+        (root / "actions" / f"{name}.json").write_text(json.dumps({"actions": acts}))
+        names.append(name)
+    (root / "test.txt").write_text("\n".join(names) + "\n")
+    return root
+
+
+def _random_run(run: Path, model_dir: Path) -> Path:
+    """A training-run folder (RUN/vae_<level>/final) with full random VAEs of the model's config."""
+    from core.models.config import GuidedMotionConfig
+    from core.models.vae import MotionVAE
+    from core.train.common import save_weights
+
+    cfg = GuidedMotionConfig.from_json(model_dir / "config.json")
+    for i, level in enumerate(("motion", "action", "specific")):
+        torch.manual_seed(i)
+        vae = MotionVAE(cfg.vae(level))
+        final = run / f"vae_{level}" / "final"
+        final.mkdir(parents=True)
+        (final / "config.json").write_text(json.dumps(cfg.vae(level).to_dict()))
+        save_weights(final / "model.safetensors", vae)
+    return run
+
+
+def test_vae_rows_need_full_vaes(tmp_path):
+    from core.eval.benchmark import full_vaes
+    from core.models import save_random_model
+    from core.models.io import load_model
+
+    folder = save_random_model(tmp_path / "model", preset="tiny")
+    model = load_model(folder).model
+    assert sorted(full_vaes(model, None, log=lambda *_: None)) == ["action"]  # the only full VAE in the folder
+    vaes = full_vaes(model, _random_run(tmp_path / "run", folder), log=lambda *_: None)
+    assert sorted(vaes) == ["action", "motion", "specific"]
+    assert vaes["action"] is model.vaes["action"]
+
+
+@pytest.mark.slow  # ~8 s on an idle 2-core machine, 20 s when it is shared
+def test_eval_cli_on_a_random_model(tmp_path, hml3d_ref, capsys):
+    from core.eval.__main__ import main
+    from core.eval.table import BEGIN, END
+    from core.models import save_random_model
+
+    data = _mini_dataset(tmp_path / "data", hml3d_ref)
+    model = save_random_model(tmp_path / "model", preset="tiny")  # generation-only folder: no VAE_m/VAE_s encoder
+    _random_run(tmp_path / "run", model)
+    _model(0).save(tmp_path / "ev")
+    results = tmp_path / "RESULTS.md"
+    results.write_text("# Results\n\nIntro kept.\n")
+    args = ["--model", str(tmp_path / "model"), "--evaluator", str(tmp_path / "ev"), "--data", str(data),
+            "--reps", "3", "--limit", "4", "--complex-limit", "2", "--steps", "2,2,2", "--mm-texts", "2",
+            "--mm-gens", "2", "--ctrl-prompts", "1", "--results", str(results), "--json", str(tmp_path / "r.json"),
+            "--vae-run", str(tmp_path / "run")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    for row in ["Real motion", "VAE reconstruction (motion)", "VAE reconstruction (action)",
+                "VAE reconstruction (specific)", "Generated, no guidance", "Generated, local-action guidance",
+                "Complex subset: real", "Complex subset: guided", "Controllability: Spearman"]:
+        assert row in out, row
+    table = [ln for ln in out.splitlines() if ln.startswith("| Real motion")][0].split("|")
+    assert table[2].strip() == "12" and table[6].strip() == "0 (ref.)"
+    text = results.read_text()
+    assert "Intro kept." in text and text.count(BEGIN) == 1 and "--steps 2,2,2" in text
+    assert text.count(END) == 1 and "Generated, local-action guidance" in text
+    numbers = json.loads((tmp_path / "r.json").read_text())
+    real, rec_s = numbers["rows"][0], numbers["rows"][3]
+    assert real["n"] == 12 and real["reference"] and rec_s["name"] == "VAE reconstruction (specific)"
+    assert rec_s["fid"][0] > 0 and set(numbers["recon_errors"]) == {"motion", "action", "specific"}
+    assert len(numbers["controllability"]["curves"]) == 2  # 2 actions of the one prompt swept
+
+
+def test_results_block_is_replaced_not_appended(tmp_path):
+    from core.eval.table import BEGIN, write_results
+
+    p = tmp_path / "RESULTS.md"
+    p.write_text("# Results\n\nIntro.\n")
+    kw = dict(command="python -m core.eval", date="2026-12-12", model="m", evaluator="e", data="d")
+    write_results(p, "first table", **kw)
+    p.write_text(p.read_text() + "\n## Notes after\n")
+    write_results(p, "second table", **kw)
+    text = p.read_text()
+    assert text.count(BEGIN) == 1 and "second table" in text and "first table" not in text
+    assert text.index("Intro.") < text.index(BEGIN) < text.index("## Notes after")
+
+
+def test_eval_cli_reports_missing_inputs(tmp_path, capsys):
+    from core.eval.__main__ import main
+    from core.models import save_random_model
+
+    save_random_model(tmp_path / "model", preset="tiny")
+    assert main(["--model", str(tmp_path / "model"), "--evaluator", str(tmp_path / "none"), "--data", str(tmp_path)]) == 2
+    assert "train one with" in capsys.readouterr().err
+    _model(0).save(tmp_path / "ev")
+    assert main(["--model", str(tmp_path / "model"), "--evaluator", str(tmp_path / "ev"), "--data", str(tmp_path)]) == 2
+    assert "test.txt not found" in capsys.readouterr().err
+
+
+def test_clip_labels_group_equivalent_captions():
+    assert te.clip_label("dataset-1_walk_proud_001") == te.clip_label("dataset-1_walk_proud_002@10-90") == "walk_proud"
+    assert te.clip_label("comp_train_00012") is None and te.clip_label("012314") is None
+    assert te.clip_label("Mdataset-2_walk-turn-left_active_001_w1") == "walk-turn-right_active"  # mirrored
+    same = duplicate_mask(torch.eye(4), 2.0, labels=["walk_proud", "walk_proud", None, None])
+    assert same[0, 1] and not same[2, 3] and not same[0, 2]

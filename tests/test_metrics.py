@@ -216,3 +216,40 @@ def test_real_reference_motion_skates_little(hml3d_ref):
     glide = joints.copy()
     glide[:, :, 0] += np.arange(len(joints))[:, None] * 0.10
     assert footskate.foot_skating_ratio(glide, contacts) > 0.5
+
+
+def test_fid_with_fewer_samples_than_dimensions_stays_finite():
+    rng = np.random.default_rng(8)
+    a, b = rng.normal(size=(10, 32)), rng.normal(size=(12, 32)) + 1.0
+    v = metrics.fid(a, b)
+    assert np.isfinite(v) and v > 25.0  # the mean shift alone contributes |1|^2 * 32 = 32
+
+
+# ----------------------------------------------------------------------------- controllability
+def test_lambda_sweep_and_spearman():
+    from core.eval import controllability as ctl
+
+    assert ctl.lambda_sweep(0.5) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    lams = ctl.lambda_sweep(1.0)
+    assert ctl.spearman(lams, [5.0, 4.0, 3.5, 1.0, 0.2]) == pytest.approx(-1.0)
+    assert ctl.spearman(lams, [5.0, 4.0, 4.5, 1.0, 0.2]) == pytest.approx(-0.9)
+    assert np.isnan(ctl.spearman(lams, [1.0] * 5))  # guidance with no effect: no ranking at all
+    with pytest.raises(ValueError, match="same length"):
+        ctl.spearman([0, 1], [1, 2, 3])
+    with pytest.raises(ValueError, match="at least 2"):
+        ctl.lambda_sweep(1.0, n_values=1)
+
+
+def test_controllability_summary():
+    from core.eval.controllability import ControllabilitySummary, Curve
+
+    lams = [0.0, 0.5, 1.0, 1.5, 2.0]
+    falling = Curve("a person walks then waves", 0, "walk", lams, [4.0, 3.0, 2.0, 1.0, 0.5])
+    rising = Curve("a person walks then waves", 1, "wave", lams, [1.0, 1.1, 1.2, 1.3, 1.4])
+    flat = Curve("a person bows then runs", 0, "bow", lams, [2.0] * 5)
+    s = ControllabilitySummary([falling, rising, flat])
+    mean, _ = s.mean_ci()
+    assert mean == pytest.approx(0.0)  # the flat sweep (NaN) is left out of the mean
+    assert s.share_on_target == pytest.approx(1 / 3)  # ... and counts as a miss
+    np.testing.assert_allclose(s.mean_distance_by_step()[0], 1.0)
+    np.testing.assert_allclose(s.mean_distance_by_step()[-1], (0.5 / 4 + 1.4 + 1.0) / 3)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from core.models import save_random_model
-from core.models.io import ModelFolderError, load_model
+from core.models.io import ModelFolderError, load_model, stored_keys
 from core.pipeline import GenerationCancelled, GuidedMotionPipeline, MotionResult
 
 TEXT = "a person walks forward then sits down slowly"
@@ -27,19 +27,27 @@ def pipe(model_dir):
 def test_folder_format(model_dir):
     names = {p.name for p in model_dir.iterdir()}
     for n in ("config.json", "normalization.safetensors", "manifest.json", "LICENSE", "gat.safetensors",
-              "vae_motion.safetensors", "vae_action.safetensors", "vae_specific.safetensors",
+              "vae_action.safetensors", "vae_specific.safetensors",
               "denoiser_motion.safetensors", "denoiser_action.safetensors", "denoiser_specific.safetensors"):
         assert n in names
+    assert "vae_motion.safetensors" not in names  # never run at generation time
     manifest = json.loads((model_dir / "manifest.json").read_text())
     assert manifest["random"] is True and set(manifest["components"]) >= {"gat", "vae_specific"}
+    assert manifest["parts"]["vae_specific"] == "decoder" and manifest["parts"]["vae_motion"] == "none"
+    loaded = load_model(model_dir)
+    keys = stored_keys(loaded.model)
+    assert "vaes.specific.head.weight" in keys and not any(k.startswith("vaes.specific.encoder.") for k in keys)
+    with pytest.raises(RuntimeError, match="no specific-level VAE encoder"):
+        loaded.model.encode("specific", torch.zeros(1, 8, 263), torch.ones(1, 8, dtype=torch.bool))
 
 
 def test_random_model_is_seeded(tmp_path, model_dir):
-    a = load_model(save_random_model(tmp_path / "a", seed=0)).model.state_dict()
+    la = load_model(save_random_model(tmp_path / "a", seed=0)).model
+    a, keys = la.state_dict(), stored_keys(la)
     b = load_model(model_dir).model.state_dict()
     c = load_model(save_random_model(tmp_path / "c", seed=1)).model.state_dict()
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    assert any(not torch.equal(a[k], c[k]) for k in a)
+    assert all(torch.equal(a[k], b[k]) for k in keys)
+    assert any(not torch.equal(a[k], c[k]) for k in keys)
 
 
 def test_parse_gives_gat_weights(pipe):
@@ -117,10 +125,11 @@ def test_cached_regeneration_equals_full_regeneration(pipe, model_dir):
 def test_callback_counts_every_step_and_cancel(pipe):
     pipe.clear_cache()
     calls = []
-    pipe.generate(TEXT, seed=7, n_frames=40, steps=(2, 3, 4), callback=lambda *a: calls.append(a))
+    pipe.generate(TEXT, seed=7, n_frames=40, steps=(2, 4, 5), callback=lambda *a: calls.append(a))
     levels = [c[0] for c in calls]
-    assert levels == ["motion"] * 2 + ["local_motion"] * 2 + ["local_action"] * 3 + ["action"] * 3 + ["specific"] * 4
-    assert calls[-1] == ("specific", 4, 4)
+    n_local = pipe.local_action_steps((2, 4, 5))
+    assert levels == ["motion"] * 2 + ["local_action"] * n_local + ["action"] * 4 + ["specific"] * 5
+    assert calls[-1] == ("specific", 5, 5) and n_local == 2
     seen = []
     with pytest.raises(GenerationCancelled):
         pipe.generate(TEXT, seed=8, steps=(3, 3, 3), callback=lambda *a: seen.append(a),
@@ -189,8 +198,16 @@ def test_from_pretrained_errors(tmp_path, model_dir):
     with pytest.raises(ModelFolderError, match="component 'gat'.*shape mismatch"):
         load_model(broken)
     shutil.copy(model_dir / "gat.safetensors", broken / "gat.safetensors")
+    spec = broken / "vae_specific.safetensors"
+    save_weights(spec, {"head.weight": torch.zeros(3)})
+    with pytest.raises(ModelFolderError, match="component 'vae_specific'.*decoder"):
+        load_model(broken)
+    shutil.copy(model_dir / "vae_specific.safetensors", spec)
     (broken / "config.json").write_text("{}")
     with pytest.raises(ModelFolderError, match="config"):
+        load_model(broken)
+    (broken / "manifest.json").unlink()
+    with pytest.raises(ModelFolderError, match="manifest"):
         load_model(broken)
 
 

@@ -86,3 +86,18 @@ def test_lambda_parsing():
         rp.parse_lambdas(["walk=fast"])
     with pytest.raises(ValueError, match="exactly two"):
         rp.parse_compare(["walk=0,walk=1,walk=2"])
+
+
+@pytest.mark.slow  # loads the pipeline (diffusers, MiniLM, spaCy): ~10 s idle, ~30 s on a shared machine
+def test_cli_prompt_with_two_lambda_settings(tmp_path):
+    from core.models import save_random_model
+
+    model = save_random_model(tmp_path / "model", preset="tiny")
+    out = tmp_path / "cmp.png"
+    rc = rp.main(["--prompt", "a person walks forward then waves", "--model", str(model), "--steps", "2,2,2",
+                  "--n-frames", "40", "--compare-lambda", "walk=0,walk=2", "--panels", "4", "--out", str(out)])
+    assert rc == 0
+    img = _read_png(out)
+    assert img.shape[:2] == rp.figure_size_px(4, 2)[::-1] and _ink(img) > 0.01
+    assert rp.main(["--prompt", "a person walks", "--model", str(model), "--steps", "2,2",
+                    "--out", str(tmp_path / "x.png")]) == 2

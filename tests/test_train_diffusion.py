@@ -78,14 +78,18 @@ def test_train_export_and_generate(run_and_data, tmp_path):
     assert man["dtype"] == "float16" and "diffusion" in man["stages"] and man["random"] is False
     assert "CC BY-NC 4.0" in (out / "LICENSE").read_text() and "2306.08861" in (out / "LICENSE").read_text()
 
-    from core.models.io import load_model
+    from core.models.io import load_model, stored_keys
     from core.pipeline import GuidedMotionPipeline
     from core.train.diffusion import load_trained_diffusion
 
     loaded = load_model(out)
     ref = load_trained_diffusion(run)
-    for k, v in ref.state_dict().items():  # fp16 on disk, fp32 in memory, equal up to fp16 rounding
-        assert torch.allclose(loaded.model.state_dict()[k], v, atol=1e-2, rtol=1e-2), k
+    ref_sd, got = ref.state_dict(), loaded.model.state_dict()
+    keys = stored_keys(loaded.model)
+    assert len(keys) > 100
+    for k in keys:  # fp16 on disk, fp32 in memory, equal up to fp16 rounding
+        assert got[k].dtype == torch.float32
+        assert torch.allclose(got[k], ref_sd[k], atol=1e-3, rtol=1e-3), k
     mean = np.load(data / "Mean.npy")
     assert np.allclose(loaded.mean.numpy(), mean)
     pipe = GuidedMotionPipeline.from_pretrained(out, device="cpu")
@@ -127,3 +131,31 @@ def test_errors_say_what_to_do(run_and_data, tmp_path):
     from core.train.export import export_model
     with pytest.raises(FileNotFoundError, match="train the diffusion stage first|normalisation"):
         export_model(tmp_path / "empty", tmp_path / "out", data=data)
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes(run_and_data, tmp_path):
+    """The same script under torchrun (2 CPU processes, gloo): trains and writes a usable final/."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    run, data = run_and_data
+    r = tmp_path / "ddp"
+    for lvl in ("motion", "action", "specific"):
+        shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+    if (run / "diffusion" / "cache").is_dir():  # skip the text precompute when an earlier test made it
+        shutil.copytree(run / "diffusion" / "cache", r / "diffusion" / "cache")
+    torchrun = Path(sys.executable).parent / "torchrun"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "core.train", "diffusion",
+                          "--config", str(ROOT / "configs" / "diffusion_tiny.json"), "--data", str(data),
+                          "--out", str(r), "--max-steps", "2", "--device", "cpu"],  # torchrun claims --run
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    from core.train.diffusion import load_trained_diffusion
+
+    model = load_trained_diffusion(r)
+    assert json.loads((r / "diffusion" / "final" / "metrics.json").read_text())["step"] == 2
+    assert all(torch.isfinite(p).all() for p in model.parameters())

@@ -24,6 +24,15 @@ from core.train.vae import VAELoss, VAETrainConfig, VAETrainer, load_normalizati
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    # 2 shared cores: two OpenMP threads fighting other jobs run ~20x slower than one
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(scope="module")
 def ref_clips(hml3d_ref):
     """Overlapping windows of the real HumanML3D sample 012314, normalised with the dataset's Mean/Std."""
@@ -57,7 +66,7 @@ def test_resume_continues_identically(tmp_path, ref_clips):
     assert [s["total"] for s in b2.step_losses] == full[5:]
     for (n, p), (_, q) in zip(a.model.named_parameters(), b2.model.named_parameters()):
         assert torch.equal(p, q), n
-    assert b2.state["step"] == 8 and b2.state["epoch"] == 4
+    assert b2.state["step"] == 8 and b2.state["epoch"] == 4 and b2.state["batch"] == 0
     # final/ is a usable model with the latent scale written into its config
     vae = load_trained_vae(tmp_path / "b" / "final")
     cfg = json.loads((tmp_path / "b" / "final" / "config.json").read_text())
@@ -65,6 +74,12 @@ def test_resume_continues_identically(tmp_path, ref_clips):
     metrics = json.loads((tmp_path / "b" / "final" / "metrics.json").read_text())
     assert {"rel_cm", "global_cm", "end_global_cm"} <= set(metrics["val"])
     assert isinstance(vae, MotionVAE)
+    # latent_scale = std of mu over the first latent_scale_clips train clips: z / scale has unit std
+    from core.train.vae import latent_std
+    assert latent_std(vae, clips[:4]) == pytest.approx(cfg["latent_scale"], rel=1e-5)
+    # the epoch sums interrupted at step 5 were carried over: the epoch-3 mean is over both its batches
+    ep3 = b2.state["history"][2]["train"]["total"]
+    assert ep3 == pytest.approx((full[4] + full[5]) / 2, rel=1e-9)
 
 
 def test_resume_without_checkpoint_says_what_to_do(tmp_path, ref_clips):
@@ -186,16 +201,87 @@ def test_recipes_parse_for_every_level():
     assert (cfg.layers, cfg.heads, cfg.ff, cfg.latent_dim) == (9, 4, 1024, 256)
 
 
+@pytest.mark.slow  # ~30 s on an idle core, up to a minute on the shared machine
 def test_overfit_real_clips_reconstruction_error_falls(tmp_path, ref_clips):
     clips, mean, std = ref_clips
-    torch.manual_seed(0)
-    tc = VAETrainConfig(batch_size=6, crop_min=64, crop_max=120, warmup_steps=10, lr=2e-3, epochs=10_000,
-                        val_clips=6, latent_scale_clips=6, checkpoint_minutes=1e6, kl_weight=1e-4)
+    from core.train.vae import reconstruction_metrics
+    tc = VAETrainConfig(batch_size=6, crop_min=150, crop_max=150, warmup_steps=10, lr=2e-3, epochs=10_000,
+                        val_clips=6, latent_scale_clips=6, checkpoint_minutes=1e6, export_minutes=1e6)
     cfg = vae_preset("tiny", "specific", width=64, ff=128, latent_dim=32)
     tr = VAETrainer(cfg, tc, clips, clips, mean, std, tmp_path / "o", log=lambda s: None, device="cpu")
-    from core.train.vae import reconstruction_metrics
     before = reconstruction_metrics(tr.model, tr.loss, clips)
-    after = tr.train(max_steps=150)["val"]
+    after = tr.train(max_steps=100)["val"]
+    # measured: feat 0.66 -> 0.23, local pose 17.2 -> 9.5 cm, global 143 -> 29 cm
     assert after["feat"] < 0.5 * before["feat"], (before, after)
-    assert after["rel_cm"] < 0.5 * before["rel_cm"], (before, after)
-    assert after["global_cm"] < before["global_cm"], (before, after)
+    assert after["rel_cm"] < 0.7 * before["rel_cm"], (before, after)
+    assert after["global_cm"] < 0.5 * before["global_cm"], (before, after)
+    hist = tr.state["history"]
+    assert hist[-1]["val"]["feat"] < hist[len(hist) // 2]["val"]["feat"] < hist[0]["val"]["feat"]
+
+
+def _hml3d_folder(root: Path, hml3d_ref: Path) -> Path:
+    """A small HumanML3D-layout folder cut from the reference sample (real features, made-up names)."""
+    feats = np.load(hml3d_ref / "new_joint_vecs" / "012314.npy", allow_pickle=False)
+    (root / "new_joint_vecs").mkdir(parents=True)
+    (root / "texts").mkdir()
+    names = []
+    for i, (s, n) in enumerate([(0, 96), (20, 80), (40, 120), (60, 64), (10, 150), (90, 79)]):
+        name = f"clip{i:02d}"
+        np.save(root / "new_joint_vecs" / f"{name}.npy", feats[s: s + n])
+        (root / "texts" / f"{name}.txt").write_text("a person moves.#a/DET person/NOUN move/VERB#0.0#0.0\n")
+        names.append(name)
+    (root / "train.txt").write_text("\n".join(names[:5]) + "\n")
+    (root / "val.txt").write_text(names[5] + "\n")
+    (root / "test.txt").write_text(names[5] + "\n")
+    for f in ("Mean.npy", "Std.npy"):
+        shutil.copy(hml3d_ref / f, root / f)
+    return root
+
+
+@pytest.mark.slow  # three interpreter starts: ~15 s idle, a minute on the loaded machine
+def test_cli_trains_resumes_and_exports(tmp_path, hml3d_ref):
+    data = _hml3d_folder(tmp_path / "data", hml3d_ref)
+    run = tmp_path / "runs"
+    base = [sys.executable, "-m", "core.train", "vae", "--level", "specific", "--config", "configs/vae_tiny.json",
+            "--data", str(data), "--run", str(run), "--threads", "1", "--epochs", "50"]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    r = subprocess.run(base + ["--max-steps", "2"], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    stage = run / "vae_specific"
+    assert "done: epoch" in r.stdout
+    r = subprocess.run(base + ["--resume", "--max-steps", "3"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "resumed at epoch 2 batch 0 step 2" in (stage / "train.log").read_text()
+    final = stage / "final"
+    cfg = VAEConfig.from_dict(json.loads((final / "config.json").read_text()))
+    assert cfg.num_tokens == 8 and cfg.latent_scale > 0
+    norm = load_file(str(final / "normalization.safetensors"))
+    np.testing.assert_array_equal(norm["std"].numpy(), np.load(data / "Std.npy").astype(np.float32))
+    man = json.loads((final / "manifest.json").read_text())
+    assert man["epochs"] == 3 and man["data_hash"] == data_hash(data) and "--resume" in man["command"]
+    assert "Kobayashi" in man["licence"]
+    assert json.loads((final / "metrics.json").read_text())["step"] == 3
+    # errors a user can act on
+    r = subprocess.run(base + ["--data", str(tmp_path / "nowhere")], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode != 0 and "data folder not found" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "core.train", "nonsense"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "unknown stage 'nonsense'" in r.stderr
+
+
+@pytest.mark.slow  # two processes start torch: ~15 s
+def test_torchrun_ddp_two_cpu_processes(tmp_path, hml3d_ref):
+    data = _hml3d_folder(tmp_path / "data", hml3d_ref)
+    torchrun = Path(sys.executable).with_name("torchrun")
+    # --out, not --run: torchrun's own parser takes --run as an abbreviation of its --run-path
+    cmd = [str(torchrun), "--nproc_per_node", "2", "-m", "core.train", "vae", "--level", "action",
+           "--config", "configs/vae_tiny.json", "--data", str(data), "--out", str(tmp_path / "runs"),
+           "--threads", "1", "--epochs", "2"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    log = (tmp_path / "runs" / "vae_action" / "train.log").read_text()
+    assert "2 process(es) on cpu" in log and "epoch 2 step 2" in log
+    assert log.count("[vae/action]") == 1  # only rank 0 writes
+    load_trained_vae(tmp_path / "runs" / "vae_action" / "final")

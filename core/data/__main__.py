@@ -17,7 +17,9 @@ def main(argv=None) -> int:
     b.add_argument("--compositions", type=int, default=3000, help="number of multi-action compositions")
     b.add_argument("--comp-min-actions", type=int, default=2)
     b.add_argument("--comp-max-actions", type=int, default=4)
-    b.add_argument("--min-frames", type=int, default=10)
+    b.add_argument("--comp-min-frames", type=int, default=120,
+                   help="compositions aim at a length drawn in [this, --max-frames]")
+    b.add_argument("--min-frames", type=int, default=10, help="shorter clips are dropped")
     b.add_argument("--max-frames", type=int, default=196)
     b.add_argument("--captions-per-clip", type=int, default=4)
     b.add_argument("--no-mirror", action="store_true", help="leave out the left/right mirrored copies")
@@ -40,6 +42,7 @@ def main(argv=None) -> int:
         src=a.src, out=a.out, limit=a.limit, compositions=a.compositions, workers=a.workers, seed=a.seed,
         min_frames=a.min_frames, max_frames=a.max_frames, mirror=not a.no_mirror,
         captions_per_clip=a.captions_per_clip, comp_min_actions=a.comp_min_actions, comp_max_actions=a.comp_max_actions,
+        comp_min_frames=a.comp_min_frames,
     )
     try:
         summary = build(settings)

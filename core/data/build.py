@@ -24,7 +24,7 @@ from .normalization import RunningMoments
 from .splits import DEFAULT_RATIOS, SPLITS, split_recordings
 from .tokens import tokenize_many
 
-BUILD_VERSION = 1  # bump when the output of the same settings changes
+BUILD_VERSION = 3  # bump when the output of the same settings changes
 OUTPUT_DIRS = ("new_joints", "new_joint_vecs", "texts", "actions")
 
 
@@ -42,12 +42,15 @@ class BuildSettings:
     captions_per_clip: int = 4
     comp_min_actions: int = 2
     comp_max_actions: int = 4
+    comp_min_frames: int = 120  # each composition aims at a length drawn in [comp_min_frames, max_frames]
     overlap: int = 10  # transition frames between composed clips
     ratios: tuple[float, float, float] = field(default=DEFAULT_RATIOS)
 
     def validate(self) -> None:
         if self.comp_min_actions < 2 or self.comp_max_actions < self.comp_min_actions:
             raise ValueError("compositions need 2 <= --comp-min-actions <= --comp-max-actions")
+        if not 20 <= self.comp_min_frames <= self.max_frames:
+            raise ValueError("need 20 <= --comp-min-frames <= --max-frames")
         if self.min_frames < 2 or self.max_frames <= self.min_frames:
             raise ValueError("need 2 <= --min-frames < --max-frames")
         if self.compositions < 0 or self.captions_per_clip < 1 or self.workers < 1:

@@ -163,13 +163,16 @@ def _with_manner(phrases: list[tuple[str, str]], manners: list[str]) -> list[tup
     return [(v, f"{p} {m}".strip()) for v, p in phrases for m in manners]
 
 
-def clip_actions(content: str, style: str, n_frames: int, path: PathSummary | None = None) -> list[Action]:
+def clip_actions(
+    content: str, style: str, n_frames: int, path: PathSummary | None = None, manner: bool = True
+) -> list[Action]:
     """The local actions of one clip (or window), worded from its labels and, for locomotion, its path.
 
     A locomotion clip that turns after a stretch of straight travel becomes two actions, split
     where the turn gets under way; a turn from the first frames is one "walks ... and turns" action.
+    `manner=False` leaves the style out of the wording (a composition says it once per style run).
     """
-    manners = _manners(style)
+    manners = _manners(style) if manner else [""]
     if content in GESTURES:
         choices = _with_manner(GESTURES[content], manners)
         return [Action(choices[0][0], choices[0][1], 0, n_frames, choices)]

@@ -33,12 +33,12 @@ def _decompose(joints: np.ndarray):
     centred = joints.astype(np.float64).copy()
     centred[..., 0] -= root[:, None, 0]
     centred[..., 2] -= root[:, None, 1]
-    local = np.stack([rotate_y(centred[t], -heading[t]) for t in range(len(joints))])
+    local = rotate_y(centred, -heading)
     return root, heading, local
 
 
 def _recompose(root: np.ndarray, heading: np.ndarray, local: np.ndarray) -> np.ndarray:
-    out = np.stack([rotate_y(local[t], heading[t]) for t in range(len(local))])
+    out = rotate_y(local, heading)
     out[..., 0] += root[:, None, 0]
     out[..., 2] += root[:, None, 1]
     return out
@@ -109,8 +109,9 @@ def compose(pieces: list[Piece], overlap: int = 10) -> tuple[np.ndarray, list[Ac
         raise ValueError("a composition needs at least 2 pieces")
     joints = pieces[0].joints.astype(np.float32)
     actions = _piece_actions(pieces[0])
-    for p in pieces[1:]:
-        nxt = _piece_actions(p)
+    for prev, p in zip(pieces, pieces[1:]):
+        # "walks forward proudly, then bows" rather than repeating "proudly" for every action
+        nxt = _piece_actions(p, manner=p.style != prev.style)
         before = len(joints)
         joints, s = join(joints, p.joints, overlap)
         used = before + len(p.joints) - len(joints)  # the overlap join() could afford
@@ -125,6 +126,6 @@ def compose(pieces: list[Piece], overlap: int = 10) -> tuple[np.ndarray, list[Ac
     return joints, actions
 
 
-def _piece_actions(p: Piece) -> list[Action]:
+def _piece_actions(p: Piece, manner: bool = True) -> list[Action]:
     path = summarize_path(p.joints) if p.content in LOCOMOTION else None
-    return clip_actions(p.content, p.style, len(p.joints), path)
+    return clip_actions(p.content, p.style, len(p.joints), path, manner=manner)

@@ -51,12 +51,15 @@ def build_compositions(items: list[Item], n: int, settings, split_name: str) -> 
         made = None
         for _ in range(20):
             k = int(rng.integers(settings.comp_min_actions, settings.comp_max_actions + 1))
-            pieces = draw_pieces(pool, k, settings.max_frames, settings.overlap, rng)
+            # target length: locomotion is cropped to fill it; gestures-only draws may stay shorter
+            target = int(rng.integers(settings.comp_min_frames, settings.max_frames + 1))
+            pieces = draw_pieces(pool, k, target, settings.overlap, rng)
             if not pieces:
                 continue
             joints, actions = compose(pieces, settings.overlap)
-            # a walk that turns is two actions: keep the action count, not the clip count, in range
-            if len(actions) <= settings.comp_max_actions:
+            # a walk that turns is two actions: keep the action count, not the clip count, in range;
+            # short clips get shorter fades, so the joined length is checked here, not guessed
+            if len(actions) <= settings.comp_max_actions and len(joints) - 1 <= settings.max_frames:
                 made = joints, actions
                 break
         if made is None:

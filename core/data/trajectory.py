@@ -24,8 +24,13 @@ def facing_headings(joints: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(fx, fz))
 
 
-def rotate_y(points: np.ndarray, angle: float) -> np.ndarray:
-    """Rotate points (..., 3) about +Y by `angle` radians (positive: +Z towards +X, a left turn)."""
+def rotate_y(points: np.ndarray, angle) -> np.ndarray:
+    """Rotate points (..., 3) about +Y by `angle` radians (positive: +Z towards +X, a left turn).
+
+    `angle` is a number or an array over the leading axes (e.g. one angle per frame of (T, 22, 3)).
+    """
+    angle = np.asarray(angle, dtype=np.float64)
+    angle = angle.reshape(angle.shape + (1,) * (np.ndim(points) - 1 - angle.ndim))
     c, s = np.cos(angle), np.sin(angle)
     out = np.array(points, dtype=np.float64, copy=True)
     x, z = out[..., 0].copy(), out[..., 2].copy()

@@ -5,8 +5,9 @@
 E is the squared l2 distance (summed over the Q x D' latent) between c_k and either the
 predicted clean latent z0_hat(z_t) ("x0", the default) or z_t itself ("zt"). For "x0" the
 noise prediction is held constant in the gradient (no backward pass through the denoiser):
-grad = 2 (z0_hat - c_k) / sqrt(a_bar_t). rho_t = rho * s(t) inside the step window, 0 outside;
-s = 1, a_bar_t or sqrt(a_bar_t). docs/GUIDANCE.md has the measurements behind the defaults.
+grad = 2 (z0_hat - c_k) / sqrt(a_bar_t). rho_t = rho * s(t) * 50 / n_steps inside the step window,
+0 outside; s = 1, a_bar_t or sqrt(a_bar_t). The 50 / n_steps factor keeps the total pull of a
+draft (fewer steps) like that of the default 50 steps. docs/GUIDANCE.md has the measurements.
 """
 from __future__ import annotations
 
@@ -23,13 +24,16 @@ def energy(z: torch.Tensor, refs: torch.Tensor) -> torch.Tensor:
     return (z[:, None] - refs).pow(2).flatten(2).sum(-1)
 
 
+REFERENCE_STEPS = 50
+
+
 def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
     """rho_t for sampling step `step` (0 = the noisiest) of `n_steps`."""
     frac = step / max(n_steps, 1)
     if not (cfg.start <= frac < cfg.end):
         return 0.0
     scale = {"constant": 1.0, "alpha_bar": a_bar, "sqrt_alpha_bar": a_bar ** 0.5}[cfg.schedule]
-    return cfg.rho * scale
+    return cfg.rho * scale * REFERENCE_STEPS / n_steps
 
 
 @dataclass

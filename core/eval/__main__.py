@@ -7,6 +7,7 @@ line; `--results docs/RESULTS.md` also writes them there with the command and th
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -32,6 +33,9 @@ def main(argv=None) -> int:
     ap.add_argument("--evaluator", default=str(ROOT / "models" / "evaluator"), help="evaluator folder")
     ap.add_argument("--data", default=str(ROOT / ".cache" / "datasets" / "bandai"), help="HumanML3D-layout dataset folder")
     ap.add_argument("--split", default="test")
+    ap.add_argument("--vae-run", default=None,
+                    help="training run with the full VAEs (default: runs/default when the model is models/default "
+                         "and that run exists); the shipped folder has no VAE_m / VAE_s encoder")
     ap.add_argument("--reps", type=int, default=20, help="metric repetitions (mean ± 95%% CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=_steps, default=(50, 50, 50), help="DDIM steps per level m,a,s")
@@ -44,13 +48,14 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the pipeline's choice)")
     ap.add_argument("--results", default=None, help="also write the table into this markdown file (docs/RESULTS.md)")
+    ap.add_argument("--json", default=None, help="also write the numbers as JSON to this file")
     args = ap.parse_args(argv)
     if args.reps < 1:
         ap.error("--reps must be >= 1")
 
     from core.eval.benchmark import Settings, run
     from core.eval.evaluator import Evaluator
-    from core.eval.table import render, write_results
+    from core.eval.table import render, to_json, write_results
     from core.eval.testset import load_split
     from core.pipeline import GuidedMotionPipeline
 
@@ -58,6 +63,8 @@ def main(argv=None) -> int:
     try:
         pipe = GuidedMotionPipeline.from_pretrained(args.model, device=args.device, num_threads=args.threads)
         evaluator = Evaluator.from_pretrained(args.evaluator)
+        if getattr(pipe.text_encoder, "name", None) == evaluator.cfg.text_encoder:
+            evaluator.use_sentence_encoder(pipe.text_encoder)  # one MiniLM in memory, loaded once
         clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval: {e}", file=sys.stderr)
@@ -66,10 +73,16 @@ def main(argv=None) -> int:
                         complex_limit=args.complex_limit, mm_texts=args.mm_texts, mm_gens=args.mm_gens,
                         ctrl_prompts=args.ctrl_prompts, generate=not args.no_generate)
     t = time.perf_counter()
-    report = run(pipe, evaluator, clips, settings, log=log)
+    vae_run = args.vae_run
+    if vae_run is None and Path(args.model).resolve() == (ROOT / "models" / "default").resolve() \
+            and (ROOT / "runs" / "default").is_dir():
+        vae_run = str(ROOT / "runs" / "default")
+    report = run(pipe, evaluator, clips, settings, log=log, vae_run=vae_run)
     body = render(report)
     print(body)
     log(f"[eval] done in {time.perf_counter() - t:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(to_json(report), indent=2, default=float) + "\n")
     if args.results:
         cmd = "python -m core.eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
         date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -47,6 +48,7 @@ class Row:
     mmodality: tuple | None
     skate: float
     note: str = ""
+    reference: bool = False   # the real clips themselves: FID 0 by definition
 
 
 @dataclass
@@ -75,7 +77,7 @@ class Scorer:
         return np.stack([self._text_z[t] for t in texts])
 
     def score(self, name: str, idx: list[int], motion_z: np.ndarray, *, texts: list[str] | None,
-              skate: float, mm_z: np.ndarray | None = None, note: str = "") -> Row:
+              skate: float, mm_z: np.ndarray | None = None, note: str = "", reference: bool = False) -> Row:
         """`idx`: which real clips these motions stand for (FID reference, captions);
         `texts`: fixed captions (generated rows) or None (captions redrawn every repetition)."""
         real = self.real_z[idx]
@@ -95,7 +97,7 @@ class Scorer:
         tops = np.array(tops)
         return Row(name, len(idx), [metrics.mean_ci(tops[:, k]) for k in range(3)], (fid, 0.0),
                    metrics.mean_ci(mmd), metrics.mean_ci(div), metrics.mean_ci(mmod) if mmod else None,
-                   skate, note)
+                   skate, note, reference)
 
 
 def _skate(features_list, joints_list) -> float:
@@ -103,22 +105,39 @@ def _skate(features_list, joints_list) -> float:
         joints_list, [footskate.contacts_from_features(f)[: len(j) - 1] for f, j in zip(features_list, joints_list)])
 
 
+def full_vaes(model, run=None, device="cpu", log=print) -> dict:
+    """{level: MotionVAE with encoder and decoder}. A model folder written for generation leaves
+    out VAE_m and VAE_s's encoder; those come from the training run (`run`, e.g. runs/default)."""
+    vaes = {lvl: model.vaes[lvl] for lvl in LEVELS if model.parts.get(f"vae_{lvl}", "full") == "full"}
+    missing = [lvl for lvl in LEVELS if lvl not in vaes]
+    if missing and run is not None:
+        from core.train.vae import load_trained_vae
+
+        for lvl in missing:
+            final = Path(run) / f"vae_{lvl}" / "final"
+            if (final / "model.safetensors").is_file():
+                vaes[lvl] = load_trained_vae(final, device=str(device))
+                log(f"[eval] VAE {lvl}: full weights from {final}")
+    return vaes
+
+
 @torch.no_grad()
-def reconstruct(pipe, clips: list[EvalClip], level: str, batch_size: int = 32) -> list[np.ndarray]:
-    """Encode + decode real clips with one level's VAE (posterior mean) -> un-normalised features."""
+def reconstruct(vae, mean: torch.Tensor, std: torch.Tensor, clips: list[EvalClip], batch_size: int = 32) -> list[np.ndarray]:
+    """Encode + decode real clips with one VAE (posterior mean) -> un-normalised features."""
     out = []
-    mx = pipe.cfg.max_frames
+    mx = vae.cfg.max_frames
+    dev = mean.device
     for s in range(0, len(clips), batch_size):
         chunk = clips[s:s + batch_size]
         lengths = [min(len(c.features), mx) for c in chunk]
         t = max(lengths)
-        x = torch.zeros(len(chunk), t, 263, device=pipe.device)
-        mask = torch.zeros(len(chunk), t, dtype=torch.bool, device=pipe.device)
+        x = torch.zeros(len(chunk), t, mean.shape[0], device=dev)
+        mask = torch.zeros(len(chunk), t, dtype=torch.bool, device=dev)
         for i, (c, n) in enumerate(zip(chunk, lengths)):
-            x[i, :n] = (torch.as_tensor(c.features[:n], device=pipe.device) - pipe.mean) / pipe.std
+            x[i, :n] = (torch.as_tensor(c.features[:n], device=dev) - mean) / std
             mask[i, :n] = True
-        z = pipe.model.encode(level, x, mask)
-        rec = pipe.model.decode(level, z, mask) * pipe.std + pipe.mean
+        mu, _ = vae.encode(x, mask)
+        rec = vae.decode(mu, mask) * std + mean
         out += [rec[i, :n].float().cpu().numpy() for i, n in enumerate(lengths)]
     return out
 
@@ -143,7 +162,8 @@ def _subset(n: int, limit: int | None, seed: int) -> list[int]:
     return sorted(np.random.default_rng([seed, 7]).choice(n, limit, replace=False).tolist())
 
 
-def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print) -> Report:
+def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, vae_run=None) -> Report:
+    """`vae_run`: training run folder holding the VAEs the model folder leaves out (runs/default)."""
     from core.motion.features import features_to_joints
 
     t_start = time.perf_counter()
@@ -152,18 +172,25 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print) -
     all_idx = list(range(len(clips)))
     rows = [sc.score("Real motion", all_idx, sc.real_z, texts=None,
                      skate=_skate([c.features for c in clips], [c.joints for c in clips]),
-                     note="FID against itself: 0 by definition")]
+                     reference=True)]
     recon_err = {}
+    vaes = full_vaes(pipe.model, vae_run, pipe.device, log)
+    skipped = [lvl for lvl in LEVELS if lvl not in vaes]
     for level in LEVELS:
+        if level not in vaes:
+            continue
         t = time.perf_counter()
-        rec = reconstruct(pipe, clips, level)
+        rec = reconstruct(vaes[level], pipe.mean, pipe.std, clips)
         recon_err[level] = joint_errors(rec, [c.features for c in clips])
         rows.append(sc.score(f"VAE reconstruction ({level})", all_idx, evaluator.encode_motions(rec), texts=None,
                              skate=_skate(rec, [features_to_joints(f) for f in rec])))
         log(f"[eval] VAE {level}: {time.perf_counter() - t:.1f} s")
-    report = Report(rows, recon_err, None, {})
+    if skipped:
+        log(f"[eval] no VAE reconstruction row for {skipped}: the model folder has no encoder there; "
+            "pass --vae-run RUN (the training run, e.g. runs/default)")
+    report = Report(rows, recon_err, None, {"vae_levels_skipped": skipped})
     if not s.generate:
-        report.info = {"clips": len(clips), "seconds": round(time.perf_counter() - t_start, 1)}
+        report.info.update({"clips": len(clips), "seconds": round(time.perf_counter() - t_start, 1)})
         return report
 
     # ---------------------------------------------------------------- generation
@@ -211,7 +238,7 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print) -
     rows.append(gen_row("Generated, no guidance (λ = 0)", gen_idx, False, True))
     rows.append(gen_row("Generated, local-action guidance", gen_idx, True, True))
     if len(cx_idx) >= 2:
-        rows.append(sc.score("Complex subset: real", cx_idx, sc.real_z[cx_idx], texts=None,
+        rows.append(sc.score("Complex subset: real", cx_idx, sc.real_z[cx_idx], texts=None, reference=True,
                              skate=_skate([clips[i].features for i in cx_idx], [clips[i].joints for i in cx_idx])))
         rows.append(gen_row("Complex subset: no guidance", cx_idx, False, False))
         rows.append(gen_row("Complex subset: guided", cx_idx, True, False))
@@ -232,6 +259,6 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print) -
         "complex_available": len(cx_all), "mm_texts": len(mm_idx), "mm_gens": s.mm_gens,
         "steps": list(s.steps), "reps": s.reps, "seconds": round(time.perf_counter() - t_start, 1),
         "generation_seconds": round(gen_seconds, 1), "mmodality_seconds": round(mm_seconds, 1),
-        "controllability_seconds": round(ctrl_seconds, 1),
+        "controllability_seconds": round(ctrl_seconds, 1), "vae_levels_skipped": skipped,
     })
     return report

@@ -163,6 +163,13 @@ class Evaluator(nn.Module):
         self.train(was_training)
         return out
 
+    def use_sentence_encoder(self, encoder) -> None:
+        """Share an already loaded `core.text.TextEncoder` (e.g. the pipeline's) instead of loading one."""
+        if getattr(encoder, "name", self.cfg.text_encoder) != self.cfg.text_encoder or encoder.dim != self.cfg.text_dim:
+            raise ValueError(f"the evaluator needs text encoder {self.cfg.text_encoder!r} ({self.cfg.text_dim}-d), "
+                             f"got {getattr(encoder, 'name', '?')!r} ({encoder.dim}-d)")
+        self._sentence_encoder = encoder
+
     def sentence_encoder(self):
         if self._sentence_encoder is None:
             from core.text import TextEncoder
@@ -219,11 +226,12 @@ def info_nce(motion_z: torch.Tensor, text_z: torch.Tensor, temperature: float,
 
 def duplicate_mask(text_emb: torch.Tensor, threshold: float, labels=None) -> torch.Tensor:
     """(B, B) True where captions i and j are near duplicates: cosine of their sentence
-    embeddings >= threshold, or the same label (e.g. the clip's content/style class) when given."""
+    embeddings >= threshold, or the same label (e.g. the clip's content/style class; None = no
+    label, never equal) when given."""
     e = F.normalize(text_emb.float(), dim=-1)
     dup = (e @ e.T) >= threshold
     if labels is not None:
         lab = list(labels)
-        same = torch.tensor([[a == b for b in lab] for a in lab], dtype=torch.bool)
-        dup |= same
+        same = torch.tensor([[a is not None and a == b for b in lab] for a in lab], dtype=torch.bool)
+        dup |= same.to(dup.device)
     return dup

@@ -24,7 +24,7 @@ def _pm(v, digits: int = 3) -> str:
 def metrics_table(report: Report) -> str:
     lines = [HEADER, "|" + "---|" * 10]
     for r in report.rows:
-        fid = "0 (ref.)" if r.name == "Real motion" else _pm(r.fid)
+        fid = "0 (ref.)" if r.reference else _pm(r.fid)
         lines.append(f"| {r.name} | {r.n} | {_pm(r.top[0])} | {_pm(r.top[1])} | {_pm(r.top[2])} | {fid} | "
                      f"{_pm(r.mm_dist)} | {_pm(r.diversity)} | {_pm(r.mmodality)} | {r.skate:.3f} |")
     return "\n".join(lines)
@@ -50,8 +50,9 @@ def controllability_lines(report: Report) -> str:
            f"<= -0.9 (target); mean distance relative to λ_k = 0: [{rel}]."]
     for cv in c.curves:
         d = ", ".join(f"{x:.3f}" for x in cv.distances)
-        out.append(f"- {cv.text!r}, action {cv.action} ({cv.verb}): λ {cv.lambdas[-1] / 2:.3f}×[0..2] → "
-                   f"distance [{d}], Spearman {cv.spearman:.2f}")
+        lam = ", ".join(f"{x:.3f}" for x in cv.lambdas)
+        out.append(f"- {cv.text!r}, action {cv.action} ({cv.verb}): λ [{lam}] → distance [{d}], "
+                   f"Spearman {cv.spearman:.2f}")
     return "\n".join(out)
 
 
@@ -67,6 +68,9 @@ def settings_line(report: Report) -> str:
                   f"controllability {i['controllability_seconds']} s)"]
     else:
         parts.append(f"time {i.get('seconds')} s; generated rows skipped")
+    if i.get("vae_levels_skipped"):
+        parts.append(f"no VAE reconstruction row for {', '.join(i['vae_levels_skipped'])} (the model folder "
+                     "holds no encoder there and no --vae-run was given)")
     return "Settings: " + "; ".join(parts) + "."
 
 
@@ -77,6 +81,21 @@ def render(report: Report) -> str:
         parts += ["VAE reconstruction error on the same clips:", "", rt, ""]
     parts.append(controllability_lines(report))
     return "\n".join(parts)
+
+
+def to_json(report: Report) -> dict:
+    """Plain numbers of a report (for scripts and for comparing runs)."""
+    from dataclasses import asdict
+
+    c = report.controllability
+    ctrl = None
+    if c is not None:
+        mean, ci = c.mean_ci()
+        ctrl = {"spearman_mean": mean, "spearman_ci": ci, "share_on_target": c.share_on_target,
+                "curves": [{"text": cv.text, "action": cv.action, "verb": cv.verb, "lambdas": cv.lambdas,
+                            "distances": cv.distances, "spearman": cv.spearman} for cv in c.curves]}
+    return {"rows": [asdict(r) for r in report.rows], "recon_errors": report.recon_errors,
+            "controllability": ctrl, "info": report.info}
 
 
 def write_results(path, body: str, *, command: str, date: str, model: str, evaluator: str, data: str) -> Path:

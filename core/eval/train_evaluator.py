@@ -24,7 +24,6 @@ import torch
 
 from core.eval import metrics
 from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info_nce
-from core.eval.testset import read_captions
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA_LICENCE = (
@@ -129,23 +128,36 @@ def _pad(feats) -> tuple[torch.Tensor, torch.Tensor]:
     x = torch.zeros(len(feats), t, feats[0].shape[-1])
     mask = torch.zeros(len(feats), t, dtype=torch.bool)
     for i, f in enumerate(feats):
-        x[i, : len(f)] = torch.as_tensor(f)
+        x[i, : len(f)] = torch.as_tensor(np.asarray(f, dtype=np.float32))
         mask[i, : len(f)] = True
     return x, mask
 
 
 def _load_split(root: Path, split: str, max_frames: int) -> list[dict]:
-    """Every item of a split, read once (features normalised), with all its whole-clip captions."""
+    """Every item of a split, read once (features normalised), with all its captions."""
     from core.data import MotionTextDataset
 
     ds = MotionTextDataset(root, split, max_frames=max_frames)
     items = []
     for i in range(len(ds)):
         it = dict(ds[i])
-        tp = Path(root) / "texts" / f"{it['name']}.txt"
-        it["captions"] = (read_captions(tp) if tp.is_file() else []) or [it["text"]]
+        it["features"] = np.asarray(it["features"], dtype=np.float16)  # half the memory; widened per batch
+        it["captions"] = list(it.get("captions") or [it["text"]])
         items.append(it)
     return items
+
+
+def clip_label(name: str) -> str | None:
+    """Content + style of a single Bandai-Namco clip ("dataset-1_walk_proud_001..." -> "walk_proud"):
+    clips sharing it have equivalent captions, so they are not each other's negatives. None for
+    compositions and other datasets (only caption similarity filters those)."""
+    parts = name.split("@")[0].split("_")
+    if len(parts) < 3 or not parts[0].lstrip("M").startswith("dataset-"):
+        return None
+    content = parts[1]
+    if parts[0].startswith("M"):  # a mirrored clip: its left is the source's right
+        content = "-".join({"left": "right", "right": "left"}.get(w, w) for w in content.split("-"))
+    return f"{content}_{parts[2]}"
 
 
 def _pick_captions(chunk, rng: np.random.Generator) -> list[str]:
@@ -156,7 +168,7 @@ def _pick_captions(chunk, rng: np.random.Generator) -> list[str]:
 # ----------------------------------------------------------------------------- training
 def train(data, out, *, cfg: EvaluatorConfig | None = None, work=None, minutes: float = 8.0,
           max_epochs: int = 200, batch_size: int = 128, lr: float = 3e-4, weight_decay: float = 0.01,
-          dup_threshold: float = 0.95, seed: int = 0, threads: int | None = 1, encode_sentences=None,
+          dup_threshold: float = 0.995, seed: int = 0, threads: int | None = 1, encode_sentences=None,
           train_items=None, val_items=None, command: str | None = None, log=print) -> dict:
     """Train (or resume) and write the best epoch's evaluator to `out`. Returns the manifest.
 
@@ -186,6 +198,7 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
         train_items = _load_split(data, "train", cfg.max_frames)
     if val_items is None:
         val_items = _load_split(data, "val", cfg.max_frames) if (data / "val.txt").is_file() else []
+    log(f"data: {len(train_items)} train / {len(val_items)} val items ({time.monotonic() - t_start:.0f} s to read)")
     if len(train_items) < 2:
         raise ValueError(f"need at least 2 training clips, found {len(train_items)} in {data}")
     if encode_sentences is None:
@@ -224,7 +237,8 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
             emb = sentences(_pick_captions(chunk, np.random.default_rng([seed, epoch, b])))
             mz = model.encode_motion_normalized(x, mask)
             tz = model.encode_text_embeddings(emb)
-            loss = info_nce(mz, tz, cfg.temperature, duplicate_mask(emb, dup_threshold))
+            dup = duplicate_mask(emb, dup_threshold, labels=[clip_label(it["name"]) for it in chunk])
+            loss = info_nce(mz, tz, cfg.temperature, dup)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -233,6 +247,9 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
             state["batch"] = b + 1
             state["steps"] += 1
             state["elapsed_s"] += time.monotonic() - t0
+            if state["steps"] % 20 == 0:
+                log(f"epoch {epoch + 1} batch {b + 1}/{n_batches} loss {np.mean(losses[-20:]):.3f} "
+                    f"({state['elapsed_s']:.0f} s trained)")
         if state["batch"] >= n_batches:  # epoch complete
             state["epoch"] += 1
             state["batch"] = 0
@@ -287,7 +304,7 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--batch-size", type=int, default=128)
     ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--dup-threshold", type=float, default=0.95,
+    ap.add_argument("--dup-threshold", type=float, default=0.995,
                     help="captions whose sentence embeddings have cosine >= this are not negatives of each other")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 when other training shares the CPU)")

@@ -9,14 +9,14 @@ from typing import Any
 from .lexicon import CONNECTOR_WORDS
 from .parser import parse_many
 
-# ARG0 (the subject, copied to every action) and the connector "then" are left out of the
+# The subject (ARG0, or ARG1 of a passive: copied to every action) and the connector "then" are left out of the
 # role score: their attachment says nothing about the action's own specifics.
 IGNORED_ROLES = frozenset({"ARG0"})
 
 
 def _roles(action) -> list[tuple[str, str]]:
     return [(s.role, s.text.strip().lower()) for s in action.specifics
-            if s.role not in IGNORED_ROLES and not (s.role == "ARGM-TMP" and s.text.lower() in CONNECTOR_WORDS)]
+            if s.role not in IGNORED_ROLES and not s.is_subject and not (s.role == "ARGM-TMP" and s.text.lower() in CONNECTOR_WORDS)]
 
 
 def _align(pred_verbs: list[str], gold_verbs: list[str]) -> list[tuple[int, int]]:

@@ -31,6 +31,7 @@ def clean_text(text: object) -> tuple[str, bool]:
     # Emoji, pictographs and control characters carry nothing the parser or encoder can use.
     s = "".join(" " if _is_noise(ch) else ch for ch in s)
     s = _SPACE.sub(" ", s).strip()
+    s = s.replace(" & ", " and ")   # the parser reads "and" as a conjunction, "&" it does not
     if not any(ch.isalpha() for ch in s):
         raise ValueError(EMPTY_MESSAGE)
     truncated = False

@@ -31,8 +31,8 @@ ASPECTUAL_VERBS: frozenset[str] = frozenset(
 # Verbs that are never actions on their own (states, perception, speech, light framing).
 NON_MOVEMENT_VERBS: frozenset[str] = frozenset("""
 be have seem appear look see watch want need like love hate think know feel hear listen
-say tell talk speak sing call ask answer show use let cause help try attempt mean become
-remain stay wait rest happen sound imagine pretend plan decide seem wish hope count
+say tell talk speak sing ask answer use let cause help try attempt mean become
+remain stay wait rest happen sound imagine pretend plan decide seem wish hope count face
 """.split())
 
 # Light verbs whose object noun names the movement: "takes four steps", "performs a jump".
@@ -52,7 +52,7 @@ PHRASAL: frozenset[tuple[str, str]] = frozenset({
     ("turn", "around"), ("turn", "round"), ("turn", "back"), ("turn", "over"), ("pick", "up"),
     ("put", "down"), ("put", "away"), ("set", "down"), ("lay", "down"), ("bend", "down"),
     ("bend", "over"), ("crouch", "down"), ("kneel", "down"), ("squat", "down"), ("jump", "up"),
-    ("look", "around"), ("step", "back"), ("step", "forward"), ("step", "aside"), ("fall", "down"),
+    ("look", "around"), ("look", "down"), ("look", "up"), ("look", "back"), ("step", "back"), ("step", "forward"), ("step", "aside"), ("fall", "down"),
     ("fall", "over"), ("climb", "up"), ("climb", "down"), ("lift", "up"), ("reach", "out"),
     ("walk", "away"), ("walk", "back"), ("get", "back"), ("turn", "on"), ("come", "back"), ("go", "back"), ("run", "away"),
     ("throw", "away"), ("spin", "around"), ("move", "back"), ("wave", "around"), ("stand", "still"),
@@ -167,6 +167,18 @@ def movement_noun_lemma(word: str) -> str | None:
         if c in MOVEMENT_NOUNS or c in MOVEMENT_VERBS:
             return c
     return None
+
+
+def verb_lemma_of_3sg(word: str) -> str:
+    """'guides' -> 'guide', 'reaches' -> 'reach', 'carries' -> 'carry' (for verbs the tagger missed)."""
+    w = word.lower()
+    if w in IRREGULAR_LEMMA:
+        return IRREGULAR_LEMMA[w]
+    if w.endswith("ies") and len(w) > 4:
+        return w[:-3] + "y"
+    if w.endswith(("ches", "shes", "sses", "xes", "zes", "oes")):
+        return w[:-2]
+    return w[:-1] if w.endswith("s") and not w.endswith("ss") else w
 
 
 def third_person(lemma: str) -> str:

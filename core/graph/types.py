@@ -26,17 +26,19 @@ class SpecificNode:
     role: str
     text: str
     span: Span
+    is_subject: bool = False   # the sentence's subject (ARG0, or ARG1 of a passive), shared by actions
 
     def __post_init__(self) -> None:
         if self.role not in EDGE_INDEX:
             raise ValueError(f"unknown role {self.role!r}; expected one of {EDGE_TYPES}")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"role": self.role, "text": self.text, "span": list(self.span)}
+        return {"role": self.role, "text": self.text, "span": list(self.span), "is_subject": self.is_subject}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "SpecificNode":
-        return cls(role=d["role"], text=d["text"], span=(int(d["span"][0]), int(d["span"][1])))
+        return cls(role=d["role"], text=d["text"], span=(int(d["span"][0]), int(d["span"][1])),
+                   is_subject=bool(d.get("is_subject", False)))
 
 
 @dataclass

@@ -94,11 +94,12 @@ class SchedulerConfig:
 @dataclass
 class GuidanceConfig:
     """Local-action guidance (Eq. 4-5) at the action level. See docs/GUIDANCE.md."""
-    rho: float = 0.05              # base step size; lambda_t^k = rho_t * w_k
+    rho: float = 0.01              # base step size; lambda_t^k = rho_t * w_k (docs/GUIDANCE.md)
     energy: str = "x0"             # "x0": ||z0_hat(z_t) - c_k||^2, "zt": ||z_t - c_k||^2
     schedule: str = "alpha_bar"    # rho_t = rho * {1 | alpha_bar_t | sqrt(alpha_bar_t)}
     start: float = 0.0             # guided window, as fractions of the sampling steps [start, end)
     end: float = 1.0
+    local_steps: float = 0.5       # action-level steps of the local-action samples, x the main steps
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -110,6 +111,8 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig: need 0 <= start <= end <= 1, got {self.start}, {self.end}")
         if self.rho < 0:
             raise ValueError("GuidanceConfig: rho must be >= 0")
+        if not 0.0 < self.local_steps <= 1.0:
+            raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
 
     def to_dict(self) -> dict:
         return asdict(self)

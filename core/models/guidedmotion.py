@@ -21,6 +21,9 @@ class GuidedMotion(nn.Module):
         self.vaes = nn.ModuleDict({l: MotionVAE(cfg.vae(l)) for l in LEVELS})
         self.denoisers = nn.ModuleDict({l: Denoiser(cfg.denoiser(l)) for l in LEVELS})
         self.gat = GAT(**cfg.gat)
+        # Which parts hold real weights ("full" | "decoder" | "none"); a model folder written for
+        # generation leaves out VAE_m and VAE_s's encoder (core.models.io.INFERENCE_PARTS).
+        self.parts = {name: "full" for name in COMPONENTS}
 
     def component(self, name: str) -> nn.Module:
         if name == "gat":
@@ -34,11 +37,16 @@ class GuidedMotion(nn.Module):
 
     def encode(self, level: str, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Normalised features -> scaled posterior mean (B, Q, D') for diffusion."""
+        if self.parts[f"vae_{level}"] != "full":
+            raise RuntimeError(f"this model folder has no {level}-level VAE encoder (generation never needs it); "
+                               "load the training run (core.train.diffusion.load_trained_diffusion) to encode")
         mu, _ = self.vaes[level].encode(features, mask)
         return mu / self.latent_scale(level)
 
     def decode(self, level: str, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Scaled latent -> normalised features (B, T, 263)."""
+        if self.parts[f"vae_{level}"] == "none":
+            raise RuntimeError(f"this model folder has no {level}-level VAE decoder (generation never needs it)")
         return self.vaes[level].decode(z * self.latent_scale(level), mask)
 
     # ------------------------------------------------------------------ graph

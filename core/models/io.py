@@ -17,6 +17,11 @@ from .guidedmotion import COMPONENTS, GuidedMotion
 
 FORMAT = "guidedmotion-model/1"
 NORMALIZATION = "normalization.safetensors"
+# What generation needs of each component: VAE_m is never run (only its latent shape matters),
+# VAE_s only decodes; VAE_a encodes user clips and decodes the local actions for display.
+INFERENCE_PARTS = {"vae_motion": "none", "vae_specific": "decoder"}
+VAE_ENCODER_PREFIXES = ("enc_in.", "dist_queries", "enc_pos", "encoder.", "to_mu.", "to_logvar.")
+VAE_DECODER_PREFIXES = ("from_latent.", "latent_pos", "dec_queries", "decoder.", "up.", "head.")
 
 RANDOM_LICENSE = """Random-weight GuidedMotion model (no training data).
 Written by core.models.save_random_model for tests; it generates noise-like motion.
@@ -46,9 +51,22 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def vae_part_keys(vae, part: str) -> list[str]:
+    """State-dict keys of a MotionVAE's encoder or decoder half (every key is in exactly one)."""
+    keys = list(vae.state_dict())
+    enc = [k for k in keys if k.startswith(VAE_ENCODER_PREFIXES)]
+    dec = [k for k in keys if k.startswith(VAE_DECODER_PREFIXES)]
+    if sorted(enc + dec) != sorted(keys):
+        stray = sorted(set(keys) - set(enc) - set(dec))
+        raise ModelFolderError(f"MotionVAE keys {stray} are neither encoder nor decoder: update "
+                               "VAE_ENCODER_PREFIXES / VAE_DECODER_PREFIXES in core/models/io.py")
+    return dec if part == "decoder" else enc
+
+
 def save_model(out_dir, model: GuidedMotion, mean, std, *, manifest: dict | None = None,
-               license_text: str, fp16: bool = False) -> Path:
-    """Write the folder. ``manifest`` extra fields (commands, commit, data hash, losses) are merged."""
+               license_text: str, fp16: bool = False, inference_only: bool = True) -> Path:
+    """Write the folder. ``manifest`` extra fields (commands, commit, data hash, losses) are merged.
+    ``inference_only`` leaves out what generation never runs (see INFERENCE_PARTS)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mean = torch.as_tensor(np.asarray(mean, dtype=np.float32)).reshape(-1)
@@ -59,17 +77,25 @@ def save_model(out_dir, model: GuidedMotion, mean, std, *, manifest: dict | None
     if not (std > 0).all():
         raise ModelFolderError("std must be > 0 everywhere (fix the dataset's Std.npy)")
     model.cfg.to_json(out / "config.json")
-    files = {}
+    files, parts = {}, {}
     for name in COMPONENTS:
+        part = INFERENCE_PARTS.get(name, "full") if inference_only else "full"
+        parts[name] = part
         path = out / f"{name}.safetensors"
-        save_weights(path, model.component(name), metadata={"component": name, "format": FORMAT},
+        if part == "none":
+            path.unlink(missing_ok=True)
+            continue
+        state = model.component(name).state_dict()
+        if part != "full":
+            state = {k: state[k] for k in vae_part_keys(model.component(name), part)}
+        save_weights(path, state, metadata={"component": name, "part": part, "format": FORMAT},
                      dtype=torch.float16 if fp16 else None)
-        files[name] = {"file": path.name, "sha256": _sha256(path),
-                       "parameters": sum(p.numel() for p in model.component(name).parameters())}
+        files[name] = {"file": path.name, "part": part, "sha256": _sha256(path),
+                       "parameters": sum(v.numel() for v in state.values())}
     save_weights(out / NORMALIZATION, {"mean": mean, "std": std}, metadata={"format": FORMAT})
     (out / "LICENSE").write_text(license_text)
     info = {"format": FORMAT, "preset": model.cfg.preset, "dtype": "float16" if fp16 else "float32",
-            "components": files, "size_bytes": sum((out / f["file"]).stat().st_size for f in files.values())}
+            "parts": parts, "components": files, "size_bytes": sum((out / f["file"]).stat().st_size for f in files.values())}
     info.update(manifest or {})
     atomic_write_json(out / "manifest.json", info)
     return out
@@ -81,7 +107,17 @@ def load_model(path, device="cpu") -> LoadedModel:
         raise ModelFolderError(f"model folder not found: {p}. Train and export one "
                                "(python -m core.train export --run runs/default --out models/default) "
                                "or pass the folder of a downloaded model")
-    need = ["config.json", NORMALIZATION] + [f"{n}.safetensors" for n in COMPONENTS]
+    if not (p / "manifest.json").is_file():
+        raise ModelFolderError(f"model folder {p} has no manifest.json; re-export it with python -m core.train export")
+    try:
+        manifest = json.loads((p / "manifest.json").read_text())
+    except json.JSONDecodeError as e:
+        raise ModelFolderError(f"{p / 'manifest.json'} is not valid JSON: {e}") from e
+    parts = {n: manifest.get("parts", {}).get(n, "full") for n in COMPONENTS}
+    bad = {n: v for n, v in parts.items() if v not in ("full", "decoder", "none")}
+    if bad:
+        raise ModelFolderError(f"{p / 'manifest.json'}: unknown parts {bad}")
+    need = ["config.json", NORMALIZATION] + [f"{n}.safetensors" for n in COMPONENTS if parts[n] != "none"]
     missing = [n for n in need if not (p / n).is_file()]
     if missing:
         raise ModelFolderError(f"model folder {p} is incomplete: missing {', '.join(missing)}; "
@@ -93,9 +129,13 @@ def load_model(path, device="cpu") -> LoadedModel:
     model = GuidedMotion(cfg)
     for name in COMPONENTS:
         try:
-            load_weights(p / f"{name}.safetensors", model.component(name))
+            if parts[name] == "full":
+                load_weights(p / f"{name}.safetensors", model.component(name))
+            elif parts[name] == "decoder":
+                _load_part(p / f"{name}.safetensors", model.component(name), "decoder")
         except WeightsError as e:
             raise ModelFolderError(f"component {name!r}: {e}") from e
+    model.parts = parts
     try:
         norm = load_file(str(p / NORMALIZATION))
     except Exception as e:
@@ -103,11 +143,39 @@ def load_model(path, device="cpu") -> LoadedModel:
     for key in ("mean", "std"):
         if key not in norm or tuple(norm[key].shape) != (cfg.nfeats,):
             raise ModelFolderError(f"{p / NORMALIZATION} needs '{key}' with {cfg.nfeats} values")
-    manifest = {}
-    if (p / "manifest.json").is_file():
-        manifest = json.loads((p / "manifest.json").read_text())
     model.eval().to(device)
     return LoadedModel(model, norm["mean"].float().to(device), norm["std"].float().to(device), cfg, manifest, p)
+
+
+def _load_part(path: Path, vae, part: str) -> None:
+    """Load one half of a VAE: the file must hold exactly that half's keys, with their shapes."""
+    keys = vae_part_keys(vae, part)
+    try:
+        raw = load_file(str(path))
+    except Exception as e:
+        raise WeightsError(f"cannot read {path} as safetensors: {e}") from e
+    expected = vae.state_dict()
+    missing, unexpected = sorted(set(keys) - set(raw)), sorted(set(raw) - set(keys))
+    shapes = [f"{k}: file {tuple(raw[k].shape)} vs model {tuple(expected[k].shape)}"
+              for k in keys if k in raw and raw[k].shape != expected[k].shape]
+    if missing or unexpected or shapes:
+        raise WeightsError(f"weights in {path} do not fit the VAE {part}: missing {missing[:10]}, "
+                           f"unexpected {unexpected[:10]}, shape mismatch {shapes[:10]}")
+    vae.load_state_dict({k: raw[k].to(expected[k].dtype) for k in keys}, strict=False)
+
+
+def stored_keys(model: GuidedMotion) -> list[str]:
+    """Keys of model.state_dict() that hold weights read from the folder (per model.parts)."""
+    out = []
+    for name in COMPONENTS:
+        part = model.parts[name]
+        if part == "none":
+            continue
+        comp = model.component(name)
+        keys = list(comp.state_dict()) if part == "full" else vae_part_keys(comp, part)
+        prefix = "gat." if name == "gat" else ("vaes." if name.startswith("vae_") else "denoisers.") + name.split("_", 1)[1] + "."
+        out += [prefix + k for k in keys]
+    return out
 
 
 def random_normalization(nfeats: int = 263) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """Loads a frozen transformers text model and its fast tokenizer from local files only."""
 from __future__ import annotations
 
-import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,9 +23,7 @@ class Backend:
 
 def load_backend(name: str, device: str = "cpu") -> Backend:
     """`"minilm"` (default, bundled), `"clip:<dir>"` (CLIPTextModel folder) or a local model folder."""
-    # Never reach for the hub: every load below is from a folder on disk.
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    # Never reach for the hub: every load below is from a folder on disk (local_files_only).
     if not isinstance(name, str) or not name.strip():
         raise ValueError("text encoder name must be 'minilm', 'clip:<local folder>' or a local folder")
     if name == "minilm":
@@ -60,12 +58,27 @@ def _finish(name: str, tokenizer: Any, model: Any, dim: int, pooling: str, devic
     return Backend(name=name, tokenizer=tokenizer, model=model, dim=dim, pooling=pooling, max_length=max_len)
 
 
+@contextmanager
+def _quiet_loading():
+    """No weight-loading progress bar on stderr (the worker and Blender's console read it)."""
+    from transformers.utils import logging as hf_logging
+
+    was = hf_logging.is_progress_bar_enabled()
+    hf_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if was:
+            hf_logging.enable_progress_bar()
+
+
 def _load_auto(name: str, path: Path, device: str) -> Backend:
     from transformers import AutoModel, AutoTokenizer
 
     _check_folder(path, "text encoder")
-    tokenizer = AutoTokenizer.from_pretrained(str(path), local_files_only=True, use_fast=True)
-    model = AutoModel.from_pretrained(str(path), local_files_only=True)
+    with _quiet_loading():
+        tokenizer = AutoTokenizer.from_pretrained(str(path), local_files_only=True, use_fast=True)
+        model = AutoModel.from_pretrained(str(path), local_files_only=True)
     return _finish(name, tokenizer, model, int(model.config.hidden_size), POOL_MEAN, device)
 
 
@@ -73,6 +86,7 @@ def _load_clip(name: str, path: Path, device: str) -> Backend:
     from transformers import CLIPTextModel, CLIPTokenizerFast
 
     _check_folder(path, "CLIP text encoder")
-    tokenizer = CLIPTokenizerFast.from_pretrained(str(path), local_files_only=True)
-    model = CLIPTextModel.from_pretrained(str(path), local_files_only=True)
+    with _quiet_loading():
+        tokenizer = CLIPTokenizerFast.from_pretrained(str(path), local_files_only=True)
+        model = CLIPTextModel.from_pretrained(str(path), local_files_only=True)
     return _finish(name, tokenizer, model, int(model.config.hidden_size), POOL_EOS, device)

@@ -13,13 +13,17 @@
 Writes RUN/diffusion/checkpoint/ (resumable; see core.train.common) and RUN/diffusion/final/
 (config.json = the whole GuidedMotionConfig, model.safetensors = GAT + denoisers, metrics.json,
 manifest.json) after every epoch. Determinism: batch order, caption choice, timesteps, noise and
-condition dropout all come from generators seeded with (seed, epoch, batch).
+condition dropout all come from generators seeded with (seed, epoch, batch[, rank]).
+Several GPUs: `torchrun --nproc_per_node N -m core.train diffusion ...` (the same script): each
+rank takes its share of every global batch (batch_size per rank), gradients are averaged with
+all_reduce, rank 0 builds the cache and writes checkpoints, logs and final/.
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
@@ -27,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -195,12 +200,25 @@ class TrainingCache:
 
 
 def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=print) -> TrainingCache:
-    """Load the cache for `split` or compute and save it."""
+    """Load the cache for `split` or compute and save it (rank 0 computes, the others wait)."""
     from .common import data_hash
 
     vae_key = "".join(_file_digest(run / f"vae_{l}" / "final" / "model.safetensors") for l in LEVELS)
     key = hashlib.sha256(f"{data_hash(data)}|{vae_key}|{encoder_name}|{split}".encode()).hexdigest()[:24]
     folder = run / "diffusion" / "cache"
+    rank, world, _ = dist_info()
+    if world > 1:
+        if rank == 0:
+            _build_cache(folder, key, data, split, vaes, encoder_name, log)
+        dist.barrier()
+        hit = TrainingCache.load(folder, split, key)
+        if hit is None:
+            raise RuntimeError(f"rank {rank}: the cache in {folder} was not written by rank 0")
+        return hit
+    return _build_cache(folder, key, data, split, vaes, encoder_name, log)
+
+
+def _build_cache(folder, key, data, split, vaes, encoder_name, log) -> TrainingCache:
     hit = TrainingCache.load(folder, split, key)
     if hit is not None:
         log(f"[diffusion] {split}: {len(hit)} items from the cache {folder}")
@@ -236,6 +254,11 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig) -> LengthConfig:
 
 # --------------------------------------------------------------------------- trainer
 
+def dist_info() -> tuple[int, int, int]:
+    """(rank, world size, local rank) from torchrun's environment (1 process without it)."""
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
+
+
 class Trainable(nn.Module):
     """The parts trained here (the VAEs stay frozen and are not checkpointed)."""
 
@@ -260,6 +283,7 @@ class DiffusionTrainer:
                  resume: bool = False, device="cpu", command=None, log=print):
         from ..diffusion.scheduler import make_scheduler
 
+        self.rank, self.world, _ = dist_info()
         self.cfg, self.tcfg, self.model = cfg, tcfg, model.to(device)
         self.train_cache, self.val_cache = train, val
         self.out_dir, self.data_dir, self.device, self.log = Path(out_dir), data_dir, device, log
@@ -293,16 +317,35 @@ class DiffusionTrainer:
         return d
 
     def save(self) -> None:
-        save_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt,
-                        state={**self.state, "model_config": self._config_key()})
+        if self.rank == 0:
+            save_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt,
+                            state={**self.state, "model_config": self._config_key()})
+        if self.world > 1:
+            dist.barrier()
 
     def epoch_batches(self, epoch: int) -> list[list[int]]:
+        """This rank's share of each global batch (batch_size items per rank)."""
         order = np.random.default_rng([self.tcfg.seed, epoch]).permutation(len(self.train_cache)).tolist()
-        B = self.tcfg.batch_size
-        return [order[i: i + B] for i in range(0, len(order), B)]
+        G = self.tcfg.batch_size * self.world
+        chunks = [order[i: i + G] for i in range(0, len(order), G)]
+        return [c[self.rank::self.world] or c[:1] for c in chunks]
+
+    def _sync_grads(self) -> None:
+        for p in self.trainable.parameters():
+            if p.grad is None:
+                p.grad = torch.zeros_like(p)
+            dist.all_reduce(p.grad)
+            p.grad /= self.world
+
+    def _stop_everywhere(self, local: bool) -> bool:
+        if self.world == 1:
+            return local
+        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)  # clocks differ between ranks: stop together
+        return bool(flag.item() > 0)
 
     def train_step(self, idx, epoch: int, batch: int) -> dict:
-        rng = np.random.default_rng([self.tcfg.seed, epoch, batch, 1])
+        rng = np.random.default_rng([self.tcfg.seed, epoch, batch, 1] + ([self.rank] if self.world > 1 else []))
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         lat, gb = make_batch(self.train_cache, idx, rng, self.device)
         self.model.train()
@@ -311,6 +354,8 @@ class DiffusionTrainer:
         losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=gen)
         self.opt.zero_grad(set_to_none=True)
         losses["total"].backward()
+        if self.world > 1:
+            self._sync_grads()
         if self.tcfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), self.tcfg.grad_clip)
         self.opt.step()
@@ -358,8 +403,8 @@ class DiffusionTrainer:
                 self.state["step"] += 1
                 now = time.monotonic()
                 self.state["train_seconds"] = t0_seconds + now - t_start
-                if ((max_minutes is not None and now - t_start >= max_minutes * 60)
-                        or (max_steps is not None and self.state["step"] >= max_steps)):
+                if self._stop_everywhere((max_minutes is not None and now - t_start >= max_minutes * 60)
+                                         or (max_steps is not None and self.state["step"] >= max_steps)):
                     stopped = True
                     break
                 if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
@@ -385,6 +430,8 @@ class DiffusionTrainer:
 
     def export(self) -> dict:
         """final/: config.json (whole model), model.safetensors (GAT + denoisers), metrics, manifest."""
+        if self.rank != 0:
+            return {"epoch": self.state["epoch"], "step": self.state["step"], "val": {}}
         final = self.out_dir / "final"
         final.mkdir(parents=True, exist_ok=True)
         hist = self.state["history"]
@@ -443,11 +490,19 @@ def main(argv=None) -> int:
     if not data.is_dir():
         raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
     device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    rank, world, local_rank = dist_info()
+    if world > 1:
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+        if device.startswith("cuda"):
+            device = f"cuda:{local_rank}"
+            torch.cuda.set_device(device)
     out_dir = run / "diffusion"
     out_dir.mkdir(parents=True, exist_ok=True)
-    log_file = open(out_dir / "train.log", "a")
+    log_file = open(out_dir / "train.log", "a") if rank == 0 else None
 
     def log(msg: str) -> None:
+        if log_file is None:
+            return
         print(msg, flush=True)
         log_file.write(msg + "\n")
         log_file.flush()
@@ -474,5 +529,8 @@ def main(argv=None) -> int:
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
     metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
     log(f"[diffusion] done: epoch {metrics['epoch']} step {metrics['step']} val {metrics['val']} -> {out_dir / 'final'}")
-    log_file.close()
+    if log_file is not None:
+        log_file.close()
+    if world > 1:
+        dist.destroy_process_group()
     return 0

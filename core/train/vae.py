@@ -48,6 +48,8 @@ class VAETrainConfig:
     grad_clip: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 3.0
+    log_every: int = 50            # progress line every N steps (0 = epoch lines only)
+    export_minutes: float = 2.0    # final/ is refreshed at an epoch end at most this often (and at the end)
     val_clips: int = 128           # first N val clips, first max_frames frames each
     latent_scale_clips: int = 1024  # train clips used for std(mu) at export
     threads: int = 0               # 0 = leave torch's default
@@ -198,7 +200,7 @@ def reconstruction_metrics(model: MotionVAE, loss: VAELoss, clips: Sequence[np.n
     sums = {"feat": 0.0, "rel_cm": 0.0, "global_cm": 0.0, "end_global_cm": 0.0}
     n_frames = n_clips = 0
     for i in range(0, len(clips), batch_size):
-        x, mask = make_batch(clips[i: i + batch_size], model.cfg.max_frames, None)
+        x, mask = make_batch([clips[j] for j in range(i, min(i + batch_size, len(clips)))], model.cfg.max_frames, None)
         x, mask = x.to(device), mask.to(device)
         recon = model.decode(model.encode_latent(x, mask), mask)
         m = mask[..., None].float()
@@ -230,7 +232,7 @@ def latent_std(model: MotionVAE, clips: Sequence[np.ndarray], batch_size: int = 
     s = s2 = 0.0
     n = 0
     for i in range(0, len(clips), batch_size):
-        x, mask = make_batch(clips[i: i + batch_size], model.cfg.max_frames, None)
+        x, mask = make_batch([clips[j] for j in range(i, min(i + batch_size, len(clips)))], model.cfg.max_frames, None)
         mu = model.encode_latent(x.to(device), mask.to(device)).double()
         s, s2, n = s + float(mu.sum()), s2 + float((mu * mu).sum()), n + mu.numel()
     model.train(was_training)
@@ -260,6 +262,8 @@ class VAETrainer:
         if device == "auto":
             device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
         self.mcfg, self.tcfg, self.level = model_cfg, train_cfg, level
         self.train_clips, self.val_clips = train_clips, val_clips
         self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
@@ -300,7 +304,7 @@ class VAETrainer:
         if st.get("model_config") != self.mcfg.to_dict():
             raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with model config "
                              f"{st.get('model_config')}, not {self.mcfg.to_dict()}; use the same --config")
-        self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history") if k in st})
+        self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history", "epoch_sums") if k in st})
 
     def save(self) -> None:
         if self.rank == 0:
@@ -333,7 +337,7 @@ class VAETrainer:
         if self.tcfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.tcfg.grad_clip)
         self.opt.step()
-        return {k: float(v) for k, v in terms.items()}
+        return {k: float(v.detach()) for k, v in terms.items()}
 
     def _stop_requested(self, local: bool) -> bool:
         if self.world == 1:
@@ -348,11 +352,12 @@ class VAETrainer:
         call; checkpoint every epoch and every `checkpoint_minutes`; export final/ each epoch and at the end."""
         epochs = self.tcfg.epochs if epochs is None else epochs
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        t_start = last_ckpt = time.monotonic()
+        t_start = last_ckpt = last_export = time.monotonic()
         t_seconds0 = self.state["train_seconds"]
         if self.state["step"] == 0:
             self.log(f"[vae/{self.level}] {count_parameters(self.model) / 1e6:.2f} M params, "
-                     f"{len(self.train_clips)} train / {len(self.val_clips)} val clips, config {self.mcfg.to_dict()}")
+                     f"{len(self.train_clips)} train / {len(self.val_clips)} val clips, {self.world} process(es) on {self.device}, "
+                     f"config {self.mcfg.to_dict()}")
         else:
             self.log(f"[vae/{self.level}] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
         stopped = False
@@ -371,15 +376,22 @@ class VAETrainer:
                 self.state["step"] += 1
                 now = time.monotonic()
                 self.state["train_seconds"] = t_seconds0 + now - t_start
+                if self.tcfg.log_every and self.state["step"] % self.tcfg.log_every == 0:
+                    recent = self.step_losses[-self.tcfg.log_every:]
+                    avg = {k: sum(r[k] for r in recent) / len(recent) for k in recent[0]}
+                    self.log(f"  step {self.state['step']} epoch {epoch} batch {b + 1}/{len(batches)} "
+                             f"{self.state['train_seconds']:.0f}s lr={self.lr_at(self.state['step']):.2e} | "
+                             + " ".join(f"{k}={v:.4f}" for k, v in avg.items()))
                 out_of_time = max_minutes is not None and now - t_start >= max_minutes * 60
                 out_of_steps = max_steps is not None and self.state["step"] >= max_steps
                 if self._stop_requested(out_of_time or out_of_steps):
                     stopped = True
-                    break
+                    if self.state["batch"] < len(batches):
+                        break   # mid-epoch: the checkpoint below records the position
                 if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
                     self.save()
                     last_ckpt = now
-            if not stopped:
+            if self.state["batch"] >= len(batches):
                 n = max(sums.pop("n", 1), 1)
                 means = {k: v / n for k, v in sums.items()}
                 val = reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
@@ -390,7 +402,9 @@ class VAETrainer:
                 self.log(self._format_epoch(rec))
                 self.save()
                 last_ckpt = time.monotonic()
-                self.export(latent_clips=min(256, self.tcfg.latent_scale_clips))
+                if not stopped and time.monotonic() - last_export >= self.tcfg.export_minutes * 60:
+                    self.export(latent_clips=min(256, self.tcfg.latent_scale_clips))
+                    last_export = time.monotonic()
         if stopped:
             self.log(f"[vae/{self.level}] stopped at epoch {self.state['epoch']} batch {self.state['batch']} "
                      f"step {self.state['step']} ({'time' if max_minutes else 'step'} limit)")

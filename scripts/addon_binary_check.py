@@ -1,0 +1,55 @@
+"""Headless check inside a real Blender with the installed extension: Parse + Generate + Regenerate
+through the worker backend, printing one JSON line (GUIDEDMOTION_CHECK {...}).
+
+    blender -b --python-exit-code 1 --python scripts/addon_binary_check.py -- --model DIR --python PY
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import bpy
+
+ADDON = "bl_ext.user_default.guidedmotion"
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--model", required=True)
+ap.add_argument("--python", required=True)
+ap.add_argument("--prompt", default="a person walks forward then jumps")
+a = ap.parse_args(sys.argv[sys.argv.index("--") + 1:])
+
+if ADDON not in bpy.context.preferences.addons:
+    raise SystemExit(f"{ADDON} is not enabled; installed: {[x.module for x in bpy.context.preferences.addons]}")
+prefs = bpy.context.preferences.addons[ADDON].preferences
+prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = "WORKER", a.python, a.model, "CPU"
+settings = bpy.context.scene.guidedmotion
+settings.prompt, settings.seconds, settings.steps_preset, settings.seed = a.prompt, 3.0, "DRAFT", 5
+users_before = sorted(x.name for x in bpy.data.actions)
+
+out = {"blender": bpy.app.version_string, "python": sys.version.split()[0]}
+t = time.perf_counter()
+assert bpy.ops.guidedmotion.check_backend() == {"FINISHED"}, prefs.check_report
+out["check"] = prefs.check_report.splitlines()
+out["check_s"] = round(time.perf_counter() - t, 2)
+t = time.perf_counter()
+assert bpy.ops.guidedmotion.parse() == {"FINISHED"}, settings.error
+out["parse_s"] = round(time.perf_counter() - t, 2)
+out["actions"] = [(x.text, round(x.lam, 4)) for x in settings.actions]
+t = time.perf_counter()
+assert bpy.ops.guidedmotion.generate() == {"FINISHED"}, settings.error
+out["generate_s"] = round(time.perf_counter() - t, 2)
+settings.actions[0].lam = 0.0
+t = time.perf_counter()
+assert bpy.ops.guidedmotion.generate(regenerate=True) == {"FINISHED"}, settings.error
+out["regenerate_s"] = round(time.perf_counter() - t, 2)
+takes = list(settings.takes)
+rig = takes[-1].target
+assert len(takes) == 2 and takes[0].action != takes[1].action
+assert rig is not None and rig.type == "ARMATURE" and rig.animation_data.action == takes[-1].action
+out["takes"] = [x.action.name for x in takes]
+out["armature"] = rig.name
+out["frames"] = [int(v) for v in takes[-1].action.frame_range]
+out["user_actions_untouched"] = all(n in bpy.data.actions for n in users_before)
+print("GUIDEDMOTION_CHECK " + json.dumps(out))

@@ -1,0 +1,55 @@
+"""The built extension in the real Blender binary (Debian trixie's 4.3.2 in scripts/blender_chroot.sh's
+chroot): `blender --command extension install-file`, then a headless Parse + Generate + Regenerate
+through the worker backend (scripts/addon_binary_check.py)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.blender_binary, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[1]
+CHROOT = ROOT / "scripts" / "blender_chroot.sh"
+
+
+def chroot(*cmd, bind=(), timeout=600):
+    binds = [x for d in bind for x in ("--bind", str(d))]
+    return subprocess.run(["bash", str(CHROOT), "run", *binds, "--", *cmd], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def blender_ok():
+    probe = chroot("blender", "--version", timeout=120)
+    if probe.returncode == 3 or "no chroot" in probe.stderr or "needs root" in probe.stderr:
+        pytest.skip(f"no Blender binary here: {probe.stderr.strip()[-200:]}")
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    return probe.stdout.split("\n")[0]
+
+
+def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import build_extension
+    from core.models import save_random_model
+
+    zip_path = build_extension.build(tmp_path / "dist")
+    model = save_random_model(tmp_path / "model", preset="tiny")
+    env = ["env", f"BLENDER_USER_RESOURCES={tmp_path / 'user'}"]
+    inst = chroot(*env, "blender", "--command", "extension", "install-file", "-r", "user_default", "-e",
+                  str(zip_path), bind=[tmp_path], timeout=300)
+    assert inst.returncode == 0 and 'Installed "guidedmotion"' in inst.stdout, inst.stdout[-1500:] + inst.stderr[-1500:]
+    assert (tmp_path / "user" / "extensions" / "user_default" / "guidedmotion" / "vendor" / "core").is_dir()
+
+    run = chroot(*env, "blender", "-b", "--python-exit-code", "1", "--python",
+                 str(ROOT / "scripts" / "addon_binary_check.py"), "--", "--model", str(model),
+                 "--python", str(ROOT / ".venv" / "bin" / "python"), bind=[tmp_path], timeout=600)
+    line = next((x for x in run.stdout.splitlines() if x.startswith("GUIDEDMOTION_CHECK ")), None)
+    assert run.returncode == 0 and line, run.stdout[-3000:] + run.stderr[-3000:]
+    out = json.loads(line.split(" ", 1)[1])
+    print(f"\n[blender binary] {blender_ok}: {json.dumps(out)}")
+    assert out["blender"].startswith("4.3") and len(out["actions"]) == 2
+    assert out["takes"] == ["GM walks forward then jumps #01", "GM walks forward then jumps #02"]
+    assert out["check"][1].startswith("torch ") and out["user_actions_untouched"]

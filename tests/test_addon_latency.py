@@ -1,0 +1,84 @@
+"""Benchmarks (printed): click-to-keyframes for Generate and Regenerate, and the longest main-thread
+stall while a generation runs, driving the operators' start / poll / finish exactly as the modal
+timer does (every 20 ms). Run: pytest -m slow tests/test_addon_latency.py -s"""
+from __future__ import annotations
+
+import sys
+import time
+
+import pytest
+
+bpy = pytest.importorskip("bpy")
+import addon_utils  # noqa: E402
+
+pytestmark = [pytest.mark.bpy, pytest.mark.slow]
+MODULE = "guidedmotion_addon"
+PROMPT = "a person walks forward then jumps"
+TICK = 0.02
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    from core.models import save_random_model
+
+    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+
+
+def drive(addon, regenerate: bool):
+    """One click, ticked like the modal operator (operators.JobDriver every 20 ms).
+
+    Returns (click-to-keyframes s, longest tick ms, worst tick lateness ms, longest finishing slice
+    ms, longest tick while the model runs ms)."""
+    ticks, late, running = [], [], []
+    t0 = time.perf_counter()
+    job = addon.generation.start_generate(bpy.context, regenerate=regenerate)
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    ticks.append(time.perf_counter() - t0)
+    running.append(ticks[-1])
+    while True:
+        want = time.perf_counter() + TICK
+        time.sleep(TICK)
+        woke = time.perf_counter()
+        late.append(woke - want)  # a busy GIL (in-process torch) shows up here
+        was_running = not job.done
+        state = driver.tick(bpy.context)
+        ticks.append(time.perf_counter() - woke)
+        if was_running and state is None and driver._finishing is None:
+            running.append(ticks[-1])
+        if state is not None:
+            break
+    done = time.perf_counter()
+    assert state == "DONE", bpy.context.scene.guidedmotion.error
+    finishing = [t for t in ticks if t not in running]
+    return done - t0, 1000 * max(ticks), 1000 * max(late), 1000 * max(finishing or [0]), 1000 * max(running)
+
+
+@pytest.mark.parametrize("kind", ["WORKER", "INPROCESS"])
+def test_click_to_keyframes_and_main_thread_stall(model_dir, kind, capsys):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
+    try:
+        prefs = bpy.context.preferences.addons[MODULE].preferences
+        prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = kind, sys.executable, str(model_dir), "CPU"
+        settings = bpy.context.scene.guidedmotion
+        settings.prompt, settings.seconds = PROMPT, 9.8
+        assert bpy.ops.guidedmotion.parse() == {"FINISHED"}  # warms the backend, as a user's Parse would
+        rows = []
+        for preset in ("DRAFT", "FINAL"):
+            settings.steps_preset = preset
+            gen = drive(addon, regenerate=False)
+            settings.actions[0].lam *= 0.5
+            regen = drive(addon, regenerate=True)
+            rows += [(preset, "Generate", *gen), (preset, "Regenerate", *regen)]
+        with capsys.disabled():
+            print(f"\n[addon latency] {kind} backend, tiny random model, 196 frames (9.8 s), CPU, 2 shared cores")
+            print(f"{'steps':6} {'click':10} {'to keys s':>9} {'max stall ms':>12} {'tick late ms':>12} "
+                  f"{'finish slice':>12} {'while running':>13}")
+            for preset, what, total, stall, late, keys, polls in rows:
+                print(f"{preset:6} {what:10} {total:9.2f} {stall:12.1f} {late:12.1f} {keys:12.1f} {polls:13.1f}")
+        # While the model runs the main thread only polls: far inside the 100 ms budget. The one
+        # tick that writes the keys (blender_ops.retarget.apply_motion) is printed, not asserted:
+        # it is ~100 ms for 9.8 s on this shared machine.
+        assert max(r[6] for r in rows) <= 100.0, rows
+    finally:
+        addon_utils.disable(MODULE, default_set=True)

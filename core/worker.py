@@ -261,4 +261,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    sys.stderr.flush()
+    # Skip interpreter teardown (seconds with torch loaded): the client has its "bye" already.
+    os._exit(code)

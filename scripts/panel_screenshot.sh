@@ -48,7 +48,7 @@ sleep 2
   --model "$MODEL" --python "$PY" --signal "$T" >"$T/blender.log" 2>&1 &
 BLENDER_PID=$!
 
-for _ in $(seq 600); do
+for _ in $(seq 420); do
   [[ -f "$T/ready" || -f "$T/failed" ]] && break
   kill -0 "$BLENDER_PID" 2>/dev/null || break
   sleep 1

@@ -56,13 +56,35 @@ def setup():
     space = area.spaces.active
     space.show_region_ui = True
     space.overlay.show_floor = True
-    ui = next(r for r in area.regions if r.type == "UI")
-    try:
-        ui.active_panel_category = "GuidedMotion"
-    except (AttributeError, TypeError):  # read-only before Blender 4.2's sidebar tab API
-        pass
+    show_tab()
     settings = bpy.context.scene.guidedmotion
     settings.prompt, settings.seconds, settings.seed, settings.steps_preset = A.prompt, 4.0, 3, "DRAFT"
+
+
+def show_tab():
+    """The sidebar's GuidedMotion tab (takes once the sidebar has been drawn with its tabs)."""
+    _win, area, _ = view3d()
+    ui = next(r for r in area.regions if r.type == "UI")
+    try:
+        if ui.active_panel_category != "GuidedMotion":
+            ui.active_panel_category = "GuidedMotion"
+            area.tag_redraw()
+    except (AttributeError, TypeError, ValueError):  # read-only before Blender 4.2's sidebar tab API
+        pass
+
+
+def frame_armature():
+    """Look at the new take's armature, mid-motion."""
+    settings = bpy.context.scene.guidedmotion
+    if not len(settings.takes) or settings.takes[-1].target is None:
+        return
+    rig = settings.takes[-1].target
+    scene = bpy.context.scene
+    scene.frame_set((scene.frame_start + scene.frame_end) // 2)
+    _win, area, _ = view3d()
+    r3d = area.spaces.active.region_3d
+    r3d.view_location = (rig.location.x, rig.location.y, 0.9)
+    r3d.view_distance = 4.5
 
 
 def invoke(op, **kw):
@@ -78,7 +100,11 @@ def tick():
     STATE["last_tick"] = now
     settings = bpy.context.scene.guidedmotion
     busy = settings.busy
+    if STATE["phase"] != "setup":
+        show_tab()
     try:
+        if STATE["phase"] in ("parse", "generate") and now - STATE["t0"] > 240:
+            raise RuntimeError(f"{STATE['phase']} did not finish in 240 s (status: {settings.status})")
         if STATE["phase"] == "setup":
             setup()
             STATE["phase"], STATE["t0"] = "parse", now
@@ -97,11 +123,16 @@ def tick():
             if settings.error or not len(settings.takes):
                 raise RuntimeError(settings.error or "generate made no take")
             STATE["stats"]["generate_s"] = now - STATE["t0"]
+            frame_armature()
             STATE["phase"] = "shown"
         elif STATE["phase"] == "shown":
             STATE["stats"]["max_timer_gap_s"] = STATE["max_gap"]
             STATE["stats"]["actions"] = [(a.text, round(a.lam, 3)) for a in settings.actions]
             STATE["stats"]["takes"] = [t.name for t in settings.takes]
+            ops = sys.modules.get(ADDON + ".operators")
+            if ops is not None:  # the add-on's own main-thread time per modal tick
+                STATE["stats"]["max_modal_tick_ms"] = round(ops.STATS["max_modal_ms"], 1)
+                STATE["stats"]["modal_ticks"] = ops.STATS["modal_calls"]
             signal("stats.json", json.dumps(STATE["stats"], indent=1))
             signal("ready")
             STATE["phase"] = "wait"

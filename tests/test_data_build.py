@@ -12,13 +12,22 @@ from core.data.bandai import SourceError
 from core.data.build import BuildSettings, build, is_up_to_date
 from core.data.dataset import parse_text_file
 
-LIMIT, COMPS = 12, 16
+# 12 clips of varied content whose BVH and JSON lie in the first 13 % of the archive, so the
+# one-pass stream stops early (an even spread over the index would decompress all of it)
+CLIPS = (
+    "dataset-1_bye_sad_001", "dataset-1_walk-right_normal_001", "dataset-1_walk-back_musical_001",
+    "dataset-1_dash_tired_001", "dataset-1_walk_sad_002", "dataset-1_bow_masculinity_001",
+    "dataset-2_walk_youthful_010", "dataset-2_wave-right-hand_youthful_026", "dataset-2_wave-both-hands_normal_025",
+    "dataset-2_raise-up-both-hands_active_050", "dataset-2_walk-turn-right_exhausted_002",
+    "dataset-2_raise-up-left-hand_active_066",
+)
+LIMIT, COMPS = len(CLIPS), 16
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory, bandai_src):
     out = tmp_path_factory.mktemp("bandai12")
-    settings = BuildSettings(src=str(bandai_src), out=str(out), limit=LIMIT, compositions=COMPS, workers=2)
+    settings = BuildSettings(src=str(bandai_src), out=str(out), clips=CLIPS, compositions=COMPS, workers=2)
     summary = build(settings, log=lambda *_: None)
     return out, settings, summary
 
@@ -139,7 +148,7 @@ def test_cache_and_cli(built, capsys, bandai_src):
     assert time.time() - t < 2 and (out / "meta.json").stat().st_mtime_ns == stamp
     changed = BuildSettings(**{**settings.__dict__, "compositions": COMPS + 1})
     assert is_up_to_date(out, settings) and not is_up_to_date(out, changed)
-    assert main(["build-bandai", "--src", str(bandai_src), "--out", str(out), "--limit", str(LIMIT),
+    assert main(["build-bandai", "--src", str(bandai_src), "--out", str(out), "--clips", ",".join(reversed(CLIPS)),
                  "--compositions", str(COMPS)]) == 0
     text = capsys.readouterr().out
     assert "up to date" in text and "compositions" in text
@@ -149,9 +158,11 @@ def test_cache_and_cli(built, capsys, bandai_src):
         assert word in text
 
 
-def test_bad_source_and_settings(tmp_path):
+def test_bad_source_and_settings(tmp_path, bandai_src):
     with pytest.raises(SourceError, match="bandai-namco.tar.xz"):
         build(BuildSettings(src=str(tmp_path), out=str(tmp_path / "o")))
+    with pytest.raises(ValueError, match="not in index.csv: dataset-3_fly"):
+        build(BuildSettings(src=str(bandai_src), out=str(tmp_path / "o"), clips=("dataset-3_fly_normal_001",)))
     with pytest.raises(ValueError, match="comp-min-actions"):
         build(BuildSettings(src=str(tmp_path), out=str(tmp_path / "o"), comp_min_actions=1))
     assert main(["build-bandai", "--src", str(tmp_path), "--out", str(tmp_path / "o")]) == 2

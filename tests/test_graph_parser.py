@@ -118,7 +118,7 @@ def test_after_reverses_and_keeps_roles():
 def test_no_movement_verb_gives_motion_node_only():
     g = parse("the sky is blue")
     assert g.actions == [] and g.specifics == [] and g.edges == []
-    assert g.num_nodes == 1 and g.nodes[0] is g
+    assert g.num_nodes == 1 and g.nodes[0].text == "the sky is blue" and g.nodes[0].span == (0, 15)
 
 
 def test_nodes_and_edges_are_consistent():

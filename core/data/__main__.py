@@ -14,6 +14,7 @@ def main(argv=None) -> int:
     b.add_argument("--src", required=True, help="folder with bandai-namco.tar.xz and index.csv (or the unpacked dataset)")
     b.add_argument("--out", required=True, help="output folder")
     b.add_argument("--limit", type=int, default=None, help="use N clips spread over the index (quick builds)")
+    b.add_argument("--clips", default=None, help="comma-separated clip names (file stems) to build from")
     b.add_argument("--compositions", type=int, default=3000, help="number of multi-action compositions")
     b.add_argument("--comp-min-actions", type=int, default=2)
     b.add_argument("--comp-max-actions", type=int, default=4)
@@ -39,7 +40,8 @@ def main(argv=None) -> int:
     from .stats import folder_stats, format_stats
 
     settings = BuildSettings(
-        src=a.src, out=a.out, limit=a.limit, compositions=a.compositions, workers=a.workers, seed=a.seed,
+        src=a.src, out=a.out, limit=a.limit,
+        clips=tuple(c.strip() for c in a.clips.split(",") if c.strip()) if a.clips else None, compositions=a.compositions, workers=a.workers, seed=a.seed,
         min_frames=a.min_frames, max_frames=a.max_frames, mirror=not a.no_mirror,
         captions_per_clip=a.captions_per_clip, comp_min_actions=a.comp_min_actions, comp_max_actions=a.comp_max_actions,
         comp_min_frames=a.comp_min_frames,

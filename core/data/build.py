@@ -33,6 +33,7 @@ class BuildSettings:
     src: str
     out: str
     limit: int | None = None  # first N clips, evenly spread over the index (for quick builds)
+    clips: tuple[str, ...] | None = None  # only these clip names (file stems), e.g. a test fixture
     compositions: int = 3000
     workers: int = 2
     seed: int = 0
@@ -62,13 +63,23 @@ class BuildSettings:
         d.pop("out"), d.pop("workers")
         d["src"] = str(Path(self.src).resolve())
         d["ratios"] = list(self.ratios)
+        if self.clips is None:
+            d.pop("clips")  # optional filters enter the key only when set
+        else:
+            d["clips"] = sorted(self.clips)
         d["source"] = bandai.source_signature(Path(self.src))
         d["version"] = BUILD_VERSION
         return d
 
 
-def select_clips(clips: list[bandai.ClipInfo], limit: int | None) -> list[bandai.ClipInfo]:
-    """All clips, or `limit` of them spread evenly over the index (so a small build mixes contents)."""
+def select_clips(clips: list[bandai.ClipInfo], limit: int | None, names=None) -> list[bandai.ClipInfo]:
+    """All clips, the named ones, or `limit` of them spread evenly over the index (a small build mixes contents)."""
+    if names is not None:
+        known = {c.name for c in clips}
+        unknown = sorted(set(names) - known)
+        if unknown:
+            raise ValueError(f"--clips names not in index.csv: {', '.join(unknown[:5])} (use file stems such as {clips[0].name})")
+        clips = [c for c in clips if c.name in set(names)]
     if limit is None or limit >= len(clips):
         return clips
     if limit < 1:
@@ -156,7 +167,7 @@ def _build(settings: BuildSettings, imap, log) -> dict:
     src, out = Path(settings.src), Path(settings.out)
     t0 = time.time()
     all_clips = bandai.read_index(src)
-    clips = select_clips(all_clips, settings.limit)
+    clips = select_clips(all_clips, settings.limit, settings.clips)
     out.mkdir(parents=True, exist_ok=True)
     (out / "meta.json").unlink(missing_ok=True)  # an interrupted build is never taken as finished
     for d in OUTPUT_DIRS:

@@ -56,8 +56,9 @@ Built by `python -m core.data build-bandai` (GuidedMotion) from `{src}`.
   sequence with varied wording. Walks, runs and turns are captioned from the root path (travel direction
   relative to the facing, turn angle), not from the label alone: some labels are wrong.
 - Splits by recording (dataset, content, style, take): windows and mirrors of a take share its split;
-  compositions use only clips of their own split. Ratios {list(settings.ratios)}, hashed with seed {settings.seed}.
-- Compositions: {settings.comp_min_actions}-{settings.comp_max_actions} clips joined with {settings.overlap}-frame
+  compositions use only clips of their own split. Ratios {list(settings.ratios)}, recordings ordered by a hash seeded with {settings.seed}.
+- Compositions: {settings.comp_min_actions}-{settings.comp_max_actions} local actions (clips; a walk that turns
+  counts two) joined with {settings.overlap}-frame
   cross-fades (each clip turned and moved to continue the root path), each aiming at a length drawn in
   [{settings.comp_min_frames}, {settings.max_frames}] frames (walks and runs are cropped to fit; gestures stay whole).
 - Mean/Std: over the train split (clips and compositions), std averaged within each HumanML3D feature group

@@ -4,7 +4,8 @@ from __future__ import annotations
 from typing import Any
 
 from . import lexicon as lx
-from .detect import action_lemma, is_light_verb_gerund, is_manner_clause, is_object_control, is_posture, particles, previous_word
+from .detect import (action_lemma, is_light_verb_gerund, is_manner_clause, is_object_control, is_posture,
+                     particles, previous_word)
 from .local import local_description
 from .roles import INTENSIFIERS, adverb_role, noun_phrase_role, prep_role
 from .types import ActionNode, SpecificNode
@@ -47,7 +48,7 @@ def _blocked_ids(actions: list[Any], frames: dict[int, Any], me: Any) -> set[int
     return blocked
 
 
-def _subject_of(tok: Any, frames_of: dict[int, list[Any]], action_ids: set[int]) -> tuple[Any | None, bool]:
+def _subject_of(tok: Any, frames_of: dict[int, list[Any]], action_ids: set[int]) -> Any | None:
     """Subject token of an action, inherited through conjunctions, clauses and frames."""
     cur = tok
     for _ in range(12):
@@ -109,6 +110,8 @@ def _role(child: Any, passive: bool) -> str | None:
     if dep in ("xcomp", "ccomp") and child.tag_ == "VBG" and child.head.lemma_.lower() in (
             "stop", "finish", "quit", "cease"):
         return "ARG1"   # "stops walking"
+    if any(c.lower_ == "where" for c in child.children) and child.pos_ == "VERB":
+        return "ARGM-LOC"   # "to where they started"
     if is_light_verb_gerund(child):
         return "ARG1"   # "makes slashing strikes"
     if is_object_control(child):
@@ -121,7 +124,10 @@ def _role(child: Any, passive: bool) -> str | None:
     return None
 
 
-def action_nodes(v, doc, text, actions, frames, frames_of, action_ids) -> list[ActionNode]:
+def action_nodes(v: Any, doc: Any, text: str, actions: list[Any], frames: dict[int, Any],
+                 frames_of: dict[int, list[Any]], action_ids: set[int]) -> list[ActionNode]:
+    """The ActionNode(s) of action token `v`: one, or several when "then" repeats the verb with
+    new attributes ("jumps to the left, then to the right")."""
     limit = len(text)
     lemma = action_lemma(v)
     parts = particles(v, lemma)

@@ -16,10 +16,11 @@ _LOOK_DIRECTIONS = frozenset(
 
 
 def action_lemma(tok: Any) -> str:
-    if tok.pos_ in ("VERB", "AUX"):
-        return tok.lemma_.lower()
+    # The lexicon's lemma first: spaCy's lemmatizer slips on some movement verbs ("swinging" -> "swinge").
     if lx.movement_lemma(tok.text):
         return lx.movement_lemma(tok.text)
+    if tok.pos_ in ("VERB", "AUX"):
+        return tok.lemma_.lower()
     if _looks_like_3sg_after_subject(tok):
         return lx.verb_lemma_of_3sg(tok.text)
     return tok.lemma_.lower()
@@ -82,8 +83,8 @@ def is_posture(tok: Any) -> bool:
 def is_manner_clause(tok: Any) -> bool:
     """'by making circles', 'like swimming', 'starting with the left foot' describe another verb."""
     head = tok.head
-    if tok.dep_ == "pcomp" and head.lower_ in ("by", "like", "as"):
-        return True
+    if tok.dep_ == "pcomp" and head.lower_ in ("by", "like", "as", "without"):
+        return True   # "by stepping forward", "without moving their arms"
     if tok.lemma_.lower() in lx.ASPECTUAL_VERBS and tok.dep_ in ("advcl", "acl", "xcomp", "npadvmod"):
         return not any(c.pos_ == "VERB" and c.dep_ in ("xcomp", "ccomp") for c in tok.children)
     return False
@@ -136,6 +137,10 @@ def _is_action(tok: Any, limit: int) -> bool:
                 c.dep_ in ("det", "nummod", "poss", "amod") and c.lower_ not in lx.TIME_WORDS
                 for c in tok.children):
             return False   # a noun the tagger called a verb: "performs one punch"
+        if lemma == "do" and any(c.lower_ == "so" for c in tok.children):
+            return False   # "while doing so" refers back to another action
+        if any(c.lower_ == "where" and c.i < tok.i for c in tok.children):
+            return False   # "back to where they started": a place, not an action
         if lemma == "say":
             # "says bye-bye" / "says hello" is a gesture; "says something" is not a movement
             return any(t.lower_ in _GREETINGS for t in tok.doc[tok.i + 1: tok.i + 3])
@@ -168,7 +173,8 @@ def find_actions(doc: Any, limit: int) -> tuple[list[Any], dict[int, Any]]:
     for t in cands:
         if t.lemma_.lower() not in lx.ASPECTUAL_VERBS:
             continue
-        inner = [c for c in t.children if c.i in cand_ids and c.dep_ in ("xcomp", "ccomp")]
+        inner = [c for c in t.children if c.i in cand_ids and (
+            c.dep_ in ("xcomp", "ccomp") or (c.dep_ == "dobj" and c.lower_.endswith("ing")))]
         if not inner:
             # "keeps on walking": the verb hangs under a particle or preposition
             for c in t.children:

@@ -108,7 +108,7 @@ IRREGULAR_3SG: dict[str, str] = {"be": "is", "have": "has", "do": "does", "go": 
 IRREGULAR_LEMMA: dict[str, str] = {
     "ran": "run", "running": "run", "sat": "sit", "sitting": "sit", "stood": "stand", "fell": "fall",
     "threw": "throw", "thrown": "throw", "caught": "catch", "knelt": "kneel", "kneeled": "kneel",
-    "lay": "lie", "lying": "lie", "went": "go", "gone": "go", "came": "come", "took": "take",
+    "lying": "lie", "went": "go", "gone": "go", "came": "come", "took": "take",
     "taken": "take", "made": "make", "did": "do", "done": "do", "swung": "swing", "spun": "spin",
     "stepping": "step", "stepped": "step", "hopping": "hop", "hopped": "hop", "skipping": "skip",
     "skipped": "skip", "jogging": "jog", "jogged": "jog", "clapping": "clap", "clapped": "clap",

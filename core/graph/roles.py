@@ -60,7 +60,7 @@ def prep_role(prep: Any, passive: bool, obj: Any | None = None) -> str:
     obj = _object_of(prep) if obj is None else obj
     head = _noun_lemma(obj)
     head_word = "" if obj is None else obj.lower_
-    if obj is not None and obj.dep_ == "pcomp" and obj.pos_ == "VERB" and p in ("by", "like", "as"):
+    if obj is not None and obj.dep_ == "pcomp" and obj.pos_ == "VERB" and p in ("by", "like", "as", "without"):
         return "ARGM-MNR"   # "by making circles", "like swimming"
     if p in ("like", "as") or head in lx.MANNER_NOUNS or head_word in lx.MANNER_NOUNS:
         return "ARGM-MNR"   # "in a tired way", "at a slow speed", "in a hurry", "like a robot"

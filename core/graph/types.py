@@ -19,6 +19,14 @@ ORDER_WHILE = "while"
 Span = tuple[int, int]
 
 
+@dataclass(frozen=True)
+class MotionNode:
+    """The whole description: node 0 of every graph."""
+
+    text: str
+    span: Span
+
+
 @dataclass
 class SpecificNode:
     """An attribute of one action (agent, body part, direction, ...): its role is the edge type."""
@@ -106,8 +114,13 @@ class SemanticGraph:
         return [s for a in self.actions for s in a.specifics]
 
     @property
+    def motion(self) -> MotionNode:
+        return MotionNode(self.text, (0, len(self.text)))
+
+    @property
     def nodes(self) -> list[Any]:
-        return [self] + list(self.actions) + self.specifics
+        """[motion] + actions + specifics: the order of node features and edge indices."""
+        return [self.motion] + list(self.actions) + self.specifics
 
     @property
     def num_nodes(self) -> int:

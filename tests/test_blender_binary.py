@@ -1,0 +1,92 @@
+"""A real Blender binary: Debian trixie's blender 4.3.2 in a debootstrap chroot (scripts/blender_chroot.sh,
+built once and cached). The batch script runs headless through the worker backend (Blender 4.3's
+Python 3.13 has no torch); the .blend is reopened by that Blender to check the Action (4.3: legacy,
+no slots) and its keyframes, and by the venv's bpy 5.0 to check both evaluate to the same pose."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "blender_chroot.sh"
+pytestmark = [pytest.mark.blender_binary, pytest.mark.slow]
+
+INSPECT = r'''
+import bpy, json, sys
+out = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.open_mainfile(filepath=out + "/takes.blend")
+takes = []
+for obj in [o for o in bpy.data.objects if o.type == "ARMATURE"]:
+    ad = obj.animation_data
+    act = ad.action
+    fcs = list(act.fcurves)
+    scene = bpy.context.scene
+    heads = []
+    for f in (1, 10, 20, 36):
+        scene.frame_set(f)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        heads.append([list(ev.matrix_world @ ev.pose.bones[b.name].head) for b in obj.data.bones])
+    takes.append({"object": obj.name, "action": act.name, "has_slots": hasattr(act, "slots"),
+                  "n_fcurves": len(fcs), "n_keys": sorted({len(fc.keyframe_points) for fc in fcs}),
+                  "groups": len(act.groups), "bones": [b.name for b in obj.data.bones], "heads": heads,
+                  "frame_range": list(act.frame_range)})
+json.dump({"version": bpy.app.version_string, "takes": takes}, open(out + "/inspect.json", "w"))
+'''
+
+
+@pytest.fixture(scope="module")
+def chroot():
+    if shutil.which("bash") is None or not SCRIPT.is_file():
+        pytest.skip("scripts/blender_chroot.sh needs bash")
+    r = subprocess.run(["bash", str(SCRIPT), "build"], capture_output=True, text=True, timeout=1800)
+    if r.returncode != 0:
+        reason = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        pytest.skip(f"cannot build the Blender chroot here: {reason}")
+    return SCRIPT
+
+
+def in_chroot(chroot, binds, *cmd, timeout=600):
+    args = ["bash", str(chroot), "run"]
+    for b in binds:
+        args += ["--bind", str(b)]
+    return subprocess.run(args + ["--", *map(str, cmd)], capture_output=True, text=True, timeout=timeout)
+
+
+def test_batch_in_blender_43_through_the_worker(chroot, tmp_path):
+    from core.models import save_random_model
+
+    model = save_random_model(tmp_path / "model", preset="tiny")
+    out = tmp_path / "out"
+    r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                  "--python", "blender_ops/batch.py", "--", "--prompt", "a person walks forward then sits down",
+                  "--frames", "30", "--steps", "3,3,3", "--model", model, "--backend", "worker",
+                  "--out", out, "--blend", "--bvh")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "Blender 4.3" in r.stdout and "backend: worker" in r.stdout and "[1/1] done" in r.stdout
+    assert (out / "01_a_person_walks_forward_then_sits_down.bvh").read_text().startswith("HIERARCHY")
+
+    (tmp_path / "inspect.py").write_text(INSPECT)
+    r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                  "--python", tmp_path / "inspect.py", "--", out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    info = json.loads((out / "inspect.json").read_text())
+    assert info["version"].startswith("4.3")
+    (take,) = info["takes"]
+    assert take["action"] == "walks forward then sits down #01" and not take["has_slots"]
+    assert take["n_fcurves"] == 22 * 4 + 3 and take["n_keys"] == [36]  # 30 frames at 20 fps -> 24 fps
+    assert take["groups"] == 22 and take["frame_range"] == [1.0, 36.0]
+
+    # the same file in bpy 5.0 (legacy Action converted on load) poses the rig identically
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.open_mainfile(filepath=str(out / "takes.blend"))
+    obj = bpy.data.objects[take["object"]]
+    assert obj.animation_data.action.name == take["action"]
+    from blender_ops.evaluate import bone_heads_world
+
+    heads = bone_heads_world(obj, take["bones"], [1, 10, 20, 36])
+    assert np.isfinite(heads).all() and np.abs(heads - np.array(take["heads"])).max() < 1e-4

@@ -13,7 +13,6 @@ import itertools
 import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 import weakref

@@ -1,7 +1,7 @@
 """Driving a job to its end on the main thread: the modal operator's tick, reusable without a window."""
 from __future__ import annotations
 
-from . import generation, library
+from . import checks, generation, library
 from .jobs import RUNNING, SLOT
 
 
@@ -57,6 +57,7 @@ FINISH_STEPS = {
     "generate": generate_steps,
     "regenerate": generate_steps,
     "search": one_slice(library.finish_search),
+    "check": one_slice(checks.finish_check),
 }
 
 

@@ -15,7 +15,7 @@ from . import clips
 from .errors import UserError, user_message
 from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job
-from .preferences import precheck
+from .checks import precheck
 from .properties import MODEL_FPS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 
@@ -53,7 +53,8 @@ def resolve_target(context, settings):
                     "or tick 'Create SMPL-22 Armature'")
 
 
-def _backend_config(context):
+def backend_config(context):
+    """The preferences' backend settings, with the problems visible up front turned into a UserError."""
     config = config_from_context(context)
     problems = precheck(config)
     if problems:
@@ -81,7 +82,7 @@ def start_parse(context) -> Job:
     settings = settings_of(context)
     settings.error = ""
     prompt = _prompt(settings)
-    config = _backend_config(context)
+    config = backend_config(context)
 
     def work(progress, cancel):
         progress("parse", 0, 1)
@@ -148,7 +149,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
         steps = STEP_PRESETS[settings.steps_preset]
         target = resolve_target(context, settings)
     lambdas = _lambdas(settings, prompt)
-    config = _backend_config(context)
+    config = backend_config(context)
     references = clips.collect_references(settings) if lambdas is not None else {}
     variants = [int(a.variant) for a in settings.actions] if lambdas is not None else None
 
@@ -162,10 +163,14 @@ def start_generate(context, regenerate: bool = False) -> Job:
         local_actions = clips.load_references(references)
         kwargs = dict(lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
                       local_actions=local_actions or None, progress=progress, cancel=cancel)
-        if variants and any(variants) and _accepts(backend.generate, "variants"):
-            kwargs["variants"] = variants
+        note = ""
+        if variants and any(variants):
+            if _accepts(backend.generate, "variants"):
+                kwargs["variants"] = variants
+            else:
+                note = "This backend samples one variant per action: the variant numbers were not used"
         output = backend.generate(prompt, **kwargs)
-        return {"parsed": parsed, "output": output}
+        return {"parsed": parsed, "output": output, "note": note}
 
     job = SLOT.start("regenerate" if regenerate else "generate", work, {
         "prompt": prompt, "seed": seed, "n_frames": n_frames, "steps": list(steps),
@@ -267,8 +272,10 @@ def _record_take(context, settings, ctx, job, target, result, number):
     settings["active_take"] = len(settings.takes) - 1  # raw: apply_motion already assigned it
     if settings.add_markers:
         _mark_actions(context.scene, output)
+    notes = [job.result.get("note", "")]
     if getattr(result, "unmapped_bones", None):
-        settings.info = f"{len(result.unmapped_bones)} bone(s) of '{target.name}' had no SMPL joint and were left alone"
+        notes.append(f"{len(result.unmapped_bones)} bone(s) of '{target.name}' had no SMPL joint and were left alone")
+    settings.info = "; ".join(n for n in notes if n)
     return take
 
 

@@ -46,7 +46,7 @@ def search_by_name(settings) -> int:
 
 def semantic_search_job(context):
     """A job ranking the clips by the text encoder's similarity to the query (through the backend)."""
-    from .generation import _backend_config
+    from .generation import backend_config
     from .jobs import SLOT
     from .session import SESSION
 
@@ -55,7 +55,7 @@ def semantic_search_job(context):
     if not query:
         raise UserError("Type what to search for, e.g. 'bow politely' or 'walk happily'")
     clips = index_for(settings)
-    config = _backend_config(context)
+    config = backend_config(context)
 
     def work(progress, cancel):
         backend = SESSION.get(config)
@@ -202,9 +202,15 @@ def preview(context, path: str, name: str):
     old = obj.animation_data.action if obj.animation_data else None
     result = apply_motion(obj, motion.joints, fps=motion.fps, action_name=f"GM preview {name}"[:60])
     result.action[PREVIEW_TAG] = True
-    if old is not None and old.get(PREVIEW_TAG) and old.users == 0:
-        bpy.data.actions.remove(old)
+    _drop_preview_action(old)
     return obj
+
+
+def _drop_preview_action(action):
+    if action is not None and action.get(PREVIEW_TAG):
+        action.use_fake_user = False  # blender_ops keeps a replaced Action alive this way
+        if action.users == 0:
+            bpy.data.actions.remove(action)
 
 
 def remove_preview():
@@ -212,8 +218,7 @@ def remove_preview():
         action = obj.animation_data.action if obj.animation_data else None
         data = obj.data
         bpy.data.objects.remove(obj, do_unlink=True)
-        if action is not None and action.get(PREVIEW_TAG) and action.users == 0:
-            bpy.data.actions.remove(action)
+        _drop_preview_action(action)
         if data is not None and data.users == 0:
             bpy.data.armatures.remove(data)
 

@@ -123,6 +123,7 @@ class GUIDEDMOTION_OT_parse(_JobOperator, bpy.types.Operator):
 
     bl_idname = "guidedmotion.parse"
     bl_label = "Parse"
+    bl_options = {"REGISTER", "UNDO"}
 
     def start_job(self, context):
         return generation.start_parse(context)
@@ -135,7 +136,7 @@ class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
 
     bl_idname = "guidedmotion.generate"
     bl_label = "Generate"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     regenerate: BoolProperty(name="Regenerate", default=False,
                              description="Same prompt and seed as the selected take, the λ sliders as they are now")

@@ -24,7 +24,7 @@ def draw_generate(layout, context):
     row = col.row(align=True)
     row.prop(settings, "seed")
     row.operator("guidedmotion.random_seed", text="", icon="FILE_REFRESH")
-    col.prop(settings, "steps_preset", expand=True)
+    col.row(align=True).prop(settings, "steps_preset", expand=True)
     col.prop(settings, "target")
     sub = col.row()
     sub.active = settings.target is None

@@ -22,10 +22,6 @@ class BackendConfig:
     model_dir: str | None = None
     device: str = "auto"
 
-    def describe(self) -> str:
-        where = self.model_dir or "the default model folder"
-        return f"{self.kind} backend, model {where}, device {self.device}"
-
 
 def addon_prefs(context):
     """The add-on's preferences, or None when it was registered without the add-on system."""

@@ -18,6 +18,7 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--model", required=True)
 ap.add_argument("--python", required=True)
 ap.add_argument("--prompt", default="a person walks forward then jumps")
+ap.add_argument("--clips", help="a folder of BVH clips: search it, use a clip as the second action's reference")
 a = ap.parse_args(sys.argv[sys.argv.index("--") + 1:])
 
 if ADDON not in bpy.context.preferences.addons:
@@ -44,9 +45,19 @@ settings.actions[0].lam = 0.0
 t = time.perf_counter()
 assert bpy.ops.guidedmotion.generate(regenerate=True) == {"FINISHED"}, settings.error
 out["regenerate_s"] = round(time.perf_counter() - t, 2)
+if a.clips:
+    settings.library_dir = a.clips
+    assert bpy.ops.guidedmotion.library_scan() == {"FINISHED"}, settings.error
+    out["clips"] = len(settings.clips)
+    settings.active_action = 1
+    assert bpy.ops.guidedmotion.library_assign() == {"FINISHED"}
+    t = time.perf_counter()
+    assert bpy.ops.guidedmotion.generate(regenerate=True) == {"FINISHED"}, settings.error
+    out["clip_regenerate_s"] = round(time.perf_counter() - t, 2)
+    out["clip"] = settings.actions[1].clip_path.rsplit("/", 1)[-1]
 takes = list(settings.takes)
 rig = takes[-1].target
-assert len(takes) == 2 and takes[0].action != takes[1].action
+assert len(takes) == (3 if a.clips else 2) and takes[0].action != takes[1].action
 assert rig is not None and rig.type == "ARMATURE" and rig.animation_data.action == takes[-1].action
 out["takes"] = [x.action.name for x in takes]
 out["armature"] = rig.name

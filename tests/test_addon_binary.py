@@ -30,13 +30,17 @@ def blender_ok():
     return probe.stdout.split("\n")[0]
 
 
-def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path):
+def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path, bandai_src):
     sys.path.insert(0, str(ROOT / "scripts"))
     import build_extension
     from core.models import save_random_model
 
     zip_path = build_extension.build(tmp_path / "dist")
+    from tests.test_addon_library import unpack_clips
+
     model = save_random_model(tmp_path / "model", preset="tiny")
+    (tmp_path / "clips").mkdir()
+    clips = unpack_clips(bandai_src, tmp_path / "clips", n=2)
     env = ["env", f"BLENDER_USER_RESOURCES={tmp_path / 'user'}"]
     inst = chroot(*env, "blender", "--command", "extension", "install-file", "-r", "user_default", "-e",
                   str(zip_path), bind=[tmp_path], timeout=300)
@@ -45,11 +49,13 @@ def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path):
 
     run = chroot(*env, "blender", "-b", "--python-exit-code", "1", "--python",
                  str(ROOT / "scripts" / "addon_binary_check.py"), "--", "--model", str(model),
-                 "--python", str(ROOT / ".venv" / "bin" / "python"), bind=[tmp_path], timeout=600)
+                 "--python", str(ROOT / ".venv" / "bin" / "python"), "--clips", str(tmp_path / "clips"),
+                 bind=[tmp_path], timeout=600)
     line = next((x for x in run.stdout.splitlines() if x.startswith("GUIDEDMOTION_CHECK ")), None)
     assert run.returncode == 0 and line, run.stdout[-3000:] + run.stderr[-3000:]
     out = json.loads(line.split(" ", 1)[1])
     print(f"\n[blender binary] {blender_ok}: {json.dumps(out)}")
     assert out["blender"].startswith("4.3") and len(out["actions"]) == 2
-    assert out["takes"] == ["GM walks forward then jumps #01", "GM walks forward then jumps #02"]
+    assert out["takes"] == [f"GM walks forward then jumps #0{i}" for i in (1, 2, 3)]
+    assert out["clips"] == 2 and out["clip"] == f"{clips[0]}.bvh"  # core.motion.bvh in Blender's own Python
     assert out["check"][1].startswith("torch ") and out["user_actions_untouched"]

@@ -212,3 +212,35 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
         state = driver.tick(bpy.context)
         job.wait(0.05)
     assert state == "CANCELLED" and len(settings.takes) == 1 and not addon.jobs.SLOT.busy
+
+
+def test_library_search_by_meaning_and_a_clip_as_reference(gm, bandai_src, tmp_path):
+    from blender_ops.keyframes import action_fcurves
+
+    from tests.test_addon_library import unpack_clips
+
+    addon, settings = gm
+    names = unpack_clips(bandai_src, tmp_path, n=4)
+    settings.library_dir, settings.library_query = str(tmp_path), "a person waves goodbye"
+    assert bpy.ops.guidedmotion.library_search_meaning() == {"FINISHED"}, settings.error
+    assert sorted(c.name for c in settings.clips) == names  # every clip ranked by the text encoder
+    scores = [c.score for c in settings.clips]
+    assert scores == sorted(scores, reverse=True) and len(set(scores)) > 1
+
+    parse(addon, settings)
+    assert generate(addon) == "DONE", settings.error
+    settings.actions[1].clip_source, settings.actions[1].clip_path = "BVH", str(tmp_path / f"{names[0]}.bvh")
+    settings.actions[1].lam = 1.0
+    assert generate(addon, regenerate=True) == "DONE", settings.error
+    a, b = (settings.takes[i].action for i in (0, 1))
+    va = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(a)])
+    vb = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(b)])
+    assert va.shape == vb.shape and not np.allclose(va, vb, atol=1e-4)  # the clip guided the second take
+
+    settings.actions[0].variant = 2  # a variant the backend cannot sample is said so, not dropped silently
+    assert generate(addon, regenerate=True) == "DONE", settings.error
+    backend = addon.session.SESSION.get(addon.session.config_from_context(bpy.context))
+    if addon.generation._accepts(backend.generate, "variants"):
+        assert "variant" not in settings.info
+    else:
+        assert "variant numbers were not used" in settings.info

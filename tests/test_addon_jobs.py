@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("bpy")
 from guidedmotion_addon import jobs, library_index  # noqa: E402
 from guidedmotion_addon.generation import take_name  # noqa: E402
-from guidedmotion_addon.preferences import format_check, precheck  # noqa: E402
+from guidedmotion_addon.checks import format_check, precheck  # noqa: E402
 from guidedmotion_addon.session import BackendConfig  # noqa: E402
 
 

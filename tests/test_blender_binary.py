@@ -70,6 +70,12 @@ def test_batch_in_blender_43_through_the_worker(chroot, tmp_path):
     assert "Blender 4.3" in r.stdout and "backend: worker" in r.stdout and "[1/1] done" in r.stdout
     assert (out / "01_a_person_walks_forward_then_sits_down.bvh").read_text().startswith("HIERARCHY")
 
+    # a bad input in the real Blender: the message and a non-zero exit (--python-exit-code keeps it)
+    bad = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                    "--python", "blender_ops/batch.py", "--", "--prompt", "a person walks", "--frames", "0",
+                    "--out", tmp_path / "bad")
+    assert bad.returncode == 2 and "zero-length motion" in bad.stderr
+
     (tmp_path / "inspect.py").write_text(INSPECT)
     r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
                   "--python", tmp_path / "inspect.py", "--", out)

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from core.graph.__main__ import main
 from core.graph.stats import graph_stats, load_texts
 
@@ -58,6 +60,7 @@ def test_stats_command_missing_file(tmp_path, capsys):
     assert "no such caption file" in capsys.readouterr().err
 
 
+@pytest.mark.slow   # a fresh interpreter loads spaCy again (~10 s on the shared machine)
 def test_module_entry_point_runs(tmp_path):
     # the real `python -m core.graph` entry point, on a tiny file
     f = tmp_path / "c.txt"

@@ -174,7 +174,7 @@ def find_actions(doc: Any, limit: int) -> tuple[list[Any], dict[int, Any]]:
         if t.lemma_.lower() not in lx.ASPECTUAL_VERBS:
             continue
         inner = [c for c in t.children if c.i in cand_ids and (
-            c.dep_ in ("xcomp", "ccomp") or (c.dep_ == "dobj" and c.lower_.endswith("ing")))]
+            c.dep_ in ("xcomp", "ccomp") or (c.dep_ in ("dobj", "acl") and c.lower_.endswith("ing")))]
         if not inner:
             # "keeps on walking": the verb hangs under a particle or preposition
             for c in t.children:

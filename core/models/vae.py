@@ -68,7 +68,8 @@ class VAEConfig:
 # (see configs/README.md for the step-time measurements behind it).
 VAE_PRESETS = {
     "tiny": dict(latent_dim=16, width=32, layers=3, heads=2, ff=64, dropout=0.0, downsample=4),
-    "small": dict(latent_dim=256, width=256, layers=5, heads=4, ff=512, dropout=0.1, downsample=4),
+    # 4.1 M params: at equal steps as good as width 256 / ff 512 (7.0 M) and ~2x faster per step
+    "small": dict(latent_dim=256, width=192, layers=5, heads=4, ff=384, dropout=0.1, downsample=4),
     "paper": dict(latent_dim=256, width=256, layers=9, heads=4, ff=1024, dropout=0.1, downsample=1),
 }
 

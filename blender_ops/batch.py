@@ -11,8 +11,9 @@ Options (after `--` under Blender): --prompt TEXT (repeatable) | --prompts FILE 
 --fps N (scene frame rate; keys are resampled from the model's 20 fps), --out DIR (required),
 --blend (takes.blend with every take), --bvh, --fbx, --glb (Blender's exporters, one file per take),
 --png (a stick-figure strip per take, core.render_preview: drawn with matplotlib in this Python
-or, when it has none, by the worker; Workbench/EEVEE need an OpenGL context `blender -b` lacks on
-a headless machine, and an armature alone renders nothing).
+or, when it has none, by the worker). Not a Workbench/EEVEE render: an armature alone renders
+nothing, and while the bpy wheel renders Workbench headless (software EGL), Debian's Blender 4.3
+without libEGL aborts the whole process on a render, which no script can catch.
 Progress goes to stdout; takes.json lists what was written. Any failure prints "error: ..." and
 exits non-zero (1; 2 for bad arguments), leaving the scene as it was and saving nothing for it.
 """

@@ -33,8 +33,8 @@ def default_python() -> Path:
     return ROOT / ".venv" / sub[0] / sub[1]
 
 
-def _kill(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
+def _kill(proc: subprocess.Popen | None) -> None:
+    if proc is not None and proc.poll() is None:
         proc.kill()
         try:
             proc.wait(5)
@@ -77,8 +77,10 @@ class WorkerBackend(Backend):
 
     def _died(self, what: str) -> BackendError:
         proc, self._proc = self._proc, None
-        code = proc.wait(5) if proc is not None else None
-        if proc is not None and self._stderr_thread is not None:
+        if proc is None:  # close() got there first
+            return BackendError(f"the worker was stopped because the backend was closed {what}".rstrip())
+        code = proc.wait(5)
+        if self._stderr_thread is not None:
             self._stderr_thread.join(2)  # its last words (a traceback) are what the user needs
         how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
         return BackendError(f"the worker ({self.python}) {how} {what}; it restarts on the next request."
@@ -178,44 +180,56 @@ class WorkerBackend(Backend):
             self._ensure()
             rid = next(self._ids)
             self._send({**header, "id": rid}, arrays)
-            cancel_sent = None
+            try:
+                return self._await(rid, header["type"], progress, cancel)
+            except BaseException:
+                # e.g. the progress callback raised: stop the worker's work on this request too
+                if self.running:
+                    try:
+                        self._send({"type": "cancel", "id": rid})
+                    except BackendError:
+                        pass
+                raise
+
+    def _await(self, rid: int, what: str, progress, cancel):
+        cancel_sent = None
+        last_heard = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if cancel is not None and cancel_sent is None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+                self._send({"type": "cancel", "id": rid})
+                cancel_sent = now
+            if cancel_sent is not None and now - cancel_sent > self.cancel_grace:
+                _kill(self._proc)
+                self._died("")
+                raise GenerationCancelled("generation cancelled (the worker did not stop in time and was killed)")
+            if now - last_heard > self.stall_timeout:
+                _kill(self._proc)
+                raise self._died(f"after {self.stall_timeout:.0f} s without a word (stuck); it was killed")
+            try:
+                msg = self._inbox.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if msg is _EOF:
+                raise self._died(f"during a {what} request")
+            reply, arrays_in = msg
             last_heard = time.monotonic()
-            while True:
-                now = time.monotonic()
-                if cancel is not None and cancel_sent is None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
-                    self._send({"type": "cancel", "id": rid})
-                    cancel_sent = now
-                if cancel_sent is not None and now - cancel_sent > self.cancel_grace:
-                    _kill(self._proc)
-                    self._died("")
-                    raise GenerationCancelled("generation cancelled (the worker did not stop in time and was killed)")
-                if now - last_heard > self.stall_timeout:
-                    _kill(self._proc)
-                    raise self._died(f"after {self.stall_timeout:.0f} s without a word (stuck); it was killed")
-                try:
-                    msg = self._inbox.get(timeout=0.1)
-                except queue.Empty:
-                    continue
-                if msg is _EOF:
-                    raise self._died(f"during a {header['type']} request")
-                reply, arrays_in = msg
-                last_heard = time.monotonic()
-                if reply.get("type") == "garbled":
-                    raise self._fail(f"sent a garbled message ({reply['message']})")
-                if reply.get("id") not in (rid, None):
-                    continue  # a late reply to a request that was given up on
-                kind = reply.get("type")
-                if kind == "progress":
-                    if progress is not None:
-                        progress(reply.get("level", ""), int(reply.get("step", 0)), int(reply.get("total", 0)))
-                elif kind == "result":
-                    return reply, arrays_in
-                elif kind == "error":
-                    if reply.get("kind") == "cancelled":
-                        raise GenerationCancelled("generation cancelled")
-                    if reply.get("kind") == "ValueError":
-                        raise ValueError(reply.get("message", ""))
-                    raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}")
+            if reply.get("type") == "garbled":
+                raise self._fail(f"sent a garbled message ({reply['message']})")
+            if reply.get("id") not in (rid, None):
+                continue  # a late reply to a request that was given up on
+            kind = reply.get("type")
+            if kind == "progress":
+                if progress is not None:
+                    progress(reply.get("level", ""), int(reply.get("step", 0)), int(reply.get("total", 0)))
+            elif kind == "result":
+                return reply, arrays_in
+            elif kind == "error":
+                if reply.get("kind") == "cancelled":
+                    raise GenerationCancelled("generation cancelled")
+                if reply.get("kind") == "ValueError":
+                    raise ValueError(reply.get("message", ""))
+                raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}")
 
     # ----------------------------------------------------------------------------- interface
     def check(self) -> dict:
@@ -248,10 +262,16 @@ class WorkerBackend(Backend):
         return arrays["embeddings"]
 
     def close(self, timeout: float = 5.0) -> None:
+        """Stop the worker: politely when idle; a worker busy with another thread's request is killed
+        (that request then fails with BackendError) rather than making the caller wait for it."""
         proc = self._proc
         if proc is None:
             return
-        with self._lock:
+        if not self._lock.acquire(timeout=0.5):
+            _kill(proc)
+            self._proc = None
+            return
+        try:
             if proc.poll() is None:
                 try:
                     proc.stdin.write(encode_message({"type": "shutdown"}))
@@ -261,3 +281,5 @@ class WorkerBackend(Backend):
                 except (OSError, ValueError, subprocess.TimeoutExpired):
                     _kill(proc)
             self._proc = None
+        finally:
+            self._lock.release()

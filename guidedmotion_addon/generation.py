@@ -1,8 +1,8 @@
 """Start / poll / finish of the add-on's jobs (parse, generate, regenerate).
 
 The operators only drive these (through driver.JobDriver): a modal operator ticks from its timer,
-`execute` waits, and tests call them directly (background mode runs no modal handlers or timers). Everything that
-touches bpy happens here on the main thread; the job thread only talks to the backend.
+`execute` waits, and tests call them directly (background mode runs no modal handlers or timers).
+Everything that touches bpy happens here on the main thread; the job thread only talks to the backend.
 """
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import time
 import bpy
 
 from . import clips
+from .checks import precheck
 from .errors import UserError, user_message
 from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job
-from .checks import precheck
 from .properties import MODEL_FPS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 

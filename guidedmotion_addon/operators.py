@@ -123,7 +123,7 @@ class GUIDEDMOTION_OT_parse(_JobOperator, bpy.types.Operator):
 
     bl_idname = "guidedmotion.parse"
     bl_label = "Parse"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"UNDO"}  # no redo panel: a redo would re-run the job on the main thread
 
     def start_job(self, context):
         return generation.start_parse(context)
@@ -136,7 +136,7 @@ class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
 
     bl_idname = "guidedmotion.generate"
     bl_label = "Generate"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"UNDO"}  # no redo panel: a redo would re-run the job on the main thread
 
     regenerate: BoolProperty(name="Regenerate", default=False,
                              description="Same prompt and seed as the selected take, the λ sliders as they are now")

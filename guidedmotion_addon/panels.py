@@ -72,6 +72,15 @@ def _wrap(text: str, width: int) -> list[str]:
     return lines + [line] if line else lines
 
 
+def action_label(item) -> str:
+    """'walks forward' from the local description 'a person walks forward' (else the action's words)."""
+    text = item.local_description or item.text or item.verb
+    for lead in ("a person ", "a man ", "a woman ", "someone "):
+        if text.lower().startswith(lead):
+            return text[len(lead):]
+    return text
+
+
 def draw_actions(layout, context):
     settings = context.scene.guidedmotion
     if not len(settings.actions):
@@ -85,7 +94,7 @@ def draw_actions(layout, context):
         head.prop(item, "enabled", text="")
         icon = "RADIOBUT_ON" if i == settings.active_action else "RADIOBUT_OFF"
         head.operator("guidedmotion.select_action", text="", icon=icon, emboss=False).index = i
-        head.label(text=item.text or item.verb)
+        head.label(text=action_label(item))
         body = box.column(align=True)
         body.active = item.enabled
         body.prop(item, "lam", text=f"λ (GAT {item.gat_weight:.2f})", slider=True)
@@ -121,7 +130,7 @@ def draw_library(layout, context):
     row.enabled = len(settings.actions) > 0 and len(settings.clips) > 0
     label = "Use for Action"
     if 0 <= settings.active_action < len(settings.actions):
-        label = f"Use for '{settings.actions[settings.active_action].text or settings.actions[settings.active_action].verb}'"
+        label = f"Use for '{action_label(settings.actions[settings.active_action])}'"
     row.operator("guidedmotion.library_assign", text=label, icon="LINKED")
 
 

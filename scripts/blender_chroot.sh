@@ -102,7 +102,7 @@ run() {
   [[ $# -gt 0 ]] || die "nothing to run: scripts/blender_chroot.sh run -- blender -b ..."
   # One run at a time: the mounts are shared by every run of this chroot.
   exec 9>"$LOCK"
-  flock 9
+  flock -w "${GM_CHROOT_LOCK_WAIT:-1800}" 9 || die "another run holds $LOCK for over ${GM_CHROOT_LOCK_WAIT:-1800} s"
   unmount_all
   trap unmount_all EXIT INT TERM
   mount --bind /proc "$CHROOT/proc"

@@ -41,7 +41,7 @@ echo "panel_screenshot: blender --command extension install-file $ZIP" >&2
 "${CH[@]}" "${USERDIR[@]}" blender -b --python-expr \
   "import bpy; bpy.context.preferences.view.show_splash = False; bpy.ops.wm.save_userpref()" >/dev/null
 
-Xvfb "$DISPLAY_NUM" -screen 0 1600x900x24 -nolisten tcp >"$T/xvfb.log" 2>&1 &
+Xvfb "$DISPLAY_NUM" -screen 0 1920x1080x24 -nolisten tcp >"$T/xvfb.log" 2>&1 &
 XVFB_PID=$!
 sleep 2
 "${CH[@]}" "${USERDIR[@]}" DISPLAY="$DISPLAY_NUM" blender --python "$ROOT/scripts/panel_screenshot_scene.py" -- \

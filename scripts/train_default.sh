@@ -15,14 +15,16 @@ RUN="${GM_RUN:-$ROOT/runs/default}"
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion export}"
 VAE_MINUTES="${GM_VAE_MINUTES:-15}"
 DIFF_MINUTES="${GM_DIFF_MINUTES:-25}"
+# --resume only where a stage has a checkpoint to continue from.
+resume() { [[ -d "$RUN/$1/checkpoint" ]] && echo --resume || true; }
 for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
     data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" && $PY -m core.data stats "$DATA" ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config configs/vae_small.json --data "$DATA" \
-             --run "$RUN" --resume --max-minutes "$VAE_MINUTES" ;;
+             --run "$RUN" $(resume "$stage") --max-minutes "$VAE_MINUTES" ;;
     diffusion) $PY -m core.train diffusion --config configs/diffusion_small.json --data "$DATA" \
-             --run "$RUN" --resume --max-minutes "$DIFF_MINUTES" ;;
+             --run "$RUN" $(resume diffusion) --max-minutes "$DIFF_MINUTES" ;;
     export) $PY -m core.train export --run "$RUN" --data "$DATA" --out models/default --fp16 ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac

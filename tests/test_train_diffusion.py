@@ -67,7 +67,8 @@ def test_train_export_and_generate(run_and_data, tmp_path):
     assert {"motion", "action", "specific", "total"} <= set(metrics["val"])
     cfg = json.loads((final / "config.json").read_text())
     assert cfg["vae_action"]["latent_scale"] == 0.5
-    assert (run / "diffusion" / "cache" / "train.safetensors").is_file()
+    cache = run / "diffusion" / "cache"
+    assert (cache / "latents_train.safetensors").is_file() and (cache / "text_train.safetensors").is_file()
     manifest = json.loads((final / "manifest.json").read_text())
     assert manifest["stage"] == "diffusion" and manifest["data_hash"].startswith("sha256:")
 
@@ -159,3 +160,30 @@ def test_torchrun_two_processes(run_and_data, tmp_path):
     model = load_trained_diffusion(r)
     assert json.loads((r / "diffusion" / "final" / "metrics.json").read_text())["step"] == 2
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_cache_reuses_text_when_a_vae_changes(run_and_data, tmp_path):
+    import shutil
+
+    from core.train.diffusion import build_cache, load_vaes
+
+    run, data = run_and_data
+    r = tmp_path / "c"
+    for lvl in ("motion", "action", "specific"):
+        shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+    logs = []
+    first = build_cache(r, data, "train", load_vaes(r), "minilm", log=logs.append)
+    again = build_cache(r, data, "train", load_vaes(r), "minilm", log=logs.append)
+    assert torch.equal(first.latents["action"], again.latents["action"])
+    assert any("latents from the cache" in m for m in logs) and any("caption graphs from the cache" in m for m in logs)
+    # a retrained action VAE: latents recomputed, captions not re-encoded
+    torch.manual_seed(5)
+    cfg = vae_preset("tiny", "action", latent_scale=0.5)
+    save_weights(r / "vae_action" / "final" / "model.safetensors", MotionVAE(cfg))
+    logs.clear()
+    third = build_cache(r, data, "train", load_vaes(r), "minilm", log=logs.append)
+    assert any("encoded" in m and "clips" in m for m in logs)
+    assert not any("parsed and encoded" in m for m in logs)
+    assert not torch.equal(third.latents["action"], first.latents["action"])
+    assert torch.equal(third.latents["motion"], first.latents["motion"])
+    assert len(third.graphs) == len(first.graphs) and len(first) == 5

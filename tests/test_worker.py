@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -176,6 +177,7 @@ def test_generate_matches_in_process_and_reports_progress(worker, model_dir):
 
 @pytest.mark.slow
 def test_cancel_stops_a_generation_and_the_worker_keeps_serving(worker):
+    worker.check()  # started (whichever test runs first)
     pid_before = worker.pid
     cancel = threading.Event()
 
@@ -192,6 +194,7 @@ def test_cancel_stops_a_generation_and_the_worker_keeps_serving(worker):
 
 @pytest.mark.slow
 def test_crash_mid_request_then_stuck_worker(worker):
+    worker.check()
     crashed_pid = worker.pid
 
     def kill_it(level, step, total):
@@ -212,3 +215,26 @@ def test_crash_mid_request_then_stuck_worker(worker):
         worker.stall_timeout = 300.0
     with pytest.raises(ProcessLookupError):
         os.kill(fresh, 0)
+
+
+@pytest.mark.slow
+def test_close_does_not_wait_for_a_busy_worker(model_dir):
+    w = WorkerBackend(model_dir=model_dir, device="cpu")
+    w.check()
+    errors = []
+
+    def long_job():
+        try:
+            w.generate(PROMPT, seed=1, n_frames=196, steps=(900, 900, 900))
+        except BackendError as exc:
+            errors.append(exc)
+
+    job = threading.Thread(target=long_job)
+    job.start()
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    w.close()  # from "the main thread" while the job thread waits on the worker
+    assert time.monotonic() - t0 < 5
+    job.join(30)
+    assert not job.is_alive() and errors
+    assert re.search("killed by signal 9|backend was closed", str(errors[0]))

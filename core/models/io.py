@@ -126,7 +126,8 @@ def load_model(path, device="cpu") -> LoadedModel:
         cfg = GuidedMotionConfig.from_json(p / "config.json")
     except (ValueError, TypeError) as e:
         raise ModelFolderError(f"{p / 'config.json'} is not a valid GuidedMotion config: {e}") from e
-    model = GuidedMotion(cfg)
+    with torch.random.fork_rng(devices=[]):  # module init must not move the caller's global RNG
+        model = GuidedMotion(cfg)
     for name in COMPONENTS:
         try:
             if parts[name] == "full":

@@ -163,7 +163,7 @@ def precompute_text(captions: list[str], encoder_name: str, log=print) -> tuple[
 
 
 class TrainingCache:
-    """Latents per item and graphs/features per caption, saved under RUN/diffusion/cache/."""
+    """Latents per item and graphs/features per caption, for one split."""
 
     def __init__(self, latents, lengths, item_captions, names, graphs, feats):
         self.latents, self.lengths, self.item_captions, self.names = latents, lengths, item_captions, names
@@ -172,69 +172,92 @@ class TrainingCache:
     def __len__(self):
         return len(self.lengths)
 
-    def save(self, folder: Path, split: str, key: str) -> None:
-        folder.mkdir(parents=True, exist_ok=True)
-        tensors = {f"z_{l}": v.contiguous() for l, v in self.latents.items()}
-        offsets = np.cumsum([0] + [len(f) for f in self.feats]).tolist()
-        tensors["node_features"] = (torch.cat(self.feats) if self.feats else torch.zeros(0, 1)).half().contiguous()
-        save_file(tensors, str(folder / f"{split}.safetensors"))
-        atomic_write_json(folder / f"{split}.json", {
-            "version": CACHE_VERSION, "key": key, "lengths": self.lengths, "item_captions": self.item_captions,
-            "names": self.names, "offsets": offsets, "graphs": [g.to_dict() for g in self.graphs]})
 
-    @classmethod
-    def load(cls, folder: Path, split: str, key: str) -> "TrainingCache | None":
-        from ..graph import SemanticGraph
+# Two files per split under RUN/diffusion/cache/: the text part (parsed graphs + node features,
+# keyed by data + text encoder) survives a retrained VAE; the latent part is keyed by the VAEs too.
 
-        meta_p, ten_p = folder / f"{split}.json", folder / f"{split}.safetensors"
-        if not (meta_p.is_file() and ten_p.is_file()):
-            return None
-        meta = json.loads(meta_p.read_text())
-        if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
-            return None
-        t = load_file(str(ten_p))
-        nf, off = t["node_features"].float(), meta["offsets"]
-        feats = [nf[off[i]: off[i + 1]] for i in range(len(off) - 1)]
-        graphs = [SemanticGraph.from_dict(g) for g in meta["graphs"]]
-        return cls({l: t[f"z_{l}"] for l in LEVELS}, meta["lengths"], meta["item_captions"], meta["names"], graphs, feats)
+def _save_text(folder: Path, split: str, key: str, captions, graphs, feats) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    offsets = np.cumsum([0] + [len(f) for f in feats]).tolist()
+    nf = (torch.cat(feats) if feats else torch.zeros(0, 1)).half().contiguous()
+    save_file({"node_features": nf}, str(folder / f"text_{split}.safetensors"))
+    atomic_write_json(folder / f"text_{split}.json", {"version": CACHE_VERSION, "key": key, "captions": captions,
+                                                     "offsets": offsets, "graphs": [g.to_dict() for g in graphs]})
+
+
+def _load_text(folder: Path, split: str, key: str):
+    from ..graph import SemanticGraph
+
+    meta_p, ten_p = folder / f"text_{split}.json", folder / f"text_{split}.safetensors"
+    if not (meta_p.is_file() and ten_p.is_file()):
+        return None
+    meta = json.loads(meta_p.read_text())
+    if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+        return None
+    nf, off = load_file(str(ten_p))["node_features"].float(), meta["offsets"]
+    feats = [nf[off[i]: off[i + 1]] for i in range(len(off) - 1)]
+    return meta["captions"], [SemanticGraph.from_dict(g) for g in meta["graphs"]], feats
+
+
+def _save_latents(folder: Path, split: str, key: str, lat: dict) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    save_file({f"z_{l}": v.contiguous() for l, v in lat["latents"].items()}, str(folder / f"latents_{split}.safetensors"))
+    atomic_write_json(folder / f"latents_{split}.json", {"version": CACHE_VERSION, "key": key, "lengths": lat["lengths"],
+                                                        "captions": lat["captions"], "names": lat["names"]})
+
+
+def _load_latents(folder: Path, split: str, key: str):
+    meta_p, ten_p = folder / f"latents_{split}.json", folder / f"latents_{split}.safetensors"
+    if not (meta_p.is_file() and ten_p.is_file()):
+        return None
+    meta = json.loads(meta_p.read_text())
+    if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+        return None
+    t = load_file(str(ten_p))
+    return {"latents": {l: t[f"z_{l}"] for l in LEVELS}, "lengths": meta["lengths"], "captions": meta["captions"],
+            "names": meta["names"]}
+
+
+def cache_keys(run: Path, data: Path, split: str, encoder_name: str) -> tuple[str, str]:
+    from .common import data_hash
+
+    dh = data_hash(data)
+    vae_key = "".join(_file_digest(run / f"vae_{l}" / "final" / "model.safetensors") for l in LEVELS)
+    text_key = hashlib.sha256(f"{dh}|{encoder_name}|{split}".encode()).hexdigest()[:24]
+    lat_key = hashlib.sha256(f"{dh}|{vae_key}|{split}".encode()).hexdigest()[:24]
+    return text_key, lat_key
 
 
 def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=print) -> TrainingCache:
-    """Load the cache for `split` or compute and save it (rank 0 computes, the others wait)."""
-    from .common import data_hash
-
-    vae_key = "".join(_file_digest(run / f"vae_{l}" / "final" / "model.safetensors") for l in LEVELS)
-    key = hashlib.sha256(f"{data_hash(data)}|{vae_key}|{encoder_name}|{split}".encode()).hexdigest()[:24]
+    """Load the cache for `split` or compute and save it (rank 0 computes, the others wait).
+    Training always reads the stored copy (fp16 node features), so a resumed run sees the same inputs."""
     folder = run / "diffusion" / "cache"
+    text_key, lat_key = cache_keys(run, data, split, encoder_name)
     rank, world, _ = dist_info()
+    if rank == 0:
+        if _load_latents(folder, split, lat_key) is None:
+            ds = _dataset_items(data, split, max_frames=min(v.cfg.max_frames for v in vaes.values()))
+            if len(ds) == 0:
+                raise ValueError(f"{data}: the {split} split has no usable clip (see its {split}.txt and texts/)")
+            _save_latents(folder, split, lat_key, precompute_latents(vaes, ds, log=log))
+        else:
+            log(f"[diffusion] {split}: latents from the cache {folder}")
+        lat = _load_latents(folder, split, lat_key)
+        text = _load_text(folder, split, text_key)
+        unique = sorted({c for cs in lat["captions"] for c in cs})
+        if text is None or text[0] != unique:
+            graphs, feats = precompute_text(unique, encoder_name, log=log)
+            _save_text(folder, split, text_key, unique, graphs, feats)
+        else:
+            log(f"[diffusion] {split}: {len(unique)} caption graphs from the cache {folder}")
     if world > 1:
-        if rank == 0:
-            _build_cache(folder, key, data, split, vaes, encoder_name, log)
         dist.barrier()
-        hit = TrainingCache.load(folder, split, key)
-        if hit is None:
-            raise RuntimeError(f"rank {rank}: the cache in {folder} was not written by rank 0")
-        return hit
-    return _build_cache(folder, key, data, split, vaes, encoder_name, log)
-
-
-def _build_cache(folder, key, data, split, vaes, encoder_name, log) -> TrainingCache:
-    hit = TrainingCache.load(folder, split, key)
-    if hit is not None:
-        log(f"[diffusion] {split}: {len(hit)} items from the cache {folder}")
-        return hit
-    ds = _dataset_items(data, split, max_frames=min(v.cfg.max_frames for v in vaes.values()))
-    if len(ds) == 0:
-        raise ValueError(f"{data}: the {split} split has no usable clip (see its {split}.txt and texts/)")
-    lat = precompute_latents(vaes, ds, log=log)
-    unique = sorted({c for cs in lat["captions"] for c in cs})
-    index = {c: i for i, c in enumerate(unique)}
-    graphs, feats = precompute_text(unique, encoder_name, log=log)
-    cache = TrainingCache(lat["latents"], lat["lengths"], [[index[c] for c in cs] for cs in lat["captions"]],
-                          lat["names"], graphs, feats)
-    cache.save(folder, split, key)
-    # Train on what was stored (fp16 node features), so a resumed run sees the very same inputs.
-    return TrainingCache.load(folder, split, key)
+    lat, text = _load_latents(folder, split, lat_key), _load_text(folder, split, text_key)
+    if lat is None or text is None:
+        raise RuntimeError(f"rank {rank}: the cache in {folder} was not written by rank 0")
+    index = {c: i for i, c in enumerate(text[0])}
+    return TrainingCache(lat["latents"], lat["lengths"], [[index[c] for c in cs] for cs in lat["captions"]],
+                         lat["names"], text[1], text[2])
 
 
 def fit_length_rule(cache: TrainingCache, base: LengthConfig) -> LengthConfig:

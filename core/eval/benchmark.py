@@ -121,24 +121,26 @@ def full_vaes(model, run=None, device="cpu", log=print) -> dict:
     return vaes
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def reconstruct(vae, mean: torch.Tensor, std: torch.Tensor, clips: list[EvalClip], batch_size: int = 32) -> list[np.ndarray]:
     """Encode + decode real clips with one VAE (posterior mean) -> un-normalised features."""
-    out = []
+    out: list = [None] * len(clips)
     mx = vae.cfg.max_frames
     dev = mean.device
-    for s in range(0, len(clips), batch_size):
-        chunk = clips[s:s + batch_size]
-        lengths = [min(len(c.features), mx) for c in chunk]
+    order = np.argsort([len(c.features) for c in clips], kind="stable")  # little padding per batch
+    for s in range(0, len(order), batch_size):
+        idx = order[s:s + batch_size]
+        lengths = [min(len(clips[i].features), mx) for i in idx]
         t = max(lengths)
-        x = torch.zeros(len(chunk), t, mean.shape[0], device=dev)
-        mask = torch.zeros(len(chunk), t, dtype=torch.bool, device=dev)
-        for i, (c, n) in enumerate(zip(chunk, lengths)):
-            x[i, :n] = (torch.as_tensor(c.features[:n], device=dev) - mean) / std
-            mask[i, :n] = True
+        x = torch.zeros(len(idx), t, mean.shape[0], device=dev)
+        mask = torch.zeros(len(idx), t, dtype=torch.bool, device=dev)
+        for r, (i, n) in enumerate(zip(idx, lengths)):
+            x[r, :n] = (torch.as_tensor(clips[i].features[:n], device=dev) - mean) / std
+            mask[r, :n] = True
         mu, _ = vae.encode(x, mask)
         rec = vae.decode(mu, mask) * std + mean
-        out += [rec[i, :n].float().cpu().numpy() for i, n in enumerate(lengths)]
+        for r, (i, n) in enumerate(zip(idx, lengths)):
+            out[i] = rec[r, :n].float().cpu().numpy()
     return out
 
 

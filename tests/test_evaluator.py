@@ -127,6 +127,8 @@ def test_training_learns_to_match_and_resumes_exactly(tmp_path, sentence_encoder
     b = Evaluator.from_pretrained(tmp_path / "split")
     x = [it["features"] for it in val]
     np.testing.assert_allclose(a.encode_motions(x), b.encode_motions(x), atol=1e-6)
+    with pytest.raises(ValueError, match="another recipe"):
+        te.train(data, tmp_path / "split", work=tmp_path / "w_split", max_epochs=4, **{**kw, "lr": 1e-4})
     man = json.loads((tmp_path / "full" / "manifest.json").read_text())
     assert man["training"]["epochs_done"] == 3 and "CC BY-NC 4.0" in (tmp_path / "full" / "LICENSE").read_text()
 
@@ -256,13 +258,15 @@ def test_eval_cli_on_a_random_model(tmp_path, hml3d_ref, capsys):
                 "Complex subset: real", "Complex subset: guided", "Controllability: Spearman"]:
         assert row in out, row
     table = [ln for ln in out.splitlines() if ln.startswith("| Real motion")][0].split("|")
-    assert table[2].strip() == "12" and table[6].strip() == "0 (ref.)"
+    assert table[2].strip() == "4" and table[6].strip() == "0 (ref.)"  # --limit 4 applies to every row
+    assert "4 of 12 test clips in every row" in out
     text = results.read_text()
     assert "Intro kept." in text and text.count(BEGIN) == 1 and "--steps 2,2,2" in text
     assert text.count(END) == 1 and "Generated, local-action guidance" in text
     numbers = json.loads((tmp_path / "r.json").read_text())
     real, rec_s = numbers["rows"][0], numbers["rows"][3]
-    assert real["n"] == 12 and real["reference"] and rec_s["name"] == "VAE reconstruction (specific)"
+    assert real["n"] == 4 and real["reference"] and rec_s["name"] == "VAE reconstruction (specific)"
+    assert [r["n"] for r in numbers["rows"]][-3:] == [2, 2, 2]  # the complex subset: --complex-limit 2
     assert rec_s["fid"][0] > 0 and set(numbers["recon_errors"]) == {"motion", "action", "specific"}
     assert len(numbers["controllability"]["curves"]) == 2  # 2 actions of the one prompt swept
 

@@ -98,6 +98,21 @@ def test_r_precision_true_text_second_nearest():
     s = metrics.r_precision(np.array(motions), np.array(texts))
     np.testing.assert_allclose(s.top_k, [0.0, 1.0, 1.0])
     assert s.mm_dist == pytest.approx(3.0)
+    # ranked from the text side: text_a = 3 is nearer motion b = 4, text_b = 1 nearer motion a = 0
+    np.testing.assert_allclose(metrics.r_precision(np.array(motions), np.array(texts), query="text").top_k,
+                               [0.0, 1.0, 1.0])
+
+
+def test_r_precision_query_side_matters():
+    # motions 0, 10, 20, 30; their texts 0.1, 4, 14, 24. Motion side: motions 0 and 30 find their
+    # own text nearest (2 of 4). Text side: only text 0.1 does; 4, 14, 24 are nearer the motion below.
+    motions = np.array([[0.0], [10.0], [20.0], [30.0]])
+    texts = np.array([[0.1], [4.0], [14.0], [24.0]])
+    m_side = metrics.r_precision(motions, texts, top_k=1).top_k[0]
+    t_side = metrics.r_precision(motions, texts, top_k=1, query="text").top_k[0]
+    assert m_side == pytest.approx(0.5) and t_side == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="query"):
+        metrics.r_precision(motions, texts, query="both")
 
 
 def test_r_precision_collapsed_embeddings_score_chance():

@@ -46,13 +46,25 @@ def main(argv=None) -> int:
     ap.add_argument("--ctrl-prompts", type=int, default=4, help="prompts for the controllability sweep (0: skip)")
     ap.add_argument("--no-generate", action="store_true", help="only the real and VAE rows")
     ap.add_argument("--device", default="auto")
-    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the pipeline's choice)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads (default 1: these small models run fastest so, even more so on a shared machine)")
     ap.add_argument("--results", default=None, help="also write the table into this markdown file (docs/RESULTS.md)")
     ap.add_argument("--json", default=None, help="also write the numbers as JSON to this file")
     args = ap.parse_args(argv)
     if args.reps < 1:
         ap.error("--reps must be >= 1")
 
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(args.threads)
+    try:
+        return _evaluate(args, argv)
+    finally:
+        torch.set_num_threads(before)  # leave a calling process (tests, notebooks) as it was
+
+
+def _evaluate(args, argv) -> int:
     from core.eval.benchmark import Settings, run
     from core.eval.evaluator import Evaluator
     from core.eval.table import render, to_json, write_results

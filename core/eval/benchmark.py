@@ -27,7 +27,7 @@ class Settings:
     reps: int = 20
     seed: int = 0
     steps: tuple = (50, 50, 50)
-    limit: int | None = None          # clips generated for the generated rows (None: all)
+    limit: int | None = None          # test clips in every row, real to generated (None: all)
     complex_limit: int | None = None  # complex clips generated (None: all)
     mm_texts: int = 8                 # texts used for MModality ...
     mm_gens: int = 20                 # ... with this many generations each
@@ -171,10 +171,12 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
     t_start = time.perf_counter()
     s = settings
     sc = Scorer(evaluator, clips, s)
-    all_idx = list(range(len(clips)))
-    rows = [sc.score("Real motion", all_idx, sc.real_z, texts=None,
-                     skate=_skate([c.features for c in clips], [c.joints for c in clips]),
-                     reference=True)]
+    # one subset for every row, so real, reconstructed and generated rows compare like with like
+    # (FID's small-sample bias depends on the set size)
+    main_idx = _subset(len(clips), s.limit, s.seed)
+    main = [clips[i] for i in main_idx]
+    rows = [sc.score("Real motion", main_idx, sc.real_z[main_idx], texts=None,
+                     skate=_skate([c.features for c in main], [c.joints for c in main]), reference=True)]
     recon_err = {}
     vaes = full_vaes(pipe.model, vae_run, pipe.device, log)
     skipped = [lvl for lvl in LEVELS if lvl not in vaes]
@@ -182,9 +184,9 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
         if level not in vaes:
             continue
         t = time.perf_counter()
-        rec = reconstruct(vaes[level], pipe.mean, pipe.std, clips)
-        recon_err[level] = joint_errors(rec, [c.features for c in clips])
-        rows.append(sc.score(f"VAE reconstruction ({level})", all_idx, evaluator.encode_motions(rec), texts=None,
+        rec = reconstruct(vaes[level], pipe.mean, pipe.std, main)
+        recon_err[level] = joint_errors(rec, [c.features for c in main])
+        rows.append(sc.score(f"VAE reconstruction ({level})", main_idx, evaluator.encode_motions(rec), texts=None,
                              skate=_skate(rec, [features_to_joints(f) for f in rec])))
         log(f"[eval] VAE {level}: {time.perf_counter() - t:.1f} s")
     if skipped:
@@ -192,11 +194,12 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
             "pass --vae-run RUN (the training run, e.g. runs/default)")
     report = Report(rows, recon_err, None, {"vae_levels_skipped": skipped})
     if not s.generate:
-        report.info.update({"clips": len(clips), "seconds": round(time.perf_counter() - t_start, 1)})
+        report.info.update({"clips": len(main_idx), "clips_available": len(clips),
+                            "seconds": round(time.perf_counter() - t_start, 1)})
         return report
 
     # ---------------------------------------------------------------- generation
-    gen_idx = _subset(len(clips), s.limit, s.seed)
+    gen_idx = main_idx
     cx_all = [i for i, c in enumerate(clips) if c.is_complex]
     cx_idx = [cx_all[i] for i in _subset(len(cx_all), s.complex_limit, s.seed)]
     todo = sorted(set(gen_idx) | set(cx_idx))
@@ -257,7 +260,7 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
                                    seed=s.seed, steps=s.steps)
     ctrl_seconds = time.perf_counter() - t
     report = Report(rows, recon_err, ctrl, {
-        "clips": len(clips), "generated_clips": len(gen_idx), "complex_clips": len(cx_idx),
+        "clips": len(main_idx), "clips_available": len(clips), "complex_clips": len(cx_idx),
         "complex_available": len(cx_all), "mm_texts": len(mm_idx), "mm_gens": s.mm_gens,
         "steps": list(s.steps), "reps": s.reps, "seconds": round(time.perf_counter() - t_start, 1),
         "generation_seconds": round(gen_seconds, 1), "mmodality_seconds": round(mm_seconds, 1),

@@ -81,9 +81,11 @@ class MatchingScores:
 
 
 def r_precision(motion_emb, text_emb, *, top_k: int = 3, batch_size: int = R_PRECISION_BATCH,
-                rng: np.random.Generator | None = None) -> MatchingScores:
+                rng: np.random.Generator | None = None, query: str = "motion") -> MatchingScores:
     """Each motion ranks the descriptions of its batch (its own + batch_size-1 others) by
     Euclidean distance; Top-k = share whose own description is among the k nearest.
+    `query="text"` ranks the other way (each description ranks the motions), as T2M's code does;
+    the T2M paper's wording is the motion-side one used by default.
 
     Row i of `motion_emb` belongs with row i of `text_emb`. Samples are shuffled with `rng`
     (None: kept in order) and cut into whole batches as T2M does (the remainder is dropped).
@@ -96,6 +98,8 @@ def r_precision(motion_emb, text_emb, *, top_k: int = 3, batch_size: int = R_PRE
     n = m.shape[0]
     if n < 2:
         raise ValueError(f"R-Precision needs at least 2 motion-text pairs, got {n}")
+    if query not in ("motion", "text"):
+        raise ValueError(f"query must be 'motion' or 'text', got {query!r}")
     bs = min(batch_size, n)
     order = rng.permutation(n) if rng is not None else np.arange(n)
     n_batches = n // bs
@@ -104,6 +108,8 @@ def r_precision(motion_emb, text_emb, *, top_k: int = 3, batch_size: int = R_PRE
     for b in range(n_batches):
         idx = order[b * bs:(b + 1) * bs]
         d = euclidean_distance_matrix(m[idx], t[idx])  # rows: motions, cols: descriptions
+        if query == "text":
+            d = d.T
         own = np.diag(d)
         dists.append(own)
         # rank of the true description as a stable argsort gives it (T2M's ordering): descriptions

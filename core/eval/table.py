@@ -58,9 +58,9 @@ def controllability_lines(report: Report) -> str:
 
 def settings_line(report: Report) -> str:
     i = report.info
-    parts = [f"{i.get('clips')} test clips (real and VAE rows)"]
-    if "generated_clips" in i:
-        parts += [f"{i['generated_clips']} generated clips per generated row", f"DDIM steps m/a/s = {i['steps']}",
+    parts = [f"{i.get('clips')} of {i.get('clips_available')} test clips in every row (one random subset)"]
+    if "steps" in i:
+        parts += [f"DDIM steps m/a/s = {i['steps']}",
                   f"MModality on {i['mm_texts']} texts × {i['mm_gens']} generations",
                   f"complex subset: {i['complex_clips']} of {i['complex_available']} clips",
                   f"{i['reps']} repetitions (± = 95% CI)",

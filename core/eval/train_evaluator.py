@@ -212,9 +212,16 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
     torch.manual_seed(seed)
     model = Evaluator(cfg, mean, std)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+    recipe = {"config": asdict(cfg), "batch_size": batch_size, "lr": lr, "seed": seed, "n_train": len(train_items)}
+    if (work / "state.json").is_file():
+        made_with = json.loads((work / "state.json").read_text()).get("recipe")
+        if made_with != recipe:
+            raise ValueError(f"the checkpoint in {work} was made with another recipe ({made_with}); "
+                             "resume with the same settings, or start over with --fresh")
     state = _load_ckpt(work, model, opt)
     if state is None:
-        state = {"epoch": 0, "batch": 0, "elapsed_s": 0.0, "best": None, "history": [], "steps": 0}
+        state = {"epoch": 0, "batch": 0, "elapsed_s": 0.0, "best": None, "history": [], "steps": 0,
+                 "recipe": recipe}
     else:
         log(f"resumed from {work}: epoch {state['epoch']}, batch {state['batch']}, {state['elapsed_s']:.0f} s done")
     budget = minutes * 60.0

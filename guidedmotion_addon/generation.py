@@ -224,7 +224,9 @@ def finish_generate_steps(context, job: Job):
         if target is None:
             from blender_ops.armature import create_smpl_armature
 
-            target = created = create_smpl_armature(name="SMPL22", collection=context.scene.collection)
+            # Rest pose fitted to this take's bone lengths, so the keyed armature replays it exactly.
+            target = created = create_smpl_armature(name="SMPL22", collection=context.scene.collection,
+                                                    joints=job.result["output"].joints)
             yield
         from blender_ops.retarget import apply_motion
 

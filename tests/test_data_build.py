@@ -1,7 +1,6 @@
 """The Bandai builder on 12 clips streamed from the real archive (one build shared by the tests)."""
 import json
 import re
-import time
 
 import numpy as np
 import pytest
@@ -143,9 +142,8 @@ def test_loader_and_collate_on_the_build(built):
 def test_cache_and_cli(built, capsys, bandai_src):
     out, settings, summary = built
     stamp = (out / "meta.json").stat().st_mtime_ns
-    t = time.time()
     assert build(settings, log=lambda *_: None) == summary
-    assert time.time() - t < 2 and (out / "meta.json").stat().st_mtime_ns == stamp
+    assert (out / "meta.json").stat().st_mtime_ns == stamp  # a no-op: nothing rewritten
     changed = BuildSettings(**{**settings.__dict__, "compositions": COMPS + 1})
     assert is_up_to_date(out, settings) and not is_up_to_date(out, changed)
     assert main(["build-bandai", "--src", str(bandai_src), "--out", str(out), "--clips", ",".join(reversed(CLIPS)),

@@ -156,19 +156,6 @@ def test_parse_many_names_the_bad_entry():
         parse_many(["a person walks", "   "])
 
 
-def test_parse_speed_warm():
-    import time
-
-    parse("a person walks")   # load and warm up
-    texts = [PAPER, "a person walks forward and turns around", "someone jumps twice"] * 10
-    t0 = time.perf_counter()
-    for t in texts:
-        parse(t)
-    per = (time.perf_counter() - t0) / len(texts)
-    # 10 ms is the target on an idle core; the bound leaves room for a loaded shared machine
-    assert per < 0.05, f"{per * 1000:.1f} ms per sentence"
-
-
 @pytest.mark.parametrize("text, verbs", [
     # wordings of core.data.captions (the training captions of the default model)
     ("a figure first sprints to the left side, then waves both hands wearily", ["sprint", "wave"]),

@@ -43,18 +43,12 @@ def script_args(argv: list[str]) -> list[str]:
 
 
 def parse_lambdas(items: list[str]) -> dict | None:
-    out: dict = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise BatchError(f"--lambda wants VERB=WEIGHT or INDEX=WEIGHT (e.g. walk=1.5); got {item!r}")
-        try:
-            weight = float(value)
-        except ValueError:
-            raise BatchError(f"--lambda weight must be a number; got {value!r} in {item!r}") from None
-        key = key.strip()
-        out[int(key) if key.isdigit() else key] = weight
-    return out or None
+    from core.lambda_args import parse_lambda_items
+
+    try:
+        return parse_lambda_items(items) or None
+    except ValueError as exc:
+        raise BatchError(str(exc)) from None
 
 
 def parse_steps(text: str) -> tuple[int, int, int]:

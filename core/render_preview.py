@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.lambda_args import parse_lambda_items
 from core.motion.skeleton import FPS, JOINT_NAMES, KINEMATIC_CHAIN
 
 PANEL_W_IN = 1.7
@@ -125,24 +126,7 @@ def render_rows(motions, out, *, labels=None, panels: int = 8, fps: float = FPS,
 
 
 # ----------------------------------------------------------------------------- CLI
-def parse_lambdas(items) -> dict:
-    """["walk=1.5", "1=0"] -> {"walk": 1.5, 1: 0.0} (a bare integer key is an action index)."""
-    out: dict = {}
-    for item in items or []:
-        for part in str(item).replace("+", ";").split(";"):
-            part = part.strip()
-            if not part:
-                continue
-            key, sep, val = part.partition("=")
-            if not sep or not key.strip():
-                raise ValueError(f"--lambda wants VERB=WEIGHT (e.g. walk=1.5), got {part!r}")
-            try:
-                weight = float(val)
-            except ValueError:
-                raise ValueError(f"--lambda weight must be a number, got {val!r} in {part!r}") from None
-            key = key.strip()
-            out[int(key) if key.isdigit() else key] = weight
-    return out
+parse_lambdas = parse_lambda_items  # the CLI's --lambda / --compare-lambda items
 
 
 def parse_compare(values) -> tuple[dict, dict]:

@@ -10,5 +10,6 @@ PROMPT="${GM_DEMO_PROMPT:-a person walks forward, then raises both arms, and bow
 OUT="${GM_DEMO_OUT:-$ROOT/out/demo}"
 mkdir -p "$OUT"
 .venv/bin/python blender_ops/batch.py -- --prompt "$PROMPT" --seed 0 --out "$OUT" --blend --bvh --png "$@"
-.venv/bin/python -m core.render_preview --prompt "$PROMPT" --seed 0 --compare-lambda "" --out "$OUT/preview.png"
+# The same prompt and seed with the "raise" action's guidance off (top) and strong (bottom).
+.venv/bin/python -m core.render_preview --prompt "$PROMPT" --seed 0 --compare-lambda raise=0,raise=1 --out "$OUT/lambda_compare.png"
 echo "demo: wrote $(ls "$OUT" | tr '\n' ' ')into $OUT"

@@ -26,3 +26,27 @@ def hml3d_ref(shared_data) -> Path:
 @pytest.fixture(scope="session")
 def bandai_src(shared_data) -> Path:
     return shared_data / "bandai-namco"
+
+
+@pytest.fixture(scope="module")
+def ref_joints(hml3d_ref):
+    """The real HumanML3D sample 012314 as joints (170, 22, 3), metres, 20 fps."""
+    import numpy as np
+
+    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False).astype(np.float32)
+
+
+@pytest.fixture
+def scene():
+    """A factory-empty bpy scene at 20 fps (tests that use it import bpy with importorskip)."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.fps, sc.render.fps_base = 20, 1.0
+    return sc
+
+
+@pytest.fixture(scope="module")
+def joints(ref_joints):
+    return ref_joints

@@ -16,19 +16,6 @@ from blender_ops.skeleton import JOINT_NAMES, PARENTS, to_blender, to_hml  # noq
 pytestmark = pytest.mark.bpy
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.fps, sc.render.fps_base = 20, 1.0
-    return sc
-
-
-@pytest.fixture(scope="module")
-def hml_joints(hml3d_ref):
-    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
-
-
 @pytest.fixture(scope="module")
 def bandai_joints(bandai_src):
     from core.motion.bvh import load_bvh_text
@@ -70,8 +57,8 @@ def test_armature_layout(scene):
     assert obj.pose.bones["left_elbow"].rotation_mode == "QUATERNION"
 
 
-def test_default_hip_and_collar_directions_match_the_dataset(hml_joints):
-    fitted = rest_offsets_from_motion(hml_joints)
+def test_default_hip_and_collar_directions_match_the_dataset(ref_joints):
+    fitted = rest_offsets_from_motion(ref_joints)
     np.testing.assert_allclose(default_offsets(), fitted, atol=1e-3)
 
 
@@ -83,12 +70,12 @@ def _fk_error(scene, obj, joints, take, step=3):
 
 
 @pytest.mark.parametrize("fit", [False, True], ids=["default-rest", "fitted-rest"])
-def test_fk_replays_humanml3d_motion(scene, hml_joints, fit):
-    obj = create_smpl_armature("SMPL22", joints=hml_joints if fit else None)
-    take = apply_motion(obj, hml_joints, action_name="ref take")
-    assert (take.frame_start, take.frame_end) == (1, len(hml_joints))
+def test_fk_replays_humanml3d_motion(scene, ref_joints, fit):
+    obj = create_smpl_armature("SMPL22", joints=ref_joints if fit else None)
+    take = apply_motion(obj, ref_joints, action_name="ref take")
+    assert (take.frame_start, take.frame_end) == (1, len(ref_joints))
     assert take.unmapped_bones == [] and take.missing_joints == []
-    err = _fk_error(scene, obj, hml_joints, take)
+    err = _fk_error(scene, obj, ref_joints, take)
     assert err.max() <= 0.01, f"max FK error {err.max():.4f} m at joint {JOINT_NAMES[err.max(0).argmax()]}"
 
 
@@ -99,24 +86,24 @@ def test_fk_replays_bandai_motion(scene, bandai_joints):
     assert err.max() <= 0.01, f"max FK error {err.max():.4f} m"
 
 
-def test_fk_after_resampling_to_30_fps(scene, hml_joints):
+def test_fk_after_resampling_to_30_fps(scene, ref_joints):
     scene.render.fps = 30
-    obj = create_smpl_armature("SMPL22", joints=hml_joints)
-    take = apply_motion(obj, hml_joints, fps=20, action_name="30fps")
-    assert take.frame_end - take.frame_start + 1 == round((len(hml_joints) - 1) * 1.5) + 1
+    obj = create_smpl_armature("SMPL22", joints=ref_joints)
+    take = apply_motion(obj, ref_joints, fps=20, action_name="30fps")
+    assert take.frame_end - take.frame_start + 1 == round((len(ref_joints) - 1) * 1.5) + 1
     # every third 30 fps frame is an original 20 fps frame
     frames = list(range(take.frame_start, take.frame_end + 1, 3))
     heads = bone_heads_world(obj, JOINT_NAMES, frames, scene)
-    want = to_blender(hml_joints)[[(f - take.frame_start) * 2 // 3 for f in frames]]
+    want = to_blender(ref_joints)[[(f - take.frame_start) * 2 // 3 for f in frames]]
     assert np.linalg.norm(heads - want, axis=-1).max() <= 0.01
 
 
-def test_fk_follows_a_moved_and_rotated_armature(scene, hml_joints):
-    obj = create_smpl_armature("SMPL22", joints=hml_joints)
+def test_fk_follows_a_moved_and_rotated_armature(scene, ref_joints):
+    obj = create_smpl_armature("SMPL22", joints=ref_joints)
     obj.location = (2.0, -1.0, 0.0)
     obj.rotation_euler = (0.0, 0.0, 0.7)
-    take = apply_motion(obj, hml_joints, action_name="moved")
+    take = apply_motion(obj, ref_joints, action_name="moved")
     heads = bone_heads_world(obj, JOINT_NAMES, [take.frame_start + 40], scene)[0]
     # the motion keeps world axes and starts from the object's origin
-    want = to_blender(hml_joints[40]) + np.array([2.0, -1.0, 0.0])
+    want = to_blender(ref_joints[40]) + np.array([2.0, -1.0, 0.0])
     assert np.linalg.norm(heads - want, axis=-1).max() <= 0.01

@@ -14,19 +14,6 @@ from blender_ops.retarget import apply_motion  # noqa: E402
 pytestmark = pytest.mark.bpy
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.fps, sc.render.fps_base = 20, 1.0
-    return sc
-
-
-@pytest.fixture(scope="module")
-def joints(hml3d_ref):
-    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
-
-
 def test_write_channels_values_and_interpolation(scene):
     obj = create_smpl_armature()
     action, slot = keyframes.new_action(obj, "raw")

@@ -20,19 +20,6 @@ pytestmark = pytest.mark.bpy
 END_JOINTS = ["left_wrist", "right_wrist", "left_ankle", "right_ankle", "left_foot", "right_foot", "head"]
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.fps, sc.render.fps_base = 20, 1.0
-    return sc
-
-
-@pytest.fixture(scope="module")
-def joints(hml3d_ref):
-    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
-
-
 def build_rig(name: str, bones: dict[str, tuple], rolls_seed: int = 0) -> bpy.types.Object:
     """An armature from {bone: (head, tail, parent or None)} in armature space, with random rolls."""
     data = bpy.data.armatures.new(name)

@@ -8,11 +8,6 @@ from core.data.trajectory import facing_headings, rotate_y
 from .test_data_captions import walking_joints
 
 
-@pytest.fixture(scope="module")
-def ref_joints(hml3d_ref):
-    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False).astype(np.float32)
-
-
 def root_steps(j):
     return np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=1)
 

@@ -18,11 +18,6 @@ def _ink(img) -> float:
     return float((img[..., :3].min(axis=-1) < 0.9).mean())
 
 
-@pytest.fixture(scope="module")
-def ref_joints(hml3d_ref):
-    return np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
-
-
 def test_strip_of_real_joints(ref_joints, tmp_path):
     out = rp.render_rows([ref_joints], tmp_path / "ref.png", labels=["012314"], panels=6)
     img = _read_png(out)

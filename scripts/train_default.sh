@@ -15,17 +15,23 @@ RUN="${GM_RUN:-$ROOT/runs/default}"
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion export}"
 VAE_MINUTES="${GM_VAE_MINUTES:-15}"
 DIFF_MINUTES="${GM_DIFF_MINUTES:-25}"
+VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
+DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
+MODEL_OUT="${GM_MODEL_OUT:-models/default}"
+# Extra options (the recipe test uses them for a tiny, seconds-long run of the same stages).
+read -r -a BUILD_ARGS <<< "${GM_BUILD_ARGS:-}"
+read -r -a TRAIN_ARGS <<< "${GM_TRAIN_ARGS:---threads 1}"
 # --resume only where a stage has a checkpoint to continue from.
 resume() { [[ -d "$RUN/$1/checkpoint" ]] && echo --resume || true; }
 for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
-    data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" && $PY -m core.data stats "$DATA" ;;
-    vae_*) $PY -m core.train vae --level "${stage#vae_}" --config configs/vae_small.json --data "$DATA" \
-             --run "$RUN" $(resume "$stage") --max-minutes "$VAE_MINUTES" ;;
-    diffusion) $PY -m core.train diffusion --config configs/diffusion_small.json --data "$DATA" \
-             --run "$RUN" $(resume diffusion) --max-minutes "$DIFF_MINUTES" ;;
-    export) $PY -m core.train export --run "$RUN" --data "$DATA" --out models/default --fp16 ;;
+    data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" "${BUILD_ARGS[@]}" && $PY -m core.data stats "$DATA" ;;
+    vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
+             --run "$RUN" $(resume "$stage") --max-minutes "$VAE_MINUTES" "${TRAIN_ARGS[@]}" ;;
+    diffusion) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" \
+             --run "$RUN" $(resume diffusion) --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
+    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done

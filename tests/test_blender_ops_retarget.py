@@ -12,6 +12,7 @@ bpy = pytest.importorskip("bpy")
 from blender_ops.armature import create_smpl_armature, default_offsets, edit_mode, rest_heads  # noqa: E402
 from blender_ops.errors import MotionError, TargetError  # noqa: E402
 from blender_ops.evaluate import bone_heads_world  # noqa: E402
+from blender_ops import keyframes  # noqa: E402
 from blender_ops.retarget import apply_motion  # noqa: E402
 from blender_ops.rig_presets import PRESETS, name_key, resolve_mapping  # noqa: E402
 from blender_ops.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, to_blender, to_hml  # noqa: E402
@@ -134,7 +135,7 @@ def test_retarget_onto_rigify_metarig(scene, joints):
     assert sorted(take.unmapped_bones) == ["breast.L", "heel.02.L", "pelvis.L", "spine.005"]
     _check_follow(scene, rig, take, joints, origin=np.array([1.0, 2.0, 0.0]))
     # unmapped bones carry no keys
-    paths = {fc.data_path for fc in take.action.layers[0].strips[0].channelbag(take.slot).fcurves}
+    paths = {fc.data_path for fc in keyframes.action_fcurves(take.action, rig)}
     assert not any("pelvis.L" in p or "spine.005" in p for p in paths)
 
 
@@ -142,7 +143,7 @@ def test_euler_bones_get_euler_keys(scene, joints):
     rig = create_smpl_armature("Eul")
     rig.pose.bones["left_knee"].rotation_mode = "XYZ"
     take = apply_motion(rig, joints[:40], action_name="euler")
-    paths = {(fc.data_path, fc.array_index) for fc in take.action.layers[0].strips[0].channelbag(take.slot).fcurves}
+    paths = {(fc.data_path, fc.array_index) for fc in keyframes.action_fcurves(take.action, rig)}
     assert ('pose.bones["left_knee"].rotation_euler', 2) in paths
     frames = list(range(take.frame_start, take.frame_end + 1, 5))
     got = bone_heads_world(rig, ["left_ankle"], frames, scene)[:, 0]

@@ -1,0 +1,47 @@
+"""The shipped recipe (scripts/train_default.sh) end to end on a tiny fixture: dataset from real
+Bandai-Namco clips → the three VAE stages → the diffusion stage → export → the pipeline loads the
+folder and generates. Same script and stages as the default model, tiny configs and step counts."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CLIPS = ("dataset-1_walk_sad_002", "dataset-1_bow_masculinity_001", "dataset-1_walk-back_musical_001",
+         "dataset-1_dash_tired_001", "dataset-1_bye_sad_001", "dataset-1_walk-right_normal_001")
+
+pytestmark = pytest.mark.slow
+
+
+def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, bandai_src):
+    data, run, model = tmp_path / "data", tmp_path / "run", tmp_path / "model"
+    env = {**os.environ, "GM_BANDAI": str(bandai_src), "GM_DATA": str(data), "GM_RUN": str(run),
+           "GM_MODEL_OUT": str(model), "GM_VAE_CONFIG": "configs/vae_tiny.json",
+           "GM_DIFF_CONFIG": "configs/diffusion_tiny.json",
+           "GM_BUILD_ARGS": f"--clips {','.join(CLIPS)} --compositions 4 --workers 1",
+           "GM_TRAIN_ARGS": "--epochs 1 --threads 1", "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "export"):
+        assert f"== {stage}" in proc.stdout
+
+    for level in ("motion", "action", "specific"):
+        metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
+        assert metrics["epoch"] == 1 and np.isfinite(metrics["val"]["global_cm"])
+    manifest = json.loads((model / "manifest.json").read_text())
+    assert manifest["random"] is False and "diffusion" in manifest["stages"]
+    assert "CC BY-NC 4.0" in (model / "LICENSE").read_text()
+
+    from core.pipeline import GuidedMotionPipeline
+
+    pipe = GuidedMotionPipeline.from_pretrained(model, device="cpu")
+    res = pipe.generate("a person walks forward, then bows", seed=0, steps=(3, 3, 3), n_frames=60)
+    assert res.joints.shape == (60, 22, 3) and np.isfinite(res.joints).all()
+    again = pipe.generate("a person walks forward, then bows", seed=0, steps=(3, 3, 3), n_frames=60)
+    assert np.array_equal(res.joints, again.joints)

@@ -37,6 +37,9 @@ CACHE_SIZE = 16
 SINGLE_THREAD_MAX_WIDTH = 512
 
 
+MAX_STEPS = 1000  # DDIM sub-samples the 1,000 training timesteps; more steps than that do not exist
+
+
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
@@ -225,6 +228,9 @@ class GuidedMotionPipeline:
             raise ValueError(f"steps must be three step counts (motion, action, specific), got {steps!r}") from None
         if len(s) != 3 or min(s) < 1:
             raise ValueError(f"steps must be three positive step counts (motion, action, specific), got {steps!r}")
+        if max(s) > MAX_STEPS:
+            raise ValueError(f"steps must be at most {MAX_STEPS} per level (the scheduler's training steps); "
+                             f"got {steps!r} — 50/50/50 is the paper's setting")
         return s
 
     def _user_clips(self, graph, local_actions) -> dict[int, np.ndarray]:

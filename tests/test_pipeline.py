@@ -154,6 +154,8 @@ def test_lambda_forms_and_errors(pipe):
         pipe.generate(TEXT, steps=FAST, n_frames=500)
     with pytest.raises(ValueError, match="steps"):
         pipe.generate(TEXT, steps=(5, 5))
+    with pytest.raises(ValueError, match="at most 1000 per level"):
+        pipe.generate(TEXT, steps=(5, 2000, 5))
     with pytest.raises(ValueError, match="non-empty"):
         pipe.generate("  ")
     with pytest.raises(ValueError, match="local_actions"):

@@ -39,6 +39,15 @@ def delete_take(settings, index: int):
     settings["active_take"] = max(0, min(settings.active_take, len(settings.takes) - 1))
 
 
+def _chosen_take(op, settings) -> int | None:
+    """The operator's take index (its `index`, else the list's active row), or None after reporting."""
+    index = op.index if op.index >= 0 else settings.active_take
+    if not 0 <= index < len(settings.takes):
+        op.report({"ERROR"}, "No take selected: pick one in the history list")
+        return None
+    return index
+
+
 class GUIDEDMOTION_OT_take_assign(bpy.types.Operator):
     """Put this take's Action back on its armature"""
 
@@ -50,9 +59,8 @@ class GUIDEDMOTION_OT_take_assign(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.guidedmotion
-        index = self.index if self.index >= 0 else settings.active_take
-        if not 0 <= index < len(settings.takes):
-            self.report({"ERROR"}, "No take selected: pick one in the history list")
+        index = _chosen_take(self, settings)
+        if index is None:
             return {"CANCELLED"}
         if not assign_take(settings.takes[index]):
             self.report({"ERROR"}, "This take's Action or armature was deleted: delete the take from the history")
@@ -71,9 +79,8 @@ class GUIDEDMOTION_OT_take_delete(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.guidedmotion
-        index = self.index if self.index >= 0 else settings.active_take
-        if not 0 <= index < len(settings.takes):
-            self.report({"ERROR"}, "No take selected: pick one in the history list")
+        index = _chosen_take(self, settings)
+        if index is None:
             return {"CANCELLED"}
         delete_take(settings, index)
         return {"FINISHED"}

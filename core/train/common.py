@@ -335,3 +335,18 @@ def write_manifest(path: str | os.PathLike, *, data_dir: str | os.PathLike | Non
     manifest.update(dict(extra or {}))
     atomic_write_json(path, manifest)
     return manifest
+
+
+def add_run_arguments(p, stage_dir: str, example_config: str) -> None:
+    """The options every training stage's CLI shares (`stage_dir`: the stage's folder under RUN)."""
+    p.add_argument("--config", required=True, help=f"recipe JSON, e.g. {example_config}")
+    p.add_argument("--data", required=True, help="dataset folder in HumanML3D layout (e.g. .cache/datasets/bandai)")
+    p.add_argument("--run", default=None, help=f"run root (default runs/default); the stage writes RUN/{stage_dir}/")
+    p.add_argument("--out", default=None, help="alias of --run")
+    p.add_argument("--resume", action="store_true", help=f"continue from RUN/{stage_dir}/checkpoint")
+    p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + final/) after M minutes")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")

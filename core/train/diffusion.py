@@ -38,7 +38,7 @@ from torch import nn
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
 from .common import (
-    atomic_write_json, find_checkpoint, load_checkpoint, load_weights, save_checkpoint, save_weights,
+    add_run_arguments, atomic_write_json, find_checkpoint, load_checkpoint, load_weights, save_checkpoint, save_weights,
     seed_everything, write_manifest,
 )
 
@@ -491,17 +491,7 @@ def load_trained_diffusion(run: Path, device="cpu") -> GuidedMotion:
 
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="python -m core.train diffusion", description=__doc__.splitlines()[0])
-    p.add_argument("--config", required=True, help="recipe JSON, e.g. configs/diffusion_small.json")
-    p.add_argument("--data", required=True, help="dataset folder in HumanML3D layout (e.g. .cache/datasets/bandai)")
-    p.add_argument("--run", default=None, help="run root (default runs/default): reads RUN/vae_*/final, writes RUN/diffusion/")
-    p.add_argument("--out", default=None, help="alias of --run")
-    p.add_argument("--resume", action="store_true", help="continue from RUN/diffusion/checkpoint")
-    p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + final/) after M minutes")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+    add_run_arguments(p, "diffusion", "configs/diffusion_small.json")  # reads RUN/vae_*/final too
     return p.parse_args(argv)
 
 

@@ -24,7 +24,7 @@ from torch.utils.data import DistributedSampler
 
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.train.common import (
-    atomic_write_json, find_checkpoint, load_checkpoint, save_checkpoint, save_weights, seed_everything,
+    add_run_arguments, atomic_write_json, find_checkpoint, load_checkpoint, save_checkpoint, save_weights, seed_everything,
     write_manifest,
 )
 
@@ -470,17 +470,7 @@ def load_trained_vae(final_dir: str | os.PathLike, device: str = "cpu") -> Motio
 
 def add_arguments(p) -> None:
     p.add_argument("--level", required=True, choices=sorted(LEVEL_TOKENS))
-    p.add_argument("--config", required=True, help="recipe JSON, e.g. configs/vae_small.json")
-    p.add_argument("--data", required=True, help="dataset folder in HumanML3D layout (e.g. .cache/datasets/bandai)")
-    p.add_argument("--run", default=None, help="run root (default runs/default); the stage writes RUN/vae_<level>/")
-    p.add_argument("--out", default=None, help="alias of --run")
-    p.add_argument("--resume", action="store_true", help="continue from RUN/vae_<level>/checkpoint")
-    p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + export) after M minutes")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+    add_run_arguments(p, "vae_<level>", "configs/vae_small.json")
 
 
 def main(args) -> int:

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from ..dataclass_dict import check_keys, from_dict as _from_dict
 from .vae import VAEConfig, vae_preset
 
 LEVELS = ("motion", "action", "specific")
@@ -20,12 +21,6 @@ LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
 PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
 
 
-def _from_dict(cls, d: dict, what: str):
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(f"{what}: unknown key(s) {unknown}; known keys are {sorted(known)}")
-    return cls(**d)
 
 
 @dataclass
@@ -205,10 +200,7 @@ class GuidedMotionConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GuidedMotionConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"GuidedMotionConfig: unknown key(s) {unknown}")
+        check_keys(cls, d, "GuidedMotionConfig")
         missing = [f"{k}_{lvl}" for k in ("vae", "denoiser") for lvl in LEVELS if f"{k}_{lvl}" not in d]
         if missing:
             raise ValueError(f"GuidedMotionConfig: missing {missing}")

@@ -12,11 +12,13 @@ convolution, so a valid frame's output does not depend on how much padding follo
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 import torch.nn.functional as F
+
+from ..dataclass_dict import from_dict
 
 LEVEL_TOKENS = {"motion": 2, "action": 4, "specific": 8}
 
@@ -53,11 +55,7 @@ class VAEConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "VAEConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"VAEConfig: unknown key(s) {unknown}; known keys are {sorted(known)}")
-        return cls(**d)
+        return from_dict(cls, d, "VAEConfig")
 
     @property
     def max_tokens(self) -> int:

@@ -26,7 +26,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,7 @@ import torch.distributed as dist
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
 from .common import (
@@ -61,11 +62,7 @@ class DiffusionTrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "DiffusionTrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"diffusion train config: unknown key(s) {unknown}; known keys are {sorted(known)}")
-        return cls(**d)
+        return from_dict(cls, d, "diffusion train config")
 
 
 def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfig]:

@@ -12,7 +12,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -22,6 +22,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from torch.utils.data import DistributedSampler
 
+from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.train.common import (
     add_run_arguments, atomic_write_json, find_checkpoint, load_checkpoint, save_checkpoint, save_weights, seed_everything,
@@ -56,11 +57,7 @@ class VAETrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "VAETrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"train config: unknown key(s) {unknown}; known keys are {sorted(known)}")
-        cfg = cls(**d)
+        cfg = from_dict(cls, d, "train config")
         if not 1 <= cfg.crop_min <= cfg.crop_max:
             raise ValueError(f"train config: need 1 <= crop_min ({cfg.crop_min}) <= crop_max ({cfg.crop_max})")
         return cfg

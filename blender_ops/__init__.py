@@ -18,8 +18,11 @@ Usage (inside Blender or the bpy wheel; nothing here draws UI):
 
 Errors: blender_ops.errors (TargetError, MotionError, ExportError, BackendError, GenerationCancelled).
 Backend calls are slow and blocking: run them off Blender's main thread (the add-on's job thread) and
-do the bpy work (apply_motion, export_take) on the main thread. Headless: blender_ops/batch.py.
-Modules: backend / worker_client (where the model runs; protocol in docs/WORKER_PROTOCOL.md),
-skeleton (SMPL-22 constants, axes), armature, rig_presets, pose_solver (numpy), retarget, keyframes,
-evaluate (read poses back), export, batch.
+do the bpy work on the main thread; apply_motion splits into capture_rig (main thread), take_solver.
+solve_take (numpy, any thread) and write_take (main thread: the keys only). Headless: blender_ops/batch.py.
+Modules: backend_base (the Backend interface both backends implement), backend / worker_client (where
+the model runs; protocol in docs/WORKER_PROTOCOL.md), skeleton (SMPL-22 constants, axes), armature,
+rig_presets (a view of core/motion/rigs.py, the one rig table), pose_solver and take_solver (numpy),
+retarget, keyframes, markers (timeline markers per action), evaluate (read poses back), export,
+take_render (Workbench strip), batch.
 """

@@ -1,7 +1,7 @@
-"""Where the model runs: one interface, two implementations.
+"""Where the model runs: one interface (blender_ops.backend_base.Backend), two implementations.
 
-- InProcessBackend: calls core.pipeline.GuidedMotionPipeline in this Python (needs torch here,
-  e.g. the bpy wheel inside the project's .venv).
+- InProcessBackend (here): calls core.pipeline.GuidedMotionPipeline in this Python (needs torch
+  here, e.g. the bpy wheel inside the project's .venv).
 - WorkerBackend (blender_ops.worker_client): a persistent `python -m core.worker` process of an
   environment that has torch (default: the project's .venv), for a stock Blender.
 
@@ -12,82 +12,24 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from .errors import BackendError, GenerationCancelled
+from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
+                           default_model_dir, resolve_model_dir, used_variants, variant_request)
+from .worker_client import WorkerBackend
 
-__all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput", "InProcessBackend", "get_backend",
-           "default_model_dir", "resolve_model_dir"]
+__all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput", "InProcessBackend", "WorkerBackend",
+           "get_backend", "default_model_dir", "resolve_model_dir", "ROOT"]
 
-ROOT = Path(__file__).resolve().parents[1]
 _NEEDED_IN_PROCESS = ("torch", "numpy", "safetensors", "transformers", "spacy")
 
 
-@dataclass
-class GenerationOutput:
-    joints: np.ndarray  # (T, 22, 3) float32, metres, Y up, 20 fps
-    lambdas: list[float]  # the per-action weights used
-    actions: list[dict] = field(default_factory=list)  # {verb, text, local_description, weight, span}
-    timings: dict = field(default_factory=dict)  # seconds per stage
-    seed: int = 0
-    fps: int = 20
-
-
-def default_model_dir() -> Path:
-    return ROOT / "models" / "default"
-
-
-def resolve_model_dir(model_dir) -> Path:
-    """The model folder to load, checked before anything heavy starts."""
-    path = Path(model_dir).expanduser() if model_dir else default_model_dir()
-    if not path.is_dir():
-        hint = "choose a model folder" if model_dir else "no default model yet: train one or choose a model folder"
-        raise BackendError(f"model folder {path} not found ({hint}; it holds config.json and *.safetensors)")
-    if not (path / "config.json").is_file():
-        raise BackendError(f"{path} is not a model folder: config.json is missing")
-    return path
-
-
-def _actions(graph, weights) -> list[dict]:
+def _actions(graph, weights, known=None) -> list[dict]:
+    known = list(known) if known is not None else [None] * len(graph.actions)
     return [{"verb": a.verb, "text": a.text, "local_description": a.local_description,
-             "weight": float(w), "span": list(a.span)} for a, w in zip(graph.actions, weights)]
-
-
-class Backend:
-    """The interface: check, parse, generate, close (and encode_sentences for clip search)."""
-
-    kind = "abstract"
-
-    def check(self) -> dict:
-        raise NotImplementedError
-
-    def parse(self, text: str) -> dict:
-        raise NotImplementedError
-
-    def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),
-                 local_actions=None, progress=None, cancel=None) -> GenerationOutput:
-        raise NotImplementedError
-
-    def encode_sentences(self, texts: list[str]) -> np.ndarray:
-        raise NotImplementedError
-
-    def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
-        """A PNG strip of stick figures (core.render_preview, matplotlib) of joints (T, 22, 3)."""
-        from core.render_preview import render_rows
-
-        return Path(render_rows([np.asarray(joints)], path, labels=[label], fps=fps))
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+             "weight": float(w), "span": list(a.span), "known": kn}
+            for a, w, kn in zip(graph.actions, weights, known)]
 
 
 def missing_in_process() -> list[str]:
@@ -127,22 +69,22 @@ class InProcessBackend(Backend):
 
     def parse(self, text: str) -> dict:
         parsed = self.pipeline.parse(text)
-        return {"actions": _actions(parsed.graph, parsed.weights), "graph": parsed.graph.to_dict()}
+        return {"actions": _actions(parsed.graph, parsed.weights, parsed.known),
+                "graph": parsed.graph.to_dict()}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 progress=None, cancel=None) -> GenerationOutput:
-        from core.pipeline import GenerationCancelled as CoreCancelled
-
-        should_stop = None
-        if cancel is not None:
-            should_stop = cancel.is_set if hasattr(cancel, "is_set") else cancel
-        try:
-            r = self.pipeline.generate(text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
-                                       local_actions=local_actions, callback=progress, cancel=should_stop)
-        except CoreCancelled:
-            raise GenerationCancelled("generation cancelled") from None
-        return GenerationOutput(joints=np.asarray(r.joints, dtype=np.float32), lambdas=list(r.lambdas),
-                                actions=_actions(r.graph, r.lambdas), timings=dict(r.timings), seed=r.seed, fps=r.fps)
+                 n_variants=None, variants=None, progress=None, cancel=None) -> GenerationOutput:
+        picked, n_variants = variant_request(variants, n_variants)
+        pipe = self.pipeline
+        r = pipe.generate(text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
+                          local_actions=local_actions, n_variants=n_variants, variants=picked, callback=progress,
+                          cancel=cancel_check(cancel))
+        return GenerationOutput(
+            joints=np.asarray(r.joints, dtype=np.float32), lambdas=list(r.lambdas),
+            actions=_actions(r.graph, r.lambdas, pipe.known_verbs(r.graph)), timings=dict(r.timings),
+            action_ranges=[(int(s), int(e)) for s, e in (r.action_ranges or [])],
+            local_actions=[None if j is None else np.asarray(j, dtype=np.float32) for j in (r.local_actions or [])],
+            variants=used_variants(r.variants), seed=r.seed, fps=r.fps)
 
     def encode_sentences(self, texts):
         import torch
@@ -162,6 +104,4 @@ def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "
         kind = "inprocess" if python is None and not missing_in_process() else "worker"
     if kind == "inprocess":
         return InProcessBackend(model_dir=model_dir, device=device)
-    from .worker_client import WorkerBackend
-
     return WorkerBackend(python=python, model_dir=model_dir, device=device)

@@ -2,20 +2,30 @@
 
     blender -b --factory-startup --python-exit-code 1 --python blender_ops/batch.py -- \\
         --prompt "a person walks forward then sits down" --out out/ --blend --bvh
+    blender -b scene.blend --python-exit-code 1 --python blender_ops/batch.py -- \\
+        --armature Rig --prompt "a person waves" --out out/ --blend          (a user's file)
     .venv/bin/python blender_ops/batch.py --prompt "..." --out out/ --fbx      (the bpy wheel)
 
 Options (after `--` under Blender): --prompt TEXT (repeatable) | --prompts FILE (one per line,
-'#' comments), --lambda VERB=W or INDEX=W (repeatable), --seed N, --frames N, --steps 50,50,50,
+'#' comments), --lambda VERB=W or INDEX=W (repeatable), --clip VERB=FILE.bvh or INDEX=FILE.bvh
+(a reference clip guiding that action, repeatable), --seed N, --frames N, --steps 50,50,50,
 --model DIR, --backend auto|inprocess|worker, --python PATH (worker Python), --device auto|cpu|cuda,
---scene FILE.blend + --target OBJECT (animate a rig in a file instead of a new SMPL-22 armature),
---fps N (scene frame rate; keys are resampled from the model's 20 fps), --out DIR (required),
---blend (takes.blend with every take), --bvh, --fbx, --glb (Blender's exporters, one file per take),
---png (a stick-figure strip per take, core.render_preview: drawn with matplotlib in this Python
-or, when it has none, by the worker). Not a Workbench/EEVEE render: an armature alone renders
-nothing, and while the bpy wheel renders Workbench headless (software EGL), Debian's Blender 4.3
-without libEGL aborts the whole process on a render, which no script can catch.
-Progress goes to stdout; takes.json lists what was written. Any failure prints "error: ..." and
-exits non-zero (1; 2 for bad arguments), leaving the scene as it was and saving nothing for it.
+--scene FILE.blend (open it first; or give the .blend to Blender itself), --armature OBJECT (alias
+--target: animate that rig instead of a new SMPL-22 armature per take), --mapping FILE.json | PRESET
+| names ({"pelvis": "Hips", ...} bone names for the SMPL joints, or a rig of core.motion.rigs),
+--reference auto|rest|pose (the pose the rig is solved from; auto takes the first frame of its
+Action when the rest pose is a BVH bind pose), --fps N (scene frame rate; keys are resampled from
+the model's 20 fps), --out DIR (required), --blend (takes.blend), --bvh, --fbx, --glb (Blender's
+exporters, one file per take), --png (a strip of frames per take: Workbench where this Blender can
+render, else the matplotlib stick figures of core.render_preview; --png-renderer forces one).
+
+A new scene holds only what the takes need: their armatures, Actions and a camera framing them (no
+factory cube or light). On a user's file (--scene, or a .blend opened by Blender) the batch adds
+Actions to --armature and changes nothing else: not the frame range, not the selection, no camera.
+Progress goes to stdout, with a warning for every action the model was not trained on;
+takes.json lists what was written (per take: the frames of each action, the unseen actions).
+Any failure prints "error: ..." and exits non-zero (1; 2 for bad arguments), leaving the scene as
+it was and saving nothing for it.
 """
 from __future__ import annotations
 
@@ -25,6 +35,8 @@ import re
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
 # Run as a script, this folder is sys.path[0]; its module names must not shadow anything.
@@ -73,8 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--backend", default="auto", choices=["auto", "inprocess", "worker"])
     ap.add_argument("--python", default=None, help="the worker's Python (default .venv/bin/python)")
     ap.add_argument("--device", default="auto")
+    ap.add_argument("--clip", action="append", default=[], metavar="VERB=FILE.bvh",
+                    help="a reference clip for an action (by verb or index), repeatable")
     ap.add_argument("--scene", type=Path, default=None, help="a .blend to open first")
-    ap.add_argument("--target", default=None, help="object to animate (default: a new SMPL-22 armature per take)")
+    ap.add_argument("--armature", "--target", dest="target", default=None,
+                    help="armature to animate (default: a new SMPL-22 armature per take)")
+    ap.add_argument("--mapping", default="auto", help="FILE.json {smpl joint: bone}, a rig preset, or 'names'")
+    ap.add_argument("--reference", default="auto", choices=["auto", "rest", "pose"])
+    ap.add_argument("--png-renderer", default="auto", choices=["auto", "workbench", "sticks"])
     ap.add_argument("--fps", type=int, default=None, help="scene frame rate")
     ap.add_argument("--out", type=Path, required=True)
     for flag in ("blend", "bvh", "fbx", "glb", "png"):
@@ -134,6 +152,69 @@ def _progress_printer(index: int, total: int):
     return report
 
 
+def parse_clips(items: list[str]) -> dict:
+    """{verb or action index: Path} from VERB=FILE.bvh / INDEX=FILE.bvh items (files must exist)."""
+    clips: dict = {}
+    for item in items:
+        key, sep, file = item.partition("=")
+        key, file = key.strip(), file.strip()
+        if not sep or not key or not file:
+            raise BatchError(f"--clip wants VERB=FILE.bvh or INDEX=FILE.bvh (e.g. jump=jump.bvh); got {item!r}")
+        path = Path(file).expanduser()
+        if not path.is_file():
+            raise BatchError(f"--clip {item}: {path} not found; give the path of a BVH file")
+        clips[int(key) if key.isdigit() else key] = path
+    return clips
+
+
+def load_clips(clips: dict) -> dict:
+    """{key: joints (T, 22, 3) at 20 fps} read with core.motion.bvh; a file that fails says why."""
+    from core.motion.bvh import load_bvh
+
+    out = {}
+    for key, path in clips.items():
+        try:
+            out[key] = load_bvh(path).joints
+        except ValueError as exc:  # BVHError names the file and the reason
+            raise BatchError(f"--clip {key}={path}: cannot use it as a reference clip: {exc}") from None
+    return out
+
+
+def parse_mapping(text: str):
+    """--mapping: a JSON file of {smpl joint: bone}, or a rig preset / "names" / "auto"."""
+    from blender_ops.rig_presets import PRESETS, load_mapping_file
+
+    if text in ("auto", "names") or text in PRESETS:
+        return text
+    if text.lower().endswith(".json") or Path(text).expanduser().exists():
+        try:
+            return load_mapping_file(Path(text).expanduser())
+        except ValueError as exc:
+            raise BatchError(str(exc)) from None
+    raise BatchError(f"--mapping {text!r} is neither a JSON file nor a rig: give FILE.json with "
+                     f"{{\"pelvis\": \"Hips\", ...}}, 'auto', 'names' or one of {sorted(PRESETS)}")
+
+
+def _clip_for(clips: dict, actions: list[dict]) -> dict:
+    """{action index: --clip key} of the clips that name an action of this prompt (by verb or index)."""
+    out = {}
+    for key in clips:
+        for i, a in enumerate(actions):
+            if key == i or key == a["verb"] or key == a["verb"].replace(" ", "_"):
+                out[i] = key
+    return out
+
+
+def _unseen(actions: list[dict], guided: dict) -> list[dict]:
+    return [a for i, a in enumerate(actions) if a.get("known") is False and i not in guided]
+
+
+def _scene_frames(ranges, start: int, src_fps: float, dst_fps: float) -> list[list[int]]:
+    """Action ranges [s, e) in model frames -> [first, last] frames of the scene (inclusive)."""
+    k = dst_fps / src_fps
+    return [[start + int(round(s * k)), start + max(int(round(e * k)) - 1, int(round(s * k)))] for s, e in ranges]
+
+
 def run(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     prompts = read_prompts(args)
@@ -141,7 +222,10 @@ def run(argv: list[str]) -> int:
     steps = parse_steps(args.steps)
     if args.frames is not None and args.frames < 1:
         raise BatchError(f"--frames {args.frames} would make a zero-length motion; give 1 or more frames")
+    clips = parse_clips(args.clip)
     out = check_out_dir(args.out)
+    mapping = parse_mapping(args.mapping)
+    clip_joints = load_clips(clips)
 
     import bpy
 
@@ -149,12 +233,16 @@ def run(argv: list[str]) -> int:
     from blender_ops.backend import get_backend
     from blender_ops.errors import MotionError
     from blender_ops.export import export_take
-    from blender_ops.retarget import apply_motion, check_target
+    from blender_ops.retarget import capture_rig, check_target, write_take
+    from blender_ops.take_solver import solve_take
 
     if args.scene is not None:
         if not args.scene.is_file():
             raise BatchError(f"--scene {args.scene} not found")
         bpy.ops.wm.open_mainfile(filepath=str(args.scene))
+    user_file = bool(bpy.data.filepath)  # a user's .blend: add Actions, change nothing else
+    if not user_file:
+        bpy.ops.wm.read_factory_settings(use_empty=True)  # a new scene holds only the takes
     scene = bpy.context.scene
     if args.fps:
         scene.render.fps, scene.render.fps_base = args.fps, 1.0
@@ -162,12 +250,16 @@ def run(argv: list[str]) -> int:
     if args.target:
         target = bpy.data.objects.get(args.target)
         if target is None:
-            raise BatchError(f"--target {args.target!r} is not an object of the scene "
+            flag = "--target" if "--target" in argv else "--armature"
+            raise BatchError(f"{flag} {args.target!r} is not an object of the scene "
                              f"(objects: {sorted(o.name for o in bpy.data.objects)[:10]})")
-        check_target(target)  # a mesh or an unmappable rig fails now, not after the generation
+        check_target(target, mapping)  # a mesh or an unmappable rig fails now, not after the generation
+    elif mapping != "auto":
+        print("(--mapping applies to --armature; the new SMPL-22 armatures need none)", flush=True)
+    renderer = None
     print(f"GuidedMotion batch: Blender {bpy.app.version_string}, {len(prompts)} prompt(s) -> {out}", flush=True)
     backend = get_backend(args.backend, python=args.python, model_dir=args.model, device=args.device)
-    manifest = []
+    manifest, framed = [], []
     try:
         t0 = time.perf_counter()
         print(f"backend: {backend.kind} ({backend.check().get('python', '')})", flush=True)
@@ -175,7 +267,19 @@ def run(argv: list[str]) -> int:
         for i, prompt in enumerate(prompts, 1):
             print(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}", flush=True)
             t = time.perf_counter()
-            result = backend.generate(prompt, lambdas=_lambdas_for(backend, prompt, lambdas), seed=args.seed, n_frames=args.frames, steps=steps,
+            actions = backend.parse(prompt)["actions"]
+            clip_of = _clip_for(clips, actions)
+            guided = {j: clip_joints[key] for j, key in clip_of.items()}
+            idle = sorted(map(str, set(clips) - set(clip_of.values())))
+            if idle:
+                print(f"  (--clip {', '.join(idle)} not in this prompt; its actions: "
+                      f"{[a['verb'] for a in actions]})", flush=True)
+            unseen = _unseen(actions, guided)
+            for a in unseen:
+                print(f"  warning: {a['text']}: not in the training data; give it a reference clip with "
+                      f"--clip {a['verb'].replace(' ', '_')}=FILE.bvh", flush=True)
+            result = backend.generate(prompt, lambdas=_lambdas_for(actions, lambdas), seed=args.seed,
+                                      n_frames=args.frames, steps=steps, local_actions=guided or None,
                                       progress=_progress_printer(i, len(prompts)))
             if len(result.joints) == 0:
                 raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
@@ -184,26 +288,45 @@ def run(argv: list[str]) -> int:
                 rig = created = create_smpl_armature(f"GM_{slug(prompt, 24)}_{i:02d}", joints=result.joints)
                 rig.location.x = 1.5 * (i - 1)  # takes side by side in takes.blend
             try:
-                take = apply_motion(rig, result.joints, fps=result.fps, action_name=action_name(prompt, i))
+                solved = solve_take(capture_rig(rig, reference=args.reference), result.joints, fps=result.fps,
+                                    mapping=mapping if created is None else "auto")
+                take = write_take(rig, solved, action_name(prompt, i), set_frame_range=not user_file)
             except Exception:
                 if created is not None:
+                    data = created.data
                     bpy.data.objects.remove(created, do_unlink=True)
+                    bpy.data.armatures.remove(data)
                 raise
+            framed.append(solved.heads_world)
+            ranges = getattr(result, "action_ranges", None) or []
             entry = {"prompt": prompt, "seed": args.seed, "action": take.action.name, "object": rig.name,
                      "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
-                     "unmapped_bones": take.unmapped_bones, "files": {}}
+                     "action_ranges": [[int(s), int(e)] for s, e in ranges],
+                     "action_frames": _scene_frames(ranges, take.frame_start, result.fps, solved.scene_fps),
+                     "unseen_actions": [a["verb"] for a in unseen],
+                     "clips": {actions[j]["verb"]: str(clips[key]) for j, key in clip_of.items()},
+                     "rig": take.preset, "reference": take.reference, "unmapped_bones": take.unmapped_bones,
+                     "held_bones": take.held_bones, "files": {}}
             base = out / f"{i:02d}_{slug(prompt)}"
             for fmt in ("bvh", "fbx", "glb"):
                 if getattr(args, fmt):
                     entry["files"][fmt] = export_take(rig, base.with_suffix("." + fmt), fmt).name
             if args.png:
-                entry["files"]["png"] = _preview(backend, result.joints, base.with_suffix(".png"), prompt).name
+                if renderer is None:
+                    renderer = _pick_renderer(args.png_renderer)
+                entry["files"]["png"] = _png(renderer, backend, rig, take, solved, result.joints, result.fps,
+                                             base.with_suffix(".png"), prompt).name
+                entry["png_renderer"] = renderer
             entry["seconds"] = round(time.perf_counter() - t, 3)
             manifest.append(entry)
             print(f"[{i}/{len(prompts)}] done: action {take.action.name!r} on {rig.name!r}, "
                   f"frames {take.frame_start}-{take.frame_end}, {entry['seconds']:.1f} s"
                   + (f", files {sorted(entry['files'].values())}" if entry["files"] else ""), flush=True)
+        if not user_file and framed:
+            from blender_ops.take_render import add_camera
+
+            add_camera(scene, np.concatenate([f.reshape(-1, 3) for f in framed]))
         if args.blend:
             path = out / "takes.blend"
             bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False, copy=True)
@@ -215,17 +338,39 @@ def run(argv: list[str]) -> int:
     return 0
 
 
-def _lambdas_for(backend, prompt: str, lambdas: dict | None) -> dict | None:
+def _lambdas_for(actions: list[dict], lambdas: dict | None) -> dict | None:
     """The --lambda weights that apply to this prompt: one --lambda list serves every prompt."""
     if not lambdas:
         return None
-    actions = backend.parse(prompt)["actions"]
     verbs = {a["verb"] for a in actions}
     keep = {k: w for k, w in lambdas.items() if (k in verbs if isinstance(k, str) else k < len(actions))}
     dropped = sorted(map(str, set(lambdas) - set(keep)))
     if dropped:
         print(f"  (--lambda {', '.join(dropped)} not in this prompt; its actions: {sorted(verbs)})", flush=True)
     return keep or None
+
+
+def _pick_renderer(choice: str) -> str:
+    """"workbench" where this Blender renders headless (asked of a throwaway process), else "sticks"."""
+    if choice != "auto":
+        return choice
+    from blender_ops.take_render import workbench_available
+
+    ok = workbench_available()
+    print(f"--png: {'Workbench renders' if ok else 'no Workbench render here: stick figures'}", flush=True)
+    return "workbench" if ok else "sticks"
+
+
+def _png(renderer: str, backend, rig, take, solved, joints, fps: float, path: Path, label: str) -> Path:
+    if renderer == "workbench":
+        from blender_ops.take_render import render_strip
+
+        n = take.frame_end - take.frame_start + 1
+        frames = sorted({take.frame_start + int(round(k * (n - 1) / 4)) for k in range(5)})
+        # the solver's FK at the model's frame rate, at each rendered scene frame
+        at = [min(int(round((f - take.frame_start) * fps / solved.scene_fps)), len(joints) - 1) for f in frames]
+        return render_strip(rig, path, frames, solved.heads_world[at])
+    return _preview(backend, joints, path, label)
 
 
 def _preview(backend, joints, path: Path, label: str) -> Path:

@@ -1,9 +1,13 @@
 """Put a motion (joints, HumanML3D axes) onto an armature as a new Action: the take.
 
-apply_motion maps the 22 joints onto the target's bones (preset or name matching), scales the
-root path by leg length, solves per-bone rotations (pose_solver), resamples to the scene's frame
-rate and writes the keys (keyframes). The user's Actions are never edited; a take that fails
-leaves the scene as it was.
+Three steps, so that only the cheap one needs Blender's main thread:
+- capture_rig(target)            main thread: a plain-data RigSnapshot (bones, rest and reference
+                                 pose matrices, hierarchy, rotation modes, placement, scene fps);
+- solve_take(snapshot, joints)   anywhere (blender_ops.take_solver, numpy only): mapping, reference
+                                 pose, scaling, rotations, resampling, per-mode channels;
+- write_take(target, solved, name)  main thread: the Action and its foreach_set writes.
+apply_motion is the three in a row. The user's Actions are never edited; a take that fails leaves
+the scene as it was.
 """
 from __future__ import annotations
 
@@ -15,17 +19,21 @@ import numpy as np
 from . import keyframes
 from .armature import rig_rest
 from .errors import TargetError
-from .pose_solver import PoseSolution, linear_resample, slerp_resample
-from .rig_presets import resolve_mapping
-from .skeleton import FPS, JOINT_INDEX, JOINT_NAMES, LEGS, check_joints, to_blender
+from .pose_solver import euler_to_matrix, quat_to_matrix
+from .take_solver import REFERENCES, RigSnapshot, SolvedTake, leg_length, resolve_bones, solve_take
+from .skeleton import FPS
 
-MIN_LEG = 0.05  # metres, in the source's and the target's own units
+__all__ = ["TakeResult", "apply_motion", "capture_rig", "check_target", "leg_length", "solve_take", "write_take",
+           "REFERENCE_TAG"]
+
+# custom property on the Actions written here: the Action their reference pose came from ("" = rest)
+REFERENCE_TAG = "guidedmotion_reference"
 
 
 @dataclass
 class TakeResult:
     action: bpy.types.Action
-    unmapped_bones: list[str]  # target bones left alone (no joint maps to them)
+    unmapped_bones: list[str]  # target bones left alone (no keys)
     mapping: dict[str, str] = field(default_factory=dict)  # joint name -> bone name
     preset: str = ""
     slot: object = None  # the ActionSlot on 4.4+, None on 4.2/4.3
@@ -34,6 +42,8 @@ class TakeResult:
     scale: float = 1.0  # root path scale (target leg length / source leg length)
     missing_joints: list[str] = field(default_factory=list)
     previous_action: bpy.types.Action | None = None
+    held_bones: list[str] = field(default_factory=list)  # no joint, keyed with their reference pose
+    reference: str = "rest"  # the pose the take was solved from
 
 
 def _armature_of(target) -> bpy.types.Object:
@@ -47,111 +57,117 @@ def _armature_of(target) -> bpy.types.Object:
     raise TargetError(f"{target.name!r} is a {target.type.lower()}, not an armature{hint}")
 
 
-def check_target(target, mapping="auto"):
-    """(armature object, rest pose, {joint: bone}, preset) or TargetError saying what to pick instead."""
+def _path(bone: str) -> str:
+    return f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
+
+
+def _reference_action(obj):
+    """The Action whose first frame may serve as the reference pose: the active one, or, when that
+    is a take written here, the Action that take was solved from."""
+    ad = obj.animation_data
+    action = ad.action if ad is not None else None
+    if action is None:
+        return None
+    if REFERENCE_TAG in action.keys():
+        name = action[REFERENCE_TAG]
+        return bpy.data.actions.get(name) if name else None
+    return action
+
+
+def _posed_rotations(obj, rest, action, frame: float) -> np.ndarray:
+    """(B, 3, 3) armature-space bone rotations of `action` at `frame`, read off its F-curves
+    (no frame change, no depsgraph evaluation; constraints and drivers are not applied)."""
+    curves = {(fc.data_path, fc.array_index): fc for fc in keyframes.action_fcurves(action, obj)}
+    R = rest.rest_rot
+    P = np.empty_like(R)
+    for b, name in enumerate(rest.names):
+        mode = obj.pose.bones[name].rotation_mode
+        path = _path(name)
+
+        def value(prop, defaults):
+            return [curves[(f"{path}.{prop}", i)].evaluate(frame) if (f"{path}.{prop}", i) in curves else d
+                    for i, d in enumerate(defaults)]
+
+        if mode == "QUATERNION":
+            Q = quat_to_matrix(np.array(value("rotation_quaternion", (1.0, 0.0, 0.0, 0.0))))
+        elif mode == "AXIS_ANGLE":
+            angle, *axis = value("rotation_axis_angle", (0.0, 0.0, 1.0, 0.0))
+            axis = np.asarray(axis) / max(np.linalg.norm(axis), 1e-12)
+            Q = quat_to_matrix(np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis]))
+        else:
+            Q = euler_to_matrix(np.array(value("rotation_euler", (0.0, 0.0, 0.0))), mode)
+        p = rest.parents[b]
+        P[b] = P[p] @ R[p].T @ R[b] @ Q if p >= 0 else R[b] @ Q
+    return P
+
+
+def capture_rig(target, *, reference: str = "auto", scene=None) -> RigSnapshot:
+    """Main thread: the plain-data snapshot solve_take works from.
+
+    reference: "auto" (the rest pose, unless it is not a standing body, e.g. a BVH import's
+    zero-rotation bind pose, while the first frame of the rig's Action is: then that frame),
+    "rest", or "pose" (that first frame whenever there is one). Raises TargetError for a mesh,
+    an empty armature or an unknown reference.
+    """
+    if reference not in REFERENCES:
+        raise TargetError(f"unknown reference {reference!r}; use one of {REFERENCES}")
     obj = _armature_of(target)
     rest = rig_rest(obj)
     if not rest.names:
         raise TargetError(f"the armature {obj.name!r} has no bones; pick a character rig")
-    joint_to_bone, preset = resolve_mapping(rest.names, mapping)
-    if not joint_to_bone:
-        raise TargetError(
-            f"no bone of {obj.name!r} matches a body joint ({len(rest.names)} bones, e.g. "
-            f"{rest.names[:4]}); rename its bones or pass mapping={{joint: bone}} with joints {JOINT_NAMES}")
-    if "pelvis" not in joint_to_bone:
-        raise TargetError(f"no bone of {obj.name!r} matches the pelvis/hips (matched {sorted(joint_to_bone)}); "
-                          "pass mapping={'pelvis': '<root bone>', ...}")
-    return obj, rest, joint_to_bone, preset
-
-
-def leg_length(points: np.ndarray, index: dict[str, int]) -> float | None:
-    """Mean hip-knee-ankle length of (..., N, 3) points over the legs present; None if none."""
-    legs = []
-    for chain in LEGS:
-        if all(n in index for n in chain):
-            a, b, c = (points[..., index[n], :] for n in chain)
-            legs.append(np.linalg.norm(b - a, axis=-1) + np.linalg.norm(c - b, axis=-1))
-    if not legs:
-        return None
-    return float(np.median(np.mean(legs, axis=0)))
-
-
-def _channels(obj, rest, solution: PoseSolution, quats, root_loc):
-    chans = []
-    for b in solution.keyed:
-        name = rest.names[b]
-        pb = obj.pose.bones[name]
-        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
-        mode = pb.rotation_mode
-        if mode == "QUATERNION":
-            for i in range(4):
-                chans.append(keyframes.Channel(path + ".rotation_quaternion", i, name, quats[:, b, i]))
-        else:  # an Euler order: convert with continuity (mathutils does the order maths)
-            import mathutils
-
-            eul, prev = np.empty((len(quats), 3)), None
-            for t in range(len(quats)):
-                e = mathutils.Quaternion(quats[t, b].tolist()).to_euler(mode, *((prev,) if prev else ()))
-                eul[t], prev = e, e
-            for i in range(3):
-                chans.append(keyframes.Channel(path + ".rotation_euler", i, name, eul[:, i]))
-    if solution.root_bone is not None:
-        name = rest.names[solution.root_bone]
-        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].location'
-        for i in range(3):
-            chans.append(keyframes.Channel(path, i, name, root_loc[:, i]))
-    return chans
-
-
-def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "GuidedMotion", mapping="auto",
-                 scene=None, frame_start: int | None = None, set_frame_range: bool = True) -> TakeResult:
-    """Key `joints` (T, 22, 3), metres, HumanML3D axes, at `fps` onto the armature `target`.
-
-    A new Action named `action_name` (Blender adds .001 on a clash) becomes the target's active
-    Action; the previous one is kept (fake user) and never edited. Keys land on the scene's frames
-    from `frame_start` (default: scene.frame_start), resampled to the scene's frame rate.
-    Raises TargetError for a non-armature or an armature none of whose bones maps to a joint.
-    """
-    obj, rest, joint_to_bone, preset = check_target(target, mapping)
-    joints = check_joints(joints)
     scene = scene or bpy.context.scene
-    if fps <= 0:
-        raise ValueError(f"fps must be positive; got {fps}")
-    bone_index = {n: i for i, n in enumerate(rest.names)}
-    bone_of = {JOINT_INDEX[j]: bone_index[b] for j, b in joint_to_bone.items()}
-
-    # Source in Blender axes, scaled by leg length, carried to the armature's own space. The path
-    # keeps world axes and starts at the object's origin (an imported rig's own axis turn and unit
-    # scale are undone, not applied to the motion).
     bpy.context.view_layer.update()  # matrix_world after a script moved the object
-    world = np.array(obj.matrix_world)
-    src = to_blender(joints)
-    src_leg = leg_length(src, JOINT_INDEX)
-    heads_world = rest.rest_head @ world[:3, :3].T + world[:3, 3]
-    tgt_leg = leg_length(heads_world, {j: bone_index[b] for j, b in joint_to_bone.items()})
-    # no scaling when either side has no usable legs (unmapped, or collapsed in the motion)
-    scale = tgt_leg / src_leg if (tgt_leg and src_leg and min(tgt_leg, src_leg) > MIN_LEG) else 1.0
-    placed = world[:3, 3] + scale * src
-    inv = np.linalg.inv(world)
-    local = placed @ inv[:3, :3].T + inv[:3, 3]
+    snapshot = RigSnapshot(
+        object_name=obj.name, rest=rest, rotation_modes=[obj.pose.bones[n].rotation_mode for n in rest.names],
+        matrix_world=np.array(obj.matrix_world), scene_fps=scene.render.fps / scene.render.fps_base,
+        reference=reference)
+    action = _reference_action(obj) if reference != "rest" else None
+    if action is not None:
+        frame = float(action.frame_range[0])
+        snapshot.pose_rot = _posed_rotations(obj, rest, action, frame)
+        snapshot.pose_label = f"frame {frame:g} of {action.name!r}"
+        snapshot.pose_action = action.name
+    return snapshot
 
-    from .pose_solver import solve_pose
 
-    solution = solve_pose(rest, bone_of, local)
-    scene_fps = scene.render.fps / scene.render.fps_base
-    quats = slerp_resample(solution.quats, fps, scene_fps)
-    root_loc = linear_resample(solution.root_location, fps, scene_fps) if solution.root_bone is not None else None
+def check_target(target, mapping="auto"):
+    """(armature object, rest pose, {joint: bone}, preset) or TargetError saying what to pick instead."""
+    snapshot = capture_rig(target, reference="rest")
+    joint_to_bone, preset = resolve_bones(snapshot, mapping)
+    return target, snapshot.rest, joint_to_bone, preset
+
+
+def write_take(target, solved: SolvedTake, action_name: str = "GuidedMotion", *, scene=None,
+               frame_start: int | None = None, set_frame_range: bool = True) -> TakeResult:
+    """Main thread: a new Action named `action_name` (Blender adds .001 on a clash) holding
+    `solved`'s keys becomes the target's active Action; the previous one is kept (fake user) and
+    never edited. Keys land on the scene's frames from `frame_start` (default scene.frame_start).
+    Raises TargetError when the armature changed since capture_rig (a bone gone, a rotation mode
+    switched, the scene's frame rate changed): solve again."""
+    obj = _armature_of(target)
+    scene = scene or bpy.context.scene
+    for bone, prop, _ in solved.channels:
+        pb = obj.pose.bones.get(bone)
+        if pb is None:
+            raise TargetError(f"the bone {bone!r} of {obj.name!r} is gone since the take was solved; generate again")
+        if prop != "location" and pb.rotation_mode != solved.rotation_modes[bone]:
+            raise TargetError(f"the rotation mode of {bone!r} changed since the take was solved; generate again")
+    if abs(scene.render.fps / scene.render.fps_base - solved.scene_fps) > 1e-6:
+        raise TargetError("the scene's frame rate changed since the take was solved; generate again")
     start = scene.frame_start if frame_start is None else int(frame_start)
-    frames = start + np.arange(len(quats), dtype=np.float64)
+    frames = start + np.arange(solved.n_frames, dtype=np.float64)
+    channels = [keyframes.Channel(f"{_path(bone)}.{prop}", i, bone, values[:, i])
+                for bone, prop, values in solved.channels for i in range(values.shape[1])]
 
     ad_existed = obj.animation_data is not None
     previous = obj.animation_data.action if ad_existed else None
     previous_slot = getattr(obj.animation_data, "action_slot", None) if ad_existed else None
     previous_range = (scene.frame_start, scene.frame_end)
-    action, faked = None, False
+    action, faked, slot = None, False, None
     try:
         action, slot = keyframes.new_action(obj, action_name)
-        keyframes.write_channels(action, slot, frames, _channels(obj, rest, solution, quats, root_loc))
+        keyframes.write_channels(action, slot, frames, channels)
+        action[REFERENCE_TAG] = solved.reference_action
         if previous is not None and previous.users <= 1 and not previous.use_fake_user:
             previous.use_fake_user = faked = True  # switching away would leave it userless: keep it
         keyframes.assign(obj, action, slot)
@@ -170,16 +186,23 @@ def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "Guided
             obj.animation_data_clear()
         scene.frame_start, scene.frame_end = previous_range
         raise
-    mapped = set(joint_to_bone.values())
     return TakeResult(
-        action=action,
-        unmapped_bones=[n for n in rest.names if n not in mapped],
-        mapping=joint_to_bone,
-        preset=preset,
-        slot=slot,
-        frame_start=start,
-        frame_end=int(frames[-1]),
-        scale=float(scale),
-        missing_joints=[j for j in JOINT_NAMES if j not in joint_to_bone],
-        previous_action=previous,
-    )
+        action=action, unmapped_bones=list(solved.unmapped_bones), mapping=dict(solved.mapping),
+        preset=solved.preset, slot=slot, frame_start=start, frame_end=int(frames[-1]), scale=solved.scale,
+        missing_joints=list(solved.missing_joints), previous_action=previous,
+        held_bones=list(solved.held_bones), reference=solved.reference)
+
+
+def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "GuidedMotion", mapping="auto",
+                 scene=None, frame_start: int | None = None, set_frame_range: bool = True,
+                 reference: str = "auto") -> TakeResult:
+    """Key `joints` (T, 22, 3), metres, HumanML3D axes, at `fps` onto the armature `target`:
+    write_take(target, solve_take(capture_rig(target), joints, fps=fps, mapping=mapping), action_name).
+
+    Raises TargetError for a non-armature or an armature none of whose bones maps to a joint,
+    MotionError for unusable joints.
+    """
+    snapshot = capture_rig(target, reference=reference, scene=scene)
+    solved = solve_take(snapshot, joints, fps=fps, mapping=mapping)
+    return write_take(target, solved, action_name, scene=scene, frame_start=frame_start,
+                      set_frame_range=set_frame_range)

@@ -22,8 +22,8 @@ import numpy as np
 
 from core.worker import PROTOCOL, ProtocolError, encode_message, read_message
 
-from .backend import ROOT, Backend, GenerationOutput, resolve_model_dir
-from .errors import BackendError, GenerationCancelled
+from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
+                           resolve_model_dir, used_variants, variant_request)
 
 _EOF = object()
 
@@ -194,9 +194,10 @@ class WorkerBackend(Backend):
     def _await(self, rid: int, what: str, progress, cancel):
         cancel_sent = None
         last_heard = time.monotonic()
+        should_stop = cancel_check(cancel)
         while True:
             now = time.monotonic()
-            if cancel is not None and cancel_sent is None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+            if should_stop is not None and cancel_sent is None and should_stop():
                 self._send({"type": "cancel", "id": rid})
                 cancel_sent = now
             if cancel_sent is not None and now - cancel_sent > self.cancel_grace:
@@ -229,7 +230,8 @@ class WorkerBackend(Backend):
                     raise GenerationCancelled("generation cancelled")
                 if reply.get("kind") == "ValueError":
                     raise ValueError(reply.get("message", ""))
-                raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}")
+                raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}",
+                                   details=reply.get("traceback") or "")
 
     # ----------------------------------------------------------------------------- interface
     def check(self) -> dict:
@@ -241,16 +243,23 @@ class WorkerBackend(Backend):
         return {"actions": reply["actions"], "graph": reply["graph"]}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, progress=None, cancel=None) -> GenerationOutput:
+        picked, n_variants = variant_request(variants, n_variants)
         arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
         header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],
-                  "n_frames": None if n_frames is None else int(n_frames)}
+                  "n_frames": None if n_frames is None else int(n_frames), "n_variants": n_variants}
+        if picked is not None:
+            header["variants"] = {str(k): v for k, v in picked.items()}
         if lambdas is not None:
             header["lambdas"] = ({str(k): float(v) for k, v in lambdas.items()} if isinstance(lambdas, dict)
                                  else [float(v) for v in lambdas])
         reply, arrays_in = self._request(header, arrays or None, progress, cancel)
-        return GenerationOutput(joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=reply["actions"],
-                                timings=reply.get("timings", {}), seed=reply.get("seed", seed), fps=reply.get("fps", 20))
+        actions = reply["actions"]
+        return GenerationOutput(
+            joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=actions, timings=reply.get("timings", {}),
+            action_ranges=[(int(s), int(e)) for s, e in reply.get("action_ranges") or []],
+            local_actions=[arrays_in.get(f"local:{i}") for i in range(len(actions))],
+            variants=used_variants(reply.get("variants")), seed=reply.get("seed", seed), fps=reply.get("fps", 20))
 
     def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
         reply, _ = self._request({"type": "preview", "path": str(path), "label": label, "fps": fps},

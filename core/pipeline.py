@@ -1,17 +1,24 @@
 """Text -> motion: GuidedMotionPipeline (parse, generate, generate_many) over a model folder.
 
 Order of work in `generate`: parse + encode the prompt (cached per text) -> motion level
-(cached per text, seed, steps) -> local actions, when guidance is on: each action's
-`local_description` sampled unguided at the motion + action levels in one batch of
-n_variants per action, or a user clip encoded by VAE_a (cached) -> action level with
-local-action guidance -> specific level -> VAE_s decoder -> joints. Changing only the
-lambdas re-runs the last two levels. Every level draws its noise from its own generator
-seeded from (seed, level[, action, variant]); nothing uses the global RNG.
+(cached per text, seed, steps) -> local actions (each action's `local_description` sampled
+unguided at the motion + action levels in one batch of n_variants per action, or a user clip
+encoded by VAE_a; cached) -> action level with local-action guidance -> specific level -> VAE_s
+decoder -> joints -> each action's frame range (core.alignment: the local actions aligned against
+the take). Changing only the lambdas (or the chosen variants) re-runs the last two levels. Every
+level draws its noise from its own generator seeded from (seed, level[, action, variant]);
+nothing uses the global RNG.
+
+Local actions are sampled when some lambda is not 0, a clip is given, or the ranges are wanted
+(`ranges=True`, the default); with every lambda 0 they only feed the alignment, never the
+motion, which stays bit for bit the unguided one. `ranges=False` skips both.
 """
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
+import os
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -22,11 +29,13 @@ import numpy as np
 import torch
 
 from .diffusion.guidance import LocalActionGuide
-from .diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
+from .cancel import GenerationCancelled
+from .diffusion.sampler import derive_seed, initial_noise, sample_level
 from .diffusion.scheduler import make_scheduler
 from .models.io import LoadedModel, load_model
 
-__all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationCancelled", "resolve_device"]
+__all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationCancelled", "resolve_device",
+           "LAMBDA_RANGE"]
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
 LEVEL_ID = {"motion": 0, "action": 1, "specific": 2}
@@ -38,12 +47,17 @@ SINGLE_THREAD_MAX_WIDTH = 512
 
 
 MAX_STEPS = 1000  # DDIM sub-samples the 1,000 training timesteps; more steps than that do not exist
+# The sliders' range. The GAT's weights lie in (0, 1); 4 leaves room to push one action hard while
+# the guidance stays stable (docs/GUIDANCE.md). Outside it: a ValueError, never a silent NaN.
+LAMBDA_RANGE = (0.0, 4.0)
+MAX_VARIANTS = 16  # local-action samples per action; each one costs a row of the local batch
 
 
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
     weights: list[float]       # GAT guiding weight e~_k per action (the sliders' defaults)
+    known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
 
 
 @dataclass
@@ -52,11 +66,17 @@ class MotionResult:
     features: np.ndarray       # (T, 263) un-normalised HumanML3D features
     graph: Any
     lambdas: list[float]       # the per-action weights w_k actually used
-    local_actions: list        # per action: joints (T_k, 22, 3) of its reference, or None when not computed
+    local_actions: list        # per action: joints (T_k, 22, 3) of its reference (the chosen variant;
+                               # variant 0 when averaging), or None when not computed
     timings: dict = field(default_factory=dict)
     seed: int = 0
     text: str = ""
     fps: int = 20
+    # per action (start, end) frames in `joints`, end exclusive, in order, covering the take;
+    # None with ranges=False
+    action_ranges: list | None = None
+    variants: list = field(default_factory=list)  # per action: its variant, or None = mean of all
+    n_variants: int = 1
 
 
 @dataclass
@@ -100,6 +120,17 @@ def _lru_get(cache: OrderedDict, key):
     return None
 
 
+def _diverged(what: str, weights=None) -> str:
+    lam = f" with lambdas {[round(w, 3) for w in weights]}" if weights is not None else ""
+    return (f"the {what} is not finite (NaN or infinite){lam}: the model diverged. Try lower lambdas or "
+            "another seed; if it persists, the model folder is broken (re-export it)")
+
+
+def _check_finite(z: torch.Tensor, what: str, weights=None) -> None:
+    if not bool(torch.isfinite(z).all()):
+        raise RuntimeError(_diverged(what, weights))
+
+
 def _clip_digest(joints: np.ndarray) -> str:
     a = np.ascontiguousarray(joints, dtype=np.float32)
     return hashlib.sha1(a.tobytes() + str(a.shape).encode()).hexdigest()
@@ -113,6 +144,8 @@ class GuidedMotionPipeline:
         self.device = device
         self.text_encoder = text_encoder
         self.mean, self.std = loaded.mean, loaded.std
+        # {"verbs": {verb: count}, "content": {label: count}, "source": ...} of the training data, or None
+        self.vocabulary = getattr(loaded, "vocabulary", None)
         self.schedulers = {lvl: make_scheduler(self.cfg.scheduler) for lvl in LEVEL_ID}
         self.local_scheduler = make_scheduler(self.cfg.scheduler)  # the local actions' action level
         width = max(self.cfg.denoiser(l).width for l in LEVEL_ID)
@@ -179,41 +212,102 @@ class GuidedMotionPipeline:
         with torch.inference_mode():
             p = self._prompt(text)
         k = len(p.graph.actions)
-        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()])
+        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()], self.known_verbs(p.graph))
+
+    def known_verbs(self, graph) -> list:
+        """Per action: whether the training data had its verb (None: the model has no vocabulary.json)."""
+        if self.vocabulary is None:
+            return [None] * len(graph.actions)
+        verbs = self.vocabulary.get("verbs", {})
+        return [a.verb in verbs for a in graph.actions]
 
     # ------------------------------------------------------------------ arguments
+    @staticmethod
+    def _action_indices(graph, key, what: str) -> list[int]:
+        """The actions a per-action argument's key names: an index, or a verb (every action with it)."""
+        k = len(graph.actions)
+        verbs = [a.verb for a in graph.actions]
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            if not 0 <= key < k:
+                raise ValueError(f"{what}: action index {key} out of range; the prompt has {k} action(s): {verbs}")
+            return [int(key)]
+        if isinstance(key, str) and key in verbs:
+            return [i for i, v in enumerate(verbs) if v == key]
+        raise ValueError(f"{what}: {key!r} is neither an action index nor a verb of the prompt; "
+                         f"its actions are {verbs}")
+
     def _resolve_lambdas(self, graph, gat_weights: list[float], lambdas) -> list[float]:
         k = len(graph.actions)
+        verbs = [a.verb for a in graph.actions]
+        given: dict[int, Any] = {}
         if lambdas is None:
-            out = list(gat_weights)
+            pass
         elif isinstance(lambdas, dict):
-            out = list(gat_weights)
-            verbs = [a.verb for a in graph.actions]
             for key, w in lambdas.items():
-                if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-                    if not 0 <= key < k:
-                        raise ValueError(f"lambdas: action index {key} out of range; the prompt has {k} action(s): {verbs}")
-                    out[int(key)] = float(w)
-                elif key in verbs:
-                    for i, v in enumerate(verbs):
-                        if v == key:
-                            out[i] = float(w)
-                else:
-                    raise ValueError(f"lambdas: {key!r} is neither an action index nor a verb of the prompt; "
-                                     f"its actions are {verbs}")
+                for i in self._action_indices(graph, key, "lambdas"):
+                    given[i] = w
         else:
-            out = [float(w) for w in lambdas]
-            if len(out) != k:
-                raise ValueError(f"lambdas has {len(out)} weight(s) but the prompt has {k} action(s) "
-                                 f"{[a.verb for a in graph.actions]}; give one weight per action or a dict")
-        if not all(np.isfinite(out)):
-            raise ValueError(f"lambdas must be finite numbers, got {out}")
+            if isinstance(lambdas, (str, bytes)) or not hasattr(lambdas, "__len__"):
+                raise ValueError(f"lambdas must be a list with one weight per action or a dict "
+                                 f"{{verb or index: weight}}, got {lambdas!r}")
+            if len(lambdas) != k:
+                raise ValueError(f"lambdas has {len(lambdas)} weight(s) but the prompt has {k} action(s) "
+                                 f"{verbs}; give one weight per action or a dict")
+            given = dict(enumerate(lambdas))
+        out = list(gat_weights)
+        lo, hi = LAMBDA_RANGE
+        for i, w in given.items():
+            try:
+                w = float(w)
+            except (TypeError, ValueError):
+                raise ValueError(f"lambdas: the weight of action {i} ({verbs[i]!r}) must be a number "
+                                 f"from {lo:g} to {hi:g}, got {w!r}") from None
+            if not (math.isfinite(w) and lo <= w <= hi):
+                raise ValueError(f"lambdas: the weight of action {i} ({verbs[i]!r}) is {w:g}; allowed range is "
+                                 f"{lo:g} to {hi:g} (0 switches its guidance off)")
+            out[i] = w
+        return out
+
+    @staticmethod
+    def _n_variants(n_variants) -> int:
+        if isinstance(n_variants, bool) or not isinstance(n_variants, (int, np.integer)) \
+                or not 1 <= n_variants <= MAX_VARIANTS:
+            raise ValueError(f"n_variants must be a whole number from 1 to {MAX_VARIANTS}, got {n_variants!r}")
+        return int(n_variants)
+
+    def _resolve_variants(self, graph, variant, variants, n_variants: int) -> list:
+        """Per action: the variant index whose local action guides it, or None (mean of all)."""
+        k = len(graph.actions)
+        verbs = [a.verb for a in graph.actions]
+
+        def check(v, who: str):
+            if v is None:
+                return None
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v < n_variants:
+                raise ValueError(f"{who}: variant must be None (the mean of all) or 0..{n_variants - 1} "
+                                 f"(n_variants={n_variants}), got {v!r}")
+            return int(v)
+
+        out = [check(variant, "variant")] * k
+        if variants is None:
+            return out
+        if isinstance(variants, dict):
+            for key, v in variants.items():
+                for i in self._action_indices(graph, key, "variants"):
+                    out[i] = check(v, f"variants[{i}] ({verbs[i]!r})")
+        elif isinstance(variants, (list, tuple)):
+            if len(variants) != k:
+                raise ValueError(f"variants has {len(variants)} entries but the prompt has {k} action(s) {verbs}; "
+                                 "give one per action (None = the mean) or a dict {verb or index: variant}")
+            out = [check(v, f"variants[{i}] ({verbs[i]!r})") for i, v in enumerate(variants)]
+        else:
+            raise ValueError(f"variants must be a dict {{verb or index: variant}} or a list, got {variants!r}")
         return out
 
     def _n_frames(self, graph, n_frames) -> int:
         mx = self.cfg.max_frames
         if n_frames is None:
-            return min(mx, self.cfg.length.predict(len(graph.actions), len(graph.specifics)))
+            return min(mx, self.cfg.length.predict_graph(graph))
         n = int(n_frames)
         if n != n_frames or not 1 <= n <= mx:
             raise ValueError(f"n_frames must be a whole number of frames from 1 to {mx} "
@@ -234,18 +328,44 @@ class GuidedMotionPipeline:
         return s
 
     def _user_clips(self, graph, local_actions) -> dict[int, np.ndarray]:
+        """{action index: joints (T, 22, 3)} from Motions, joint arrays or .bvh paths."""
         if not local_actions:
             return {}
-        k = len(graph.actions)
+        if not isinstance(local_actions, dict):
+            raise ValueError("local_actions must be a dict {action index or verb: clip}, the clip a "
+                             "core.motion.bvh.Motion, joints (T, 22, 3) or the path of a .bvh file")
         clips = {}
-        for idx, clip in local_actions.items():
-            if not isinstance(idx, (int, np.integer)) or not 0 <= idx < k:
-                raise ValueError(f"local_actions: key {idx!r} must be an action index 0..{k - 1}")
-            joints = np.asarray(getattr(clip, "joints", clip), dtype=np.float32)
-            if joints.ndim != 3 or joints.shape[1:] != (22, 3) or len(joints) < 2:
-                raise ValueError(f"local_actions[{idx}]: joints must be (T, 22, 3) with T >= 2, got {joints.shape}")
-            clips[int(idx)] = joints
+        for key, clip in local_actions.items():
+            for i in self._action_indices(graph, key, "local_actions"):
+                clips[i] = self._clip_joints(clip, f"local_actions[{i}] ({graph.actions[i].verb!r})")
         return clips
+
+    def _clip_joints(self, clip, label: str) -> np.ndarray:
+        from .motion.bvh import Motion, load_bvh
+
+        if isinstance(clip, (str, os.PathLike)):
+            path = Path(clip)
+            if not path.is_file():
+                raise ValueError(f"{label}: no BVH file at {path}")
+            try:
+                clip = load_bvh(path, rig="auto")
+            except (ValueError, OSError, UnicodeDecodeError) as exc:
+                raise ValueError(f"{label}: cannot load {path}: {exc}") from exc
+        if isinstance(clip, Motion) and abs(float(clip.fps) - self.cfg.fps) > 1e-6:
+            raise ValueError(f"{label}: the clip runs at {clip.fps} fps; load it with core.motion.bvh.load_bvh, "
+                             f"which resamples to {self.cfg.fps} fps")
+        raw = getattr(clip, "joints", clip)
+        try:
+            joints = np.asarray(raw, dtype=np.float32)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}: expected a core.motion.bvh.Motion, joints (T, 22, 3) or a .bvh path, "
+                             f"got {type(clip).__name__}") from None
+        if joints.ndim != 3 or joints.shape[1:] != (22, 3) or len(joints) < 2:
+            raise ValueError(f"{label}: joints must be (T, 22, 3) with T >= 2 frames (SMPL-22 order, metres, "
+                             f"{self.cfg.fps} fps), got shape {joints.shape}")
+        if not np.isfinite(joints).all():
+            raise ValueError(f"{label}: the clip has NaN or infinite joint positions")
+        return joints
 
     # ------------------------------------------------------------------ levels
     def _cfg_sample(self, level, prompt_V, kinds, prev, z_T, steps, scheduler, guide=None,
@@ -253,7 +373,8 @@ class GuidedMotionPipeline:
         cond, uncond = self.model.cfg_conditions(level, prompt_V, kinds, prev)
         return sample_level(self.model.denoisers[level], cond, uncond, z_T, scheduler=scheduler, steps=steps,
                             cfg_scale=self.cfg.cfg_scale, eta=self.cfg.scheduler.eta, guide=guide,
-                            level=name or level, callback=callback, cancel=cancel)
+                            level=name or level, callback=callback, cancel=cancel,
+                            prediction_type=self.cfg.prediction_type)
 
     def _noise(self, level: str, seeds: list[int]) -> torch.Tensor:
         d = self.cfg.denoiser(level)
@@ -338,38 +459,53 @@ class GuidedMotionPipeline:
             refs[list(auto)] = z_a.view(len(auto), n_variants, d.num_tokens, d.latent_dim)
             for j, i in enumerate(auto):
                 g = lp.graph[j]
-                lengths[i] = self.cfg.length.predict(max(1, len(g.actions)), len(g.specifics))
+                lengths[i] = self.cfg.length.predict_graph(g)
         for i, joints in clips.items():
-            z, n = self._encode_clip(joints)
+            try:
+                z, n = self._encode_clip(joints)
+            except ValueError as exc:  # e.g. two joints on top of each other: not a usable skeleton
+                raise ValueError(f"local_actions[{i}] ({graph.actions[i].verb!r}): {exc}") from None
             refs[i] = z[None].expand(n_variants, -1, -1)
             lengths[i] = n
-        local = {"refs": refs, "lengths": lengths, "joints": {}}
+        local = {"refs": refs, "lengths": lengths, "auto": auto, "joints": None}
         _lru_put(self._locals, key, local)
         return local
 
-    def _local_joints(self, local, variant: int) -> list[np.ndarray]:
+    def _local_joints(self, local) -> list[list[np.ndarray]]:
+        """Decoded joints of every local action: [action][variant] (a user clip has one entry).
+        All rows are decoded in one batch whose make-up depends only on the cached set, so a
+        result never depends on which variants earlier calls asked for."""
         from .motion.features import features_to_joints
 
-        if variant not in local["joints"]:
-            k = local["refs"].shape[0]
-            feats = self._decode("action", local["refs"][:, variant], local["lengths"]) if k else []
-            local["joints"][variant] = [features_to_joints(f) for f in feats]
-        return local["joints"][variant]
+        if local["joints"] is None:
+            refs, lengths = local["refs"], local["lengths"]
+            k, n_var = refs.shape[:2]
+            rows = [(i, v) for i in range(k) for v in (range(n_var) if i in local["auto"] else (0,))]
+            out: list[list] = [[] for _ in range(k)]
+            if rows:
+                z = torch.stack([refs[i, v] for i, v in rows])
+                feats = self._decode("action", z, [lengths[i] for i, _ in rows])
+                for (i, _), f in zip(rows, feats):
+                    out[i].append(features_to_joints(f))
+            local["joints"] = out
+        return local["joints"]
 
     # ------------------------------------------------------------------ generation
     def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
                  steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
-                 variant: int | None = None, callback: Callable | None = None, cancel=None) -> MotionResult:
+                 variant: int | None = None, variants=None, ranges: bool = True,
+                 callback: Callable | None = None, cancel=None) -> MotionResult:
+        """One take. `variants` {verb or index: i} (or a list, one per action) picks variant i of
+        that action's local action; actions not listed use `variant` (None: the mean of the
+        n_variants). `ranges=False` skips the action ranges (and, with every lambda 0, the local
+        actions they need)."""
+        from .alignment import align_actions
         from .motion.features import features_to_joints
 
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
         steps = self._steps(steps)
-        if int(n_variants) < 1:
-            raise ValueError(f"n_variants must be >= 1, got {n_variants}")
-        n_variants = int(n_variants)
-        if variant is not None and not 0 <= int(variant) < n_variants:
-            raise ValueError(f"variant must be None or 0..{n_variants - 1}, got {variant}")
+        n_variants = self._n_variants(n_variants)
         seed = int(seed)
         with torch.inference_mode(), self._threads():
             prompt = self._prompt(text)
@@ -377,6 +513,7 @@ class GuidedMotionPipeline:
             k = len(graph.actions)
             gat_w = [float(w) for w in prompt.weights[0, :k].cpu()]
             weights = self._resolve_lambdas(graph, gat_w, lambdas)
+            chosen = self._resolve_variants(graph, variant, variants, n_variants)
             T = self._n_frames(graph, n_frames)
             clips = self._user_clips(graph, local_actions)
             timings["text"] = time.perf_counter() - t0
@@ -386,43 +523,63 @@ class GuidedMotionPipeline:
             locals_prompt = self._local_prompts(text, prompt, auto)
             z_m, z_m_locals = self._motion_level(text, prompt, locals_prompt, auto, seed, steps, n_variants,
                                                  callback, cancel)
+            _check_finite(z_m, "motion level")
             timings["motion"] = time.perf_counter() - t
 
-            # Local actions: only when some action is guided (w != 0) or a clip is given.
+            # Local actions: when some action is guided (w != 0), a clip is given, or ranges are wanted.
             t = time.perf_counter()
-            guide, local_joints = None, [None] * k
-            if k and (any(w != 0.0 for w in weights) or clips):
+            guided = any(w != 0.0 for w in weights)
+            guide, local_joints, all_joints, local = None, [None] * k, None, None
+            if k and (guided or clips or ranges):
                 local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants,
                                         clips, callback, cancel)
-                w = torch.tensor(weights, dtype=torch.float32, device=self.device)
-                if variant is None:
-                    ref_w = (w[:, None] / n_variants).expand(k, n_variants)
-                else:
+                if guided:
+                    w = torch.tensor(weights, dtype=torch.float32, device=self.device)
                     ref_w = torch.zeros(k, n_variants, device=self.device)
-                    ref_w[:, int(variant)] = w
-                d = self.cfg.denoiser("action")
-                guide = LocalActionGuide(local["refs"].reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
-                                         ref_w.reshape(1, k * n_variants), self.cfg.guidance)
-                local_joints = self._local_joints(local, 0 if variant is None else int(variant))
+                    for i, v in enumerate(chosen):
+                        if v is None:  # the pull goes to the mean of the variants
+                            ref_w[i] = w[i] / n_variants
+                        else:
+                            ref_w[i, v] = w[i]
+                    d = self.cfg.denoiser("action")
+                    guide = LocalActionGuide(local["refs"].reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
+                                             ref_w.reshape(1, k * n_variants), self.cfg.guidance)
+                all_joints = self._local_joints(local)
+                local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t
 
             t = time.perf_counter()
             z_a = self._cfg_sample("action", prompt.V, prompt.kinds, z_m,
                                    self._noise("action", [derive_seed(seed, LEVEL_ID["action"])]), steps[1],
                                    self.schedulers["action"], guide=guide, callback=callback, cancel=cancel)
+            _check_finite(z_a, "action level", weights)
             timings["action"] = time.perf_counter() - t
             t = time.perf_counter()
             z_s = self._cfg_sample("specific", prompt.V, prompt.kinds, z_a,
                                    self._noise("specific", [derive_seed(seed, LEVEL_ID["specific"])]), steps[2],
                                    self.schedulers["specific"], callback=callback, cancel=cancel)
+            _check_finite(z_s, "specific level", weights)
             timings["specific"] = time.perf_counter() - t
             t = time.perf_counter()
             feats = self._decode("specific", z_s, [T])[0]
             joints = features_to_joints(feats)
+            if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
+                raise RuntimeError(_diverged("decoded motion", weights))
             timings["decode"] = time.perf_counter() - t
+
+        action_ranges = None
+        if ranges:
+            t = time.perf_counter()
+            if all_joints is None:
+                action_ranges = []  # no actions
+            else:
+                refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(all_joints, chosen)]
+                action_ranges = align_actions(joints, refs, lengths=[max(1, n) for n in local["lengths"]])
+            timings["ranges"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t0
         return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,
-                            local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps)
+                            local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps,
+                            action_ranges=action_ranges, variants=chosen, n_variants=n_variants)
 
     def generate_many(self, texts, **kw) -> list[MotionResult]:
         """One result per text, each identical to `generate(text, **kw)`."""

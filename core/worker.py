@@ -23,7 +23,7 @@ import threading
 import time
 import traceback
 
-PROTOCOL = 1
+PROTOCOL = 2  # 2: generate takes variants / n_variants / local_paths, returns action_ranges
 MAX_HEADER = 16 * 1024 * 1024
 REQUIRED = ("numpy", "torch", "safetensors", "transformers", "spacy")
 _LEN = struct.Struct("<I")
@@ -114,9 +114,20 @@ class _Out:
             self._stream.flush()
 
 
-def _graph_actions(graph, weights) -> list[dict]:
+def _graph_actions(graph, weights, known=None) -> list[dict]:
+    known = known if known is not None else [None] * len(graph.actions)
     return [{"verb": a.verb, "text": a.text, "local_description": a.local_description,
-             "weight": float(w), "span": list(a.span)} for a, w in zip(graph.actions, weights)]
+             "weight": float(w), "span": list(a.span), "known": k}
+            for a, w, k in zip(graph.actions, weights, known)]
+
+
+def _action_keys(obj, field: str):
+    """A JSON object's keys as the pipeline takes them: "0" -> 0, verbs stay strings; lists pass."""
+    if obj is None or isinstance(obj, list):
+        return obj
+    if not isinstance(obj, dict):
+        raise ValueError(f"{field} must be a JSON object {{action index or verb: value}} or a list, got {obj!r}")
+    return {int(k) if str(k).isdigit() else k: v for k, v in obj.items()}
 
 
 class Server:
@@ -173,7 +184,8 @@ class Server:
                                "model": self.info, "protocol": PROTOCOL, "pid": os.getpid()})
             elif kind == "parse":
                 parsed = self.pipe.parse(header["text"])
-                self.out.send({"type": "result", "id": rid, "actions": _graph_actions(parsed.graph, parsed.weights),
+                self.out.send({"type": "result", "id": rid,
+                               "actions": _graph_actions(parsed.graph, parsed.weights, parsed.known),
                                "graph": parsed.graph.to_dict()})
             elif kind == "generate":
                 self._generate(rid, header, arrays, cancel)
@@ -206,16 +218,22 @@ class Server:
                 last[0] = now
                 self.out.send({"type": "progress", "id": rid, "level": level, "step": int(step), "total": int(total)})
 
-        local = {int(k.split(":", 1)[1]): v for k, v in arrays.items() if k.startswith("local:")} or None
-        lambdas = header.get("lambdas")
-        if isinstance(lambdas, dict):
-            lambdas = {int(k) if str(k).lstrip("-").isdigit() else k: v for k, v in lambdas.items()}
-        r = self.pipe.generate(header["text"], lambdas=lambdas, seed=int(header.get("seed", 0)),
-                               n_frames=header.get("n_frames"), steps=tuple(header.get("steps", (50, 50, 50))),
-                               local_actions=local, callback=progress, cancel=cancel.is_set)
-        actions = _graph_actions(r.graph, r.lambdas)
+        local = {int(k.split(":", 1)[1]): v for k, v in arrays.items() if k.startswith("local:")}
+        for key, path in (_action_keys(header.get("local_paths"), "local_paths") or {}).items():
+            if key in local:
+                raise ValueError(f"local_paths: action {key} also has a local:{key} array; give one clip per action")
+            local[key] = str(path)  # a .bvh the pipeline loads with load_bvh(path, rig="auto")
+        r = self.pipe.generate(header["text"], lambdas=_action_keys(header.get("lambdas"), "lambdas"),
+                               seed=int(header.get("seed", 0)), n_frames=header.get("n_frames"),
+                               steps=tuple(header.get("steps", (50, 50, 50))), local_actions=local or None,
+                               n_variants=header.get("n_variants") or 1, variant=header.get("variant"),
+                               variants=_action_keys(header.get("variants"), "variants"),
+                               ranges=bool(header.get("ranges", True)), callback=progress, cancel=cancel.is_set)
+        actions = _graph_actions(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
+        ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]
         self.out.send({"type": "result", "id": rid, "lambdas": [float(x) for x in r.lambdas], "actions": actions,
-                       "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps},
+                       "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps,
+                       "action_ranges": ranges, "variants": list(r.variants), "n_variants": r.n_variants},
                       {"joints": r.joints})
 
     def serve(self) -> int:

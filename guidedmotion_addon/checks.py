@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from .errors import UserError, user_message
+from .errors import UserError, report_failure, user_message
 from .jobs import DONE, SLOT
 from .session import ADDON_ID, SESSION, BackendConfig, config_from_context
 
@@ -95,8 +95,11 @@ def finish_check(context, job):
         settings.error = "" if ok else "; ".join(lines)
     else:
         SESSION.close()  # a backend that failed its check is not kept
-        ok, lines = False, [user_message(job.error) if job.error else "Check cancelled"]
-        settings.error = lines[0]
+        if job.error is None:
+            ok, lines, settings.error = False, ["Check cancelled"], "Check cancelled"
+        else:  # the preferences show the whole message (a worker's last lines), the panel one line
+            settings.error = report_failure(job.error, job.traceback)
+            ok, lines = False, user_message(job.error).strip().splitlines()
     _show(context, ok, lines)
     settings.busy = False
     return DONE if ok else "FAILED"

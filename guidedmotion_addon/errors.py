@@ -1,5 +1,11 @@
-"""Turning failures into sentences a user can act on."""
+"""Turning failures into sentences a user can act on: one line in the panel, the rest (a traceback,
+a worker's last words) on the system console (stderr) for whoever debugs it."""
 from __future__ import annotations
+
+import sys
+import traceback as _traceback
+
+CONSOLE_NOTE = "(traceback printed to the system console)"
 
 
 class UserError(Exception):
@@ -24,11 +30,40 @@ def _user_facing_types() -> tuple[type, ...]:
     return tuple(types)
 
 
+def is_expected(exc: BaseException) -> bool:
+    """A failure whose message is the whole story (bad input, setup): no traceback needed."""
+    return isinstance(exc, _user_facing_types())
+
+
 def user_message(exc: BaseException) -> str:
-    if isinstance(exc, _user_facing_types()):
+    if is_expected(exc):
         return str(exc)
     if isinstance(exc, ModuleNotFoundError):
         return (f"Python package '{exc.name}' is missing in Blender's Python: choose the Worker backend "
                 "in Preferences > Add-ons > GuidedMotion and point it at a Python with GuidedMotion's "
                 "requirements (press Check to test it)")
-    return f"Unexpected {type(exc).__name__}: {exc} (see the system console for details)"
+    return f"Unexpected {type(exc).__name__}: {exc} {CONSOLE_NOTE}"
+
+
+def report_failure(exc: BaseException, traceback_text: str = "", stream=None) -> str:
+    """The one line the panel shows for `exc`; prints to `stream` (stderr) what the line leaves out.
+
+    An unexpected failure prints its full traceback (`traceback_text` from the job thread, else
+    the exception's own); an expected one prints only what its message does not hold (a worker's
+    traceback in BackendError.details, the stderr tail after the first line)."""
+    stream = stream if stream is not None else sys.stderr
+    message = user_message(exc)
+    first, _, rest = message.strip().partition("\n")
+    extra = [rest.strip()] if rest.strip() else []
+    if getattr(exc, "details", ""):
+        extra.append(str(exc.details).rstrip())
+    if not is_expected(exc) and not isinstance(exc, ModuleNotFoundError):
+        extra.append((traceback_text or "".join(_traceback.format_exception(exc))).rstrip())
+    if extra:
+        print(f"GuidedMotion: {first}", file=stream)
+        for block in extra:
+            print(block, file=stream)
+        stream.flush()
+        if CONSOLE_NOTE not in first:
+            first = f"{first} (details in the system console)"
+    return first

@@ -1,25 +1,29 @@
-"""Start / poll / finish of the add-on's jobs (parse, generate, regenerate).
+"""Start / poll / finish of the add-on's jobs (parse, generate, regenerate, per-action resample).
 
 The operators only drive these (through driver.JobDriver): a modal operator ticks from its timer,
 `execute` waits, and tests call them directly (background mode runs no modal handlers or timers).
-Everything that touches bpy happens here on the main thread; the job thread only talks to the backend.
+Everything that touches bpy happens here on the main thread: the rig is captured as plain data
+when a job starts (retarget.capture_rig), the job thread runs the backend and the pose solve
+(take_solver.solve_take, numpy), and the finishing slices only write keys (retarget.write_take),
+markers and the history. A new SMPL-22 armature is solved on a helper thread between slices.
 """
 from __future__ import annotations
 
 import json
+import threading
 import time
+import traceback
 
 import bpy
 
 from . import clips
 from .checks import precheck
-from .errors import UserError, user_message
+from .errors import UserError, report_failure
 from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job
-from .properties import MODEL_FPS, STEP_PRESETS, model_frames
+from .properties import MAX_VARIANTS, MODEL_FPS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 
-MARKER_PREFIX = "GM: "
 
 
 def settings_of(context):
@@ -69,9 +73,10 @@ def _lambdas(settings, prompt):
     return [float(a.lam) if a.enabled else 0.0 for a in settings.actions]
 
 
-def _fail(context, exc: BaseException) -> str:
+def _fail(context, exc: BaseException, traceback_text: str = "") -> str:
+    """Show one line in the panel; an unexpected failure's traceback goes to the system console."""
     settings = settings_of(context)
-    settings.error = user_message(exc)
+    settings.error = report_failure(exc, traceback_text)
     settings.status, settings.busy, settings.progress = "", False, 0.0
     return settings.error
 
@@ -108,6 +113,8 @@ def fill_actions(settings, prompt: str, actions: list[dict]):
         weight = float(a.get("weight", 1.0))
         item.gat_weight = weight
         item.lam = weight
+        known = a.get("known")
+        item.known = "UNKNOWN" if known is None else ("YES" if known else "NO")
     settings.active_action = 0
     settings.parsed_prompt = prompt
 
@@ -122,7 +129,7 @@ def finish_parse(context, job: Job):
     elif state == CANCELLED:
         _show_done(settings, "Parse cancelled")
     else:
-        _fail(context, job.error)
+        _fail(context, job.error, job.traceback)
     return state
 
 
@@ -151,7 +158,12 @@ def start_generate(context, regenerate: bool = False) -> Job:
     lambdas = _lambdas(settings, prompt)
     config = backend_config(context)
     references = clips.collect_references(settings) if lambdas is not None else {}
-    variants = [int(a.variant) for a in settings.actions] if lambdas is not None else None
+    variants = _variants(settings) if lambdas is not None else None
+    snapshot = None
+    if target is not None:  # main thread: the rig as plain data; a wrong target is refused before the model runs
+        from blender_ops.retarget import capture_rig
+
+        snapshot = capture_rig(target, scene=context.scene)
 
     def work(progress, cancel):
         backend = SESSION.get(config)
@@ -161,33 +173,62 @@ def start_generate(context, regenerate: bool = False) -> Job:
             if not parsed.get("actions"):
                 raise _no_actions(prompt)
         local_actions = clips.load_references(references)
-        kwargs = dict(lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
-                      local_actions=local_actions or None, progress=progress, cancel=cancel)
-        note = ""
-        if variants and any(variants):
-            if _accepts(backend.generate, "variants"):
-                kwargs["variants"] = variants
-            else:
-                note = "This backend samples one variant per action: the variant numbers were not used"
-        output = backend.generate(prompt, **kwargs)
-        return {"parsed": parsed, "output": output, "note": note}
+        output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
+                                  local_actions=local_actions or None, variants=variants,
+                                  progress=progress, cancel=cancel)
+        solved = None
+        if snapshot is not None:  # the pose solve (numpy) here, off the main thread; only the key writes wait
+            from blender_ops.take_solver import solve_take
+
+            progress("retarget", 0, 1)
+            solved = solve_take(snapshot, output.joints, fps=output.fps or MODEL_FPS)
+        return {"parsed": parsed, "output": output, "solved": solved}
 
     job = SLOT.start("regenerate" if regenerate else "generate", work, {
         "prompt": prompt, "seed": seed, "n_frames": n_frames, "steps": list(steps),
         "target": target.name if target is not None else "", "scene": context.scene.name,
+        "variants": variants or {},
     })
     _show_running(settings, job)
     return job
 
 
-def _accepts(fn, name: str) -> bool:
-    import inspect
+def _variants(settings) -> dict[int, int] | None:
+    """{action index: variant} of the sampled local actions, None while every one is at variant 0
+    (what a backend samples by default). Every sampled action is named, so raising one action's
+    variant leaves the others on the sample they had."""
+    picked = {i: int(a.variant) for i, a in enumerate(settings.actions) if a.clip_source == "SAMPLED"}
+    return picked if any(picked.values()) else None
 
+
+def start_resample(context, index: int):
+    """Per-action Resample: the next variant of action `index`'s local action, then (when there is
+    a take) a regenerate of the selected take with the same seed. Returns the job, or None when
+    there is no take yet (the variant is used by the next Generate). A regenerate that cannot
+    start, fails or is cancelled puts the action's variant back."""
+    settings = settings_of(context)
+    if not 0 <= index < len(settings.actions):
+        raise UserError("No such action: parse the prompt first")
+    item = settings.actions[index]
+    before = (int(item.variant), item.clip_source)
+    item.variant, item.clip_source = (before[0] + 1) % MAX_VARIANTS, "SAMPLED"
+    if not len(settings.takes):
+        settings.status = f"'{item.text or item.verb}' uses variant {item.variant} from the next Generate"
+        return None
     try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-    return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+        job = start_generate(context, regenerate=True)
+    except BaseException:
+        item.variant, item.clip_source = before
+        raise
+    SLOT.context["resample"] = (index, *before)
+    return job
+
+
+def _undo_resample(settings, ctx):
+    if "resample" in ctx:
+        index, variant, source = ctx["resample"]
+        if 0 <= index < len(settings.actions):
+            settings.actions[index].variant, settings.actions[index].clip_source = variant, source
 
 
 def take_name(prompt: str, number: int) -> str:
@@ -204,47 +245,87 @@ def take_name(prompt: str, number: int) -> str:
 
 def finish_generate_steps(context, job: Job):
     """Apply a finished job in main-thread slices (armature, keys, history), yielding between them
-    so the modal timer can let Blender redraw; returns (state, take). Nothing is left on failure."""
+    so the modal timer can let Blender redraw; returns (state, take). Nothing is left on failure:
+    no armature, no Action, the timeline markers as they were."""
     settings = settings_of(context)
     state, ctx = job.state, SLOT.context
     SLOT.clear()
     if state == CANCELLED:
+        _undo_resample(settings, ctx)
         _show_done(settings, "Generation cancelled: nothing was changed")
         return state, None
     if state == FAILED:
-        if not isinstance(job.error, UserError):
+        _undo_resample(settings, ctx)
+        if _backend_suspect(job.error):
             SESSION.close()  # a crashed or confused backend: start afresh next time
-        _fail(context, job.error)
+        _fail(context, job.error, job.traceback)
         return state, None
     created = None
+    output = job.result["output"]
+    scene = context.scene
     try:
         target = bpy.data.objects.get(ctx["target"]) if ctx["target"] else None
         if ctx["target"] and target is None:
             raise UserError(f"The armature '{ctx['target']}' was deleted during the generation: pick another one")
+        # Worked out before the scene changes: write_take keys from scene.frame_start at the scene's rate.
+        plan, marker_note = _marker_plan(scene, output, job.result["parsed"], settings) if settings.add_markers \
+            else (None, "")
+        solved = job.result["solved"]
         if target is None:
             from blender_ops.armature import create_smpl_armature
+            from blender_ops.retarget import capture_rig
 
             # Rest pose fitted to this take's bone lengths, so the keyed armature replays it exactly.
-            target = created = create_smpl_armature(name="SMPL22", collection=context.scene.collection,
-                                                    joints=job.result["output"].joints)
+            target = created = create_smpl_armature(name="SMPL22", collection=scene.collection, joints=output.joints)
             yield
-        from blender_ops.retarget import apply_motion
+            solved = yield from _solve_off_thread(capture_rig(created, scene=scene), output.joints,
+                                                  output.fps or MODEL_FPS)
+        from blender_ops.retarget import write_take
 
         number = settings.take_counter + 1
-        result = apply_motion(target, job.result["output"].joints, fps=MODEL_FPS,
-                              action_name=take_name(ctx["prompt"], number))
+        result = write_take(target, solved, take_name(ctx["prompt"], number), scene=scene)  # foreach_set only
         yield
-        take = _record_take(context, settings, ctx, job, target, result, number)
     except Exception as exc:
         if created is not None:  # leave the scene as it was
             data = created.data
             bpy.data.objects.remove(created, do_unlink=True)
             if data is not None and data.users == 0:
                 bpy.data.armatures.remove(data)
-        _fail(context, exc)
+        _undo_resample(settings, ctx)
+        _fail(context, exc, traceback.format_exc())
         return FAILED, None
+    take = _record_take(context, settings, ctx, job, target, result, number, plan, marker_note)
     _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
     return DONE, take
+
+
+def _backend_suspect(exc) -> bool:
+    """Whether a failed job may have left the backend in a bad state (not the user's input or rig)."""
+    from blender_ops.errors import MotionError, TargetError
+
+    return not isinstance(exc, (UserError, TargetError, MotionError))
+
+
+def _solve_off_thread(snapshot, joints, fps):
+    """solve_take on a helper thread, yielding (one modal tick each) until it is done."""
+    from blender_ops.take_solver import solve_take
+
+    box: dict = {}
+
+    def run():
+        try:
+            box["solved"] = solve_take(snapshot, joints, fps=fps)
+        except BaseException as exc:  # re-raised on the main thread, traceback attached
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, name="guidedmotion-solve", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        yield
+        thread.join(0.005)
+    if "error" in box:
+        raise box["error"]
+    return box["solved"]
 
 
 def finish_generate(context, job: Job):
@@ -257,42 +338,74 @@ def finish_generate(context, job: Job):
             return stop.value
 
 
-def _record_take(context, settings, ctx, job, target, result, number):
+def _verbs(output, parsed, settings) -> list[str]:
+    actions = output.actions or (parsed or {}).get("actions") or []
+    if actions:
+        return [a.get("verb") or a.get("text") or "action" for a in actions]
+    return [a.verb or a.text or "action" for a in settings.actions]
+
+
+def _marker_plan(scene, output, parsed, settings) -> tuple[list[tuple[str, int]] | None, str]:
+    """(our markers for this take: one per action range, on the frames write_take keys; a note).
+
+    Ranges a backend got wrong cost the markers, not the take: (None, why), traceback on the console."""
+    from blender_ops.markers import marker_plan, scene_fps
+
+    ranges = list(output.action_ranges or [])
+    if not ranges:
+        return [], ""  # a backend that does not say where the actions are: the old markers go, none come
+    try:
+        return marker_plan(ranges, _verbs(output, parsed, settings)[:len(ranges)], frame_start=scene.frame_start,
+                           fps=output.fps or MODEL_FPS, dst_fps=scene_fps(scene), n_frames=len(output.joints)), ""
+    except ValueError as exc:
+        return None, "No timeline markers: " + report_failure(exc, traceback.format_exc())
+
+
+def _record_take(context, settings, ctx, job, target, result, number, plan, marker_note=""):
+    """Bookkeeping after the keys are in (plain property writes, nothing here can fail on input)."""
     output, parsed = job.result["output"], job.result["parsed"]
     action = result.action
     action[TAKE_TAG] = number
     settings.take_counter = number
     if parsed is not None:
         fill_actions(settings, ctx["prompt"], parsed["actions"])
+    elif output.actions and settings.parsed_prompt == ctx["prompt"]:
+        _update_known(settings, output.actions)
     take = settings.takes.add()
     take.name, take.number = action.name, number
     take.action, take.target = action, target
     take.prompt, take.seed, take.n_frames = ctx["prompt"], ctx["seed"], ctx["n_frames"]
     take.steps = json.dumps(ctx["steps"])
     take.lambdas = json.dumps([round(float(x), 4) for x in (output.lambdas or [])])
+    take.variants = json.dumps({str(k): int(v) for k, v in (ctx.get("variants") or {}).items()})
+    take.action_ranges = json.dumps([[int(s), int(e)] for s, e in (output.action_ranges or [])])
     take.seconds = time.perf_counter() - job.started  # click to keyframes
-    settings["active_take"] = len(settings.takes) - 1  # raw: apply_motion already assigned it
-    if settings.add_markers:
-        _mark_actions(context.scene, output)
-    notes = [job.result.get("note", "")]
+    settings["active_take"] = len(settings.takes) - 1  # raw: write_take already assigned it
+    if plan is not None:
+        take.markers = json.dumps(plan)
+        from blender_ops.markers import place_markers
+
+        place_markers(context.scene, plan)
+    notes = [unseen_note(settings), marker_note]
     if getattr(result, "unmapped_bones", None):
         notes.append(f"{len(result.unmapped_bones)} bone(s) of '{target.name}' had no SMPL joint and were left alone")
     settings.info = "; ".join(n for n in notes if n)
     return take
 
 
-def _mark_actions(scene, output):
-    """Timeline markers where each local action falls (when the backend says where)."""
-    for marker in [m for m in scene.timeline_markers if m.name.startswith(MARKER_PREFIX)]:
-        scene.timeline_markers.remove(marker)
-    fps = scene.render.fps / scene.render.fps_base
-    for action in output.actions or []:
-        start = action.get("start") if isinstance(action, dict) else None
-        if start is None:
-            continue
-        frame = scene.frame_start + int(round(float(start) * fps / MODEL_FPS))
-        label = action.get("verb") or action.get("text") or "action"
-        scene.timeline_markers.new(MARKER_PREFIX + label, frame=frame)
+def _update_known(settings, actions):
+    for item, a in zip(settings.actions, actions):
+        known = a.get("known")
+        if known is not None:
+            item.known = "YES" if known else "NO"
+
+
+def unseen_note(settings) -> str:
+    """The warning for the actions the model never saw that still use a sampled local action."""
+    from .panels import unseen_text  # UI wording lives with the panel
+
+    unseen = [item for item in settings.actions if item.known == "NO" and item.clip_source == "SAMPLED"]
+    return "; ".join(unseen_text(item) for item in unseen)
 
 
 # ---------------------------------------------------------------- polling and display

@@ -1,6 +1,8 @@
 """The history of takes: put an earlier take back on its armature, delete takes the add-on made."""
 from __future__ import annotations
 
+import json
+
 import bpy
 from bpy.props import IntProperty
 
@@ -17,10 +19,17 @@ def assign_action(obj, action):
             ad.action_slot = slots[0]
 
 
-def assign_take(take) -> bool:
+def assign_take(take, scene=None) -> bool:
+    """Put the take's Action back on its armature (and, with Timeline Markers on, its markers)."""
     if take.action is None or take.target is None:
         return False
     assign_action(take.target, take.action)
+    scene = scene if scene is not None else bpy.context.scene
+    settings = getattr(scene, "guidedmotion", None)
+    if settings is not None and settings.add_markers and take.markers:
+        from blender_ops.markers import place_markers
+
+        place_markers(scene, json.loads(take.markers))
     return True
 
 
@@ -62,7 +71,7 @@ class GUIDEDMOTION_OT_take_assign(bpy.types.Operator):
         index = _chosen_take(self, settings)
         if index is None:
             return {"CANCELLED"}
-        if not assign_take(settings.takes[index]):
+        if not assign_take(settings.takes[index], context.scene):
             self.report({"ERROR"}, "This take's Action or armature was deleted: delete the take from the history")
             return {"CANCELLED"}
         return {"FINISHED"}

@@ -1,7 +1,8 @@
 """Background jobs: run a slow call (parse, generate, check) on a thread so Blender's UI stays live.
 
 bpy-free on purpose: the thread never touches Blender data. The main thread polls the job from a
-modal operator's timer and applies the result itself (bpy is not thread-safe).
+modal operator's timer and applies the result itself (bpy is not thread-safe). A cancellation is
+core.cancel.GenerationCancelled (torch-free, so importable in Blender's own Python), matched by type.
 """
 from __future__ import annotations
 
@@ -61,10 +62,10 @@ class Job:
         try:
             result = self._fn(self._report, self.cancel_event)
         except BaseException as exc:  # the main thread decides how to show it
-            state = CANCELLED if self.cancel_event.is_set() or _is_cancellation(exc) else FAILED
+            state = CANCELLED if self.cancel_event.is_set() or is_cancellation(exc) else FAILED
             with self._lock:
                 self.error, self._state = exc, state
-                self.traceback = traceback.format_exc()
+                self.traceback = traceback.format_exc()  # printed by the main thread when it shows the error
         else:
             with self._lock:
                 self.result = result
@@ -99,10 +100,13 @@ class Job:
         return self.done
 
 
-def _is_cancellation(exc: BaseException) -> bool:
-    # core.pipeline.GenerationCancelled or the backend's equivalent; matched by name so this
-    # module does not import the core (no torch in Blender's own Python).
-    return any(c.__name__ in ("GenerationCancelled", "Cancelled", "JobCancelled") for c in type(exc).__mro__)
+def is_cancellation(exc: BaseException) -> bool:
+    """Whether `exc` is core.cancel.GenerationCancelled (or a subclass): by type, never by name."""
+    try:  # imported when a job fails, not at registration (the add-on registers without the core)
+        from core.cancel import GenerationCancelled
+    except ImportError:
+        return False
+    return isinstance(exc, GenerationCancelled)
 
 
 class JobSlot:

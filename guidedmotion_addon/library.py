@@ -5,13 +5,15 @@ from __future__ import annotations
 import os
 
 import bpy
-from bpy.props import BoolProperty
+from bpy.props import BoolProperty, IntProperty, StringProperty
 
 from . import library_index
-from .errors import UserError, user_message
+from .errors import UserError, report_failure
 
 PREVIEW_TAG = "guidedmotion_preview"
 _INDEX: dict[str, list[library_index.Clip]] = {}  # folder -> clips, so a search does not rescan
+_MATCHES: dict[tuple[str, str], tuple[int, list[library_index.Clip]]] = {}  # (folder, verb) -> (id of index, clips)
+MAX_OFFERS = 3
 
 
 def library_folder(settings) -> str:
@@ -26,6 +28,21 @@ def index_for(settings, rescan: bool = False) -> list[library_index.Clip]:
         except (FileNotFoundError, ValueError) as exc:
             raise UserError(str(exc)) from None
     return _INDEX[folder]
+
+
+def clips_for_verb(settings, verb: str, limit: int = MAX_OFFERS) -> list[library_index.Clip] | None:
+    """The library's clips whose names/labels match `verb`, best first; None while the folder is
+    not scanned (the panel calls this on every redraw, so it never scans: the Scan button does)."""
+    folder = library_folder(settings)
+    clips = _INDEX.get(folder) if folder else None
+    if clips is None:
+        return None
+    key = (folder, verb)
+    cached = _MATCHES.get(key)
+    if cached is None or cached[0] != id(clips):
+        cached = (id(clips), [c for c, _score in library_index.rank(verb, clips)])
+        _MATCHES[key] = cached
+    return cached[1][:limit]
 
 
 def show_clips(settings, ranked):
@@ -82,7 +99,7 @@ def finish_search(context, job):
     settings.busy, settings.progress = False, 0.0
     if state != DONE:
         if job.error is not None:
-            settings.error = user_message(job.error)
+            settings.error = report_failure(job.error, job.traceback)
         return state
     clips = _INDEX.get(ctx["folder"], [])
     if job.result is None:
@@ -162,6 +179,30 @@ class GUIDEDMOTION_OT_library_assign(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class GUIDEDMOTION_OT_use_library_clip(bpy.types.Operator):
+    """Use this library clip as the action's local action (a reference for what the model never saw)"""
+
+    bl_idname = "guidedmotion.use_library_clip"
+    bl_label = "Use Library Clip"
+    bl_options = {"REGISTER", "UNDO", "INTERNAL"}
+
+    index: IntProperty(default=-1)
+    path: StringProperty(subtype="FILE_PATH")
+
+    def execute(self, context):
+        settings = context.scene.guidedmotion
+        if not 0 <= self.index < len(settings.actions):
+            self.report({"ERROR"}, "No such action: parse the prompt first")
+            return {"CANCELLED"}
+        if not os.path.isfile(self.path):
+            self.report({"ERROR"}, f"Clip file not found: {self.path}; scan the library folder again")
+            return {"CANCELLED"}
+        item = settings.actions[self.index]
+        item.clip_source, item.clip_path = "BVH", self.path
+        self.report({"INFO"}, f"'{item.text or item.verb}' now follows {os.path.basename(self.path)}")
+        return {"FINISHED"}
+
+
 class GUIDEDMOTION_OT_library_preview(bpy.types.Operator):
     """Play the selected clip on a preview SMPL-22 armature"""
 
@@ -179,7 +220,7 @@ class GUIDEDMOTION_OT_library_preview(bpy.types.Operator):
             clip = _active_clip(context.scene.guidedmotion)
             preview(context, clip.path, clip.name)
         except Exception as exc:
-            message = user_message(exc)
+            message = report_failure(exc)
             context.scene.guidedmotion.error = message
             self.report({"ERROR"}, message)
             return {"CANCELLED"}
@@ -224,4 +265,4 @@ def remove_preview():
 
 
 CLASSES = (GUIDEDMOTION_OT_library_scan, GUIDEDMOTION_OT_library_search,
-           GUIDEDMOTION_OT_library_assign, GUIDEDMOTION_OT_library_preview)
+           GUIDEDMOTION_OT_library_assign, GUIDEDMOTION_OT_use_library_clip, GUIDEDMOTION_OT_library_preview)

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import random
 import time
+import traceback
 
 import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from . import generation, library
 from .driver import JobDriver, generate_steps, one_slice
-from .errors import user_message
+from .errors import report_failure
 from .jobs import DONE, SLOT
 
 POLL_SECONDS = 0.05
@@ -37,8 +38,8 @@ class _JobOperator:
     def finish_steps(self, context, job):
         raise NotImplementedError
 
-    def _error(self, context, exc):
-        message = user_message(exc)
+    def _error(self, context, exc, traceback_text: str = ""):
+        message = report_failure(exc, traceback_text)  # one line; an unexpected traceback goes to stderr
         settings = context.scene.guidedmotion
         settings.error, settings.busy, settings.progress = message, False, 0.0
         self.report({"ERROR"}, message)
@@ -59,7 +60,7 @@ class _JobOperator:
         try:
             job = self.start_job(context)
         except Exception as exc:
-            return self._error(context, exc)
+            return self._error(context, exc, traceback.format_exc())
         job.wait()
         return self._outcome(context, JobDriver(job, self.finish_steps).run_out(context))
 
@@ -69,7 +70,7 @@ class _JobOperator:
         try:
             self._driver = JobDriver(self.start_job(context), self.finish_steps)
         except Exception as exc:
-            return self._error(context, exc)
+            return self._error(context, exc, traceback.format_exc())
         wm = context.window_manager
         self._timer = wm.event_timer_add(POLL_SECONDS, window=context.window)
         wm.modal_handler_add(self)
@@ -89,7 +90,7 @@ class _JobOperator:
             except Exception as exc:  # a bug must not leave the panel busy forever
                 self._end(context)
                 SLOT.clear()
-                return self._error(context, exc)
+                return self._error(context, exc, traceback.format_exc())
             if state is None:
                 if context.workspace is not None:
                     status = context.scene.guidedmotion.status
@@ -193,24 +194,35 @@ class GUIDEDMOTION_OT_random_seed(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class GUIDEDMOTION_OT_resample(bpy.types.Operator):
-    """Sample another variant of this local action (used by the next Generate / Regenerate)"""
+class GUIDEDMOTION_OT_resample(_JobOperator, bpy.types.Operator):
+    """Sample another variant of this local action only and regenerate the selected take with the same seed"""
 
     bl_idname = "guidedmotion.resample_action"
     bl_label = "Resample"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"UNDO"}  # no redo panel: a redo would re-run the job on the main thread
 
     index: IntProperty(default=-1)
 
+    def start_job(self, context):
+        return generation.start_resample(context, self.index)
+
+    finish_steps = staticmethod(generate_steps)
+
     def execute(self, context):
-        settings = context.scene.guidedmotion
-        if not 0 <= self.index < len(settings.actions):
-            self.report({"ERROR"}, "No such action: parse the prompt first")
-            return {"CANCELLED"}
-        item = settings.actions[self.index]
-        item.variant += 1
-        item.clip_source = "SAMPLED"
-        return {"FINISHED"}
+        try:
+            job = self.start_job(context)
+        except Exception as exc:
+            return self._error(context, exc, traceback.format_exc())
+        if job is None:  # no take yet: the new variant waits for the next Generate
+            self.report({"INFO"}, context.scene.guidedmotion.status)
+            return {"FINISHED"}
+        job.wait()
+        return self._outcome(context, JobDriver(job, self.finish_steps).run_out(context))
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None or not len(context.scene.guidedmotion.takes):
+            return self.execute(context)
+        return super().invoke(context, event)
 
 
 CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_search_meaning,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import bpy
 
+from . import library
 from .jobs import SLOT
 from .properties import MAX_MODEL_FRAMES, MODEL_FPS
 
@@ -81,6 +82,35 @@ def action_label(item) -> str:
     return text
 
 
+def unseen_text(item) -> str:
+    """'jumps — not in the training data: give it a reference clip'."""
+    return f"{action_label(item)} — not in the training data: give it a reference clip"
+
+
+def draw_unseen(layout, settings, index: int, item):
+    """The warning for an action the model never saw, and the library's clips that match its verb."""
+    col = layout.column(align=True)
+    if item.clip_source != "SAMPLED":  # the user gave it a reference already
+        col.label(text=f"{action_label(item)} — not in the training data: guided by your clip", icon="INFO")
+        return
+    col.alert = True
+    for n, line in enumerate(_wrap(unseen_text(item), 44)):
+        col.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
+    offers = layout.column(align=True)
+    matches = library.clips_for_verb(settings, item.verb or item.text)
+    if matches is None:
+        if settings.library_dir:
+            offers.operator("guidedmotion.library_scan", text="Scan the library for clips", icon="VIEWZOOM")
+        else:
+            offers.label(text="Pick a clip folder in Local Action Library, or a BVH file", icon="BLANK1")
+    elif not matches:
+        offers.label(text=f"No library clip matches '{item.verb or item.text}'", icon="BLANK1")
+    else:
+        for clip in matches:
+            op = offers.operator("guidedmotion.use_library_clip", text=clip.name, icon="ARMATURE_DATA")
+            op.index, op.path = index, clip.path
+
+
 def draw_actions(layout, context):
     settings = context.scene.guidedmotion
     if not len(settings.actions):
@@ -95,6 +125,8 @@ def draw_actions(layout, context):
         icon = "RADIOBUT_ON" if i == settings.active_action else "RADIOBUT_OFF"
         head.operator("guidedmotion.select_action", text="", icon=icon, emboss=False).index = i
         head.label(text=action_label(item))
+        if item.known == "NO":
+            draw_unseen(box, settings, i, item)
         body = box.column(align=True)
         body.active = item.enabled
         body.prop(item, "lam", text=f"λ (GAT {item.gat_weight:.2f})", slider=True)

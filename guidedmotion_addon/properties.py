@@ -8,6 +8,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 MODEL_FPS = 20  # core.motion.skeleton.FPS; not imported: core may be absent from Blender's Python
 MAX_MODEL_FRAMES = 196  # core.motion.skeleton.MAX_FRAMES (9.8 s)
 STEP_PRESETS = {"DRAFT": (10, 10, 20), "FINAL": (50, 50, 50)}
+MAX_VARIANTS = 16  # core.pipeline.MAX_VARIANTS (local-action samples per action); Resample wraps past it
 
 
 def _is_armature(_self, obj):
@@ -26,8 +27,16 @@ class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
         default=1.0, min=0.0, max=10.0, soft_max=2.0, precision=3,
     )
     enabled: BoolProperty(name="Use", description="Guide the motion with this local action", default=True)
-    variant: IntProperty(name="Variant", description="Which sample of this local action guides the motion",
-                         default=0, min=0)
+    variant: IntProperty(name="Variant", description="Which sample of this local action guides the motion "
+                         "(Resample moves this action alone to its next sample, same seed)", default=0, min=0,
+                         max=MAX_VARIANTS - 1)
+    known: EnumProperty(
+        name="Training Data",
+        items=[("UNKNOWN", "Unknown", "The model folder does not list what it was trained on"),
+               ("YES", "Seen", "The model saw this action in its training data"),
+               ("NO", "Not Seen", "The model never saw this action: give it a reference clip")],
+        default="UNKNOWN",
+    )
     clip_source: EnumProperty(
         name="Reference",
         items=[("SAMPLED", "Sampled", "Sample the local action from its description"),
@@ -51,6 +60,10 @@ class GUIDEDMOTION_PG_take(bpy.types.PropertyGroup):
     lambdas: StringProperty(name="λ", description="The guidance weights used, as JSON")
     steps: StringProperty(name="Steps")
     n_frames: IntProperty(name="Model Frames")
+    variants: StringProperty(name="Variants", description="The local-action variant of each action, as JSON")
+    action_ranges: StringProperty(name="Action Ranges",
+                                  description="Each action's model frames [start, end) in the take, as JSON")
+    markers: StringProperty(name="Markers", description="The timeline markers of this take [(name, frame)], as JSON")
     seconds: FloatProperty(name="Time", description="Click-to-keyframes time", unit="TIME_ABSOLUTE")
     number: IntProperty(name="Take")
 
@@ -68,7 +81,7 @@ def _take_selected(self, context):
     from .history import assign_take
 
     if 0 <= self.active_take < len(self.takes):
-        assign_take(self.takes[self.active_take])
+        assign_take(self.takes[self.active_take], self.id_data)  # id_data: the scene these settings are on
 
 
 class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):

@@ -11,8 +11,9 @@
 #   scripts/blender_chroot.sh unmount               remove any mount left below the chroot (after a kill -9)
 #   scripts/blender_chroot.sh remove                unmount, then delete the cached chroot
 #
-# Needs root, debootstrap (apt-get install debootstrap) and a Debian mirror (GM_DEBIAN_MIRROR).
-# Exit status 3 means "cannot build here" (not root, no debootstrap): tests skip on it.
+# Needs root and a Debian mirror (GM_DEBIAN_MIRROR); `build` installs debootstrap with apt-get when it
+# is missing. Exit status 3 means "cannot build here" (not root, no debootstrap and no apt-get): tests
+# skip on it, or fail with CI=true.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CHROOT="${GM_CHROOT:-/var/cache/guidedmotion/trixie}"
@@ -47,7 +48,7 @@ build() {
     echo "blender_chroot: reusing $CHROOT ($(head -1 "$READY"))"
     return 0
   fi
-  command -v debootstrap >/dev/null || die "debootstrap is not installed: apt-get install debootstrap" 3
+  command -v debootstrap >/dev/null || install_debootstrap
   local t0=$SECONDS tmp="$CHROOT.partial"
   mkdir -p "$(dirname "$CHROOT")"
   # A half-built tree from an interrupted run: make sure nothing is mounted in it before deleting.
@@ -63,6 +64,17 @@ build() {
   sed -i "1s/\$/ (built in $((SECONDS - t0)) s)/" "$tmp/.guidedmotion-ready"
   mv "$tmp" "$CHROOT"
   echo "blender_chroot: ready: $(head -1 "$READY")"
+}
+
+install_debootstrap() {  # on the host, as a fresh CI machine needs it; retried after an index refresh
+  command -v apt-get >/dev/null || die "debootstrap is not installed and there is no apt-get to install it" 3
+  echo "blender_chroot: apt-get install debootstrap" >&2
+  local log="${CHROOT}.apt.log"
+  mkdir -p "$(dirname "$CHROOT")"
+  { DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap \
+      || { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; }; } >"$log" 2>&1 \
+    || { tail -20 "$log" >&2; die "apt-get install debootstrap failed (log: $log)"; }
+  command -v debootstrap >/dev/null || die "apt-get installed debootstrap, but it is not on PATH ($PATH)"
 }
 
 install_into() {  # install_into DIR STAMP: apt-get install $PACKAGES inside DIR, then write STAMP

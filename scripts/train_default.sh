@@ -13,14 +13,18 @@ SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion export}"
-VAE_MINUTES="${GM_VAE_MINUTES:-15}"
-DIFF_MINUTES="${GM_DIFF_MINUTES:-25}"
+# Each VAE level runs its own step budget (the cosine lr spans it); the minutes are a safety cap.
+# The specific level decodes every generated take, so it gets the most steps.
+declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
+VAE_MINUTES="${GM_VAE_MINUTES:-25}"
+DIFF_STEPS="${GM_DIFF_STEPS:-5000}"
+DIFF_MINUTES="${GM_DIFF_MINUTES:-35}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
 MODEL_OUT="${GM_MODEL_OUT:-models/default}"
 # Extra options (the recipe test uses them for a tiny, seconds-long run of the same stages).
 read -r -a BUILD_ARGS <<< "${GM_BUILD_ARGS:-}"
-read -r -a TRAIN_ARGS <<< "${GM_TRAIN_ARGS:---threads 1}"
+read -r -a TRAIN_ARGS <<< "${GM_TRAIN_ARGS:---threads 2}"
 # --resume only where a stage has a checkpoint to continue from.
 resume() { [[ -d "$RUN/$1/checkpoint" ]] && echo --resume || true; }
 for stage in $STAGES; do
@@ -28,9 +32,10 @@ for stage in $STAGES; do
   case "$stage" in
     data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" "${BUILD_ARGS[@]}" && $PY -m core.data stats "$DATA" ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
-             --run "$RUN" $(resume "$stage") --max-minutes "$VAE_MINUTES" "${TRAIN_ARGS[@]}" ;;
+             --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \
+             "${TRAIN_ARGS[@]}" ;;
     diffusion) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" \
-             --run "$RUN" $(resume diffusion) --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
+             --run "$RUN" $(resume diffusion) --max-steps "$DIFF_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac

@@ -19,18 +19,16 @@ PROMPT = "a person walks forward then jumps"
 
 
 @pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    from core.models import save_random_model
-
-    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+def model_dir(tmp_path_factory, random_model):
+    return random_model(tmp_path_factory.mktemp("model"), preset="tiny")
 
 
 @pytest.fixture()
-def gm(model_dir):
+def gm(model_dir, worker_python):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
     prefs = bpy.context.preferences.addons[MODULE].preferences
-    prefs.worker_python, prefs.model_dir, prefs.device = sys.executable, str(model_dir), "CPU"
+    prefs.worker_python, prefs.model_dir, prefs.device = str(worker_python), str(model_dir), "CPU"
     settings = bpy.context.scene.guidedmotion
     settings.prompt, settings.seconds, settings.steps_preset = PROMPT, 2.0, "DRAFT"
     yield mod, prefs, settings
@@ -45,6 +43,8 @@ def snapshot():
 @pytest.mark.parametrize("kind", ["INPROCESS", pytest.param("WORKER", marks=pytest.mark.slow)])
 def test_missing_and_corrupt_model_folder(gm, tmp_path, kind):
     addon, prefs, settings = gm
+    if kind == "INPROCESS":
+        pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
     prefs.backend = kind
     prefs.model_dir = str(tmp_path / "nowhere")
     before = snapshot()
@@ -67,7 +67,7 @@ def test_missing_and_corrupt_model_folder(gm, tmp_path, kind):
 
 
 @pytest.mark.slow
-def test_check_names_missing_packages_of_the_worker_python(gm):
+def test_check_names_missing_packages_of_the_worker_python(gm, worker_python):
     addon, prefs, settings = gm
     python = shutil.which("python3", path="/usr/bin")
     if python is None or os.path.realpath(python) == os.path.realpath(sys.executable):
@@ -77,10 +77,10 @@ def test_check_names_missing_packages_of_the_worker_python(gm):
         bpy.ops.guidedmotion.check_backend()
     assert not prefs.check_ok and "torch" in prefs.check_report and "bootstrap" in prefs.check_report
 
-    prefs.worker_python = sys.executable  # the project's venv: every line reports what it found
+    prefs.worker_python = str(worker_python)  # the project's venv: every line reports what it found
     assert bpy.ops.guidedmotion.check_backend() == {"FINISHED"}
     lines = prefs.check_report.splitlines()
-    assert prefs.check_ok and lines[0].startswith(f"Python {sys.version.split()[0]} ({sys.executable})")
+    assert prefs.check_ok and lines[0].startswith("Python ") and f"({worker_python})" in lines[0]
     assert lines[1].startswith("torch 2.") and lines[2] == "GuidedMotion core: importable"
     assert lines[3].startswith("Model: ") and prefs.model_dir.rstrip("/") in lines[3]
 

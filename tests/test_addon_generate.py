@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -16,21 +17,26 @@ MODULE = "guidedmotion_addon"
 PROMPT = "a person walks forward then jumps"
 
 
-@pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    from core.models import save_random_model
+VOCABULARY = {"verbs": {"walk": 120, "wave": 40}, "content": {"walk": 120, "wave": 40}}  # no "jump"
 
-    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory, random_model):
+    path = random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+    (path / "vocabulary.json").write_text(json.dumps(VOCABULARY))  # what the model folder says it was trained on
+    return path
 
 
 @pytest.fixture(scope="module", params=["inprocess", pytest.param("worker", marks=pytest.mark.slow)])
-def addon(request, model_dir):
+def addon(request, model_dir, worker_python):
     """The add-on enabled once per backend kind (the backend then stays warm between tests)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
     prefs = bpy.context.preferences.addons[MODULE].preferences
     prefs.backend = {"inprocess": "INPROCESS", "worker": "WORKER"}[request.param]
-    prefs.worker_python = sys.executable
+    if request.param == "inprocess":
+        pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
+    prefs.worker_python = str(worker_python)
     prefs.model_dir = str(model_dir)
     prefs.device = "CPU"
     mod.test_kind = request.param
@@ -200,9 +206,21 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
     driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
     job.wait(300)
     assert snapshot() == before  # the scene is untouched until the finishing ticks
-    results = [driver.tick(bpy.context) for _ in range(3)]
-    assert results == [None, None, "DONE"]  # armature, keys, history: one slice per tick
+    results = [driver.tick(bpy.context)]
+    assert results == [None] and len(bpy.data.objects) == len(before[0]) + 1 and not bpy.data.actions  # armature
+    while results[-1] is None and len(results) < 2000:  # the pose solve runs off the main thread meanwhile
+        results.append(driver.tick(bpy.context))
+        time.sleep(0.002)
+    assert results[-1] == "DONE" and len(results) >= 3  # armature, (solve,) keys, history: one slice per tick
     assert len(settings.takes) == 1 and len(bpy.data.objects) == len(before[0]) + 1
+
+    job = addon.generation.start_generate(bpy.context, regenerate=True)  # an armature to go on: solved in the job
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    job.wait(300)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    assert job.result["solved"] is not None and job.result["solved"].n_frames == round(39 * fps / 20) + 1
+    assert [driver.tick(bpy.context) for _ in range(2)] == [None, "DONE"]  # keys, history
+    assert len(settings.takes) == 2
 
     job = addon.generation.start_generate(bpy.context)
     driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
@@ -211,7 +229,7 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
     while state is None:
         state = driver.tick(bpy.context)
         job.wait(0.05)
-    assert state == "CANCELLED" and len(settings.takes) == 1 and not addon.jobs.SLOT.busy
+    assert state == "CANCELLED" and len(settings.takes) == 2 and not addon.jobs.SLOT.busy
 
 
 def test_library_search_by_meaning_and_a_clip_as_reference(gm, bandai_src, tmp_path):
@@ -237,10 +255,101 @@ def test_library_search_by_meaning_and_a_clip_as_reference(gm, bandai_src, tmp_p
     vb = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(b)])
     assert va.shape == vb.shape and not np.allclose(va, vb, atol=1e-4)  # the clip guided the second take
 
-    settings.actions[0].variant = 2  # a variant the backend cannot sample is said so, not dropped silently
+    settings.actions[0].variant = 2  # the sampled action's variant reaches the backend; the clip's has none
     assert generate(addon, regenerate=True) == "DONE", settings.error
-    backend = addon.session.SESSION.get(addon.session.config_from_context(bpy.context))
-    if addon.generation._accepts(backend.generate, "variants"):
-        assert "variant" not in settings.info
-    else:
-        assert "variant numbers were not used" in settings.info
+    assert json.loads(settings.takes[2].variants) == {"0": 2}
+    vc = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(settings.takes[2].action)])
+    assert not np.allclose(vb, vc, atol=1e-4)
+
+
+def our_markers():
+    return [(m.name, m.frame) for m in sorted(bpy.context.scene.timeline_markers, key=lambda m: (m.frame, m.name))
+            if m.name.startswith("GM: ")]
+
+
+def test_markers_per_action_range_on_the_takes_frames(gm):
+    """Scene at 30 fps from frame 11: each action's marker sits where apply_motion keyed its first frame."""
+    addon, settings = gm
+    from blender_ops.markers import marker_plan
+
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base, scene.frame_start = 30, 1.0, 11
+    scene.timeline_markers.new("beat", frame=15)  # the user's marker: never touched
+    parse(addon, settings)
+    assert generate(addon) == "DONE", settings.error
+    take = settings.takes[0]
+    ranges = json.loads(take.action_ranges)
+    assert len(ranges) == 2 and ranges[0][0] == 0 and ranges[-1][1] == take.n_frames  # they cover the take
+    assert all(s < e for s, e in ranges) and all(a[1] <= b[0] for a, b in zip(ranges, ranges[1:]))
+    marks = our_markers()
+    assert marks == marker_plan(ranges, ["walk", "jump"], frame_start=11, dst_fps=30, n_frames=take.n_frames)
+    assert marks[0] == ("GM: walk", 11) and ("GM: jump", 11 + int(ranges[1][0] * 1.5 + 0.5)) in marks
+    assert scene.frame_start == 11 and scene.frame_end == 11 + round((take.n_frames - 1) * 1.5)
+    assert [(m.name, m.frame) for m in scene.timeline_markers if m.name == "beat"] == [("beat", 15)]
+
+    settings.actions[0].lam, settings.actions[1].lam = 0.0, 1.5  # regenerate: this take's markers replace ours
+    assert generate(addon, regenerate=True) == "DONE", settings.error
+    second = json.loads(settings.takes[1].action_ranges)
+    assert our_markers() == marker_plan(second, ["walk", "jump"], frame_start=11, dst_fps=30,
+                                        n_frames=settings.takes[1].n_frames)
+    assert len([m for m in scene.timeline_markers if m.name == "beat"]) == 1
+
+    settings.active_take = 0  # the history puts the first take's markers back with its Action
+    assert our_markers() == marks
+    settings.active_take = 1
+    after = sorted((m.name, m.frame) for m in scene.timeline_markers)
+
+    job = addon.generation.start_generate(bpy.context, regenerate=True)  # cancelled: markers as they were
+    addon.generation.cancel_job()
+    assert addon.driver.run_to_end(bpy.context, job, timeout=300) == "CANCELLED"
+    assert sorted((m.name, m.frame) for m in scene.timeline_markers) == after
+
+    rig = settings.takes[1].target  # failed (its armature went away meanwhile): markers as they were
+    job = addon.generation.start_generate(bpy.context, regenerate=True)
+    job.wait(300)
+    bpy.data.objects.remove(rig, do_unlink=True)
+    assert addon.driver.run_to_end(bpy.context, job, timeout=300) == "FAILED"
+    assert "was deleted during the generation" in settings.error
+    assert sorted((m.name, m.frame) for m in scene.timeline_markers) == after and len(settings.takes) == 2
+
+
+def test_resample_changes_only_that_actions_variant_at_the_same_seed(gm):
+    addon, settings = gm
+    settings.actions.clear()
+    with pytest.raises(RuntimeError, match="No such action: parse the prompt first"):
+        bpy.ops.guidedmotion.resample_action(index=0)
+    parse(addon, settings)
+    assert bpy.ops.guidedmotion.resample_action(index=1) == {"FINISHED"}  # no take yet: kept for Generate
+    assert [a.variant for a in settings.actions] == [0, 1] and len(settings.takes) == 0
+    settings.actions[1].variant = 0
+
+    first = addon.generation.start_generate(bpy.context)
+    assert addon.driver.run_to_end(bpy.context, first, timeout=300) == "DONE", settings.error
+    job = addon.generation.start_resample(bpy.context, 1)
+    assert addon.driver.run_to_end(bpy.context, job, timeout=300) == "DONE", settings.error
+    assert [a.variant for a in settings.actions] == [0, 1]
+    a, b = settings.takes[0], settings.takes[1]
+    assert (b.seed, b.prompt) == (a.seed, a.prompt) and json.loads(b.variants) == {"0": 0, "1": 1}
+    old, new = first.result["output"], job.result["output"]
+    if addon.test_kind == "inprocess":  # the worker's reply carries no local actions (protocol 2)
+        np.testing.assert_allclose(new.local_actions[0], old.local_actions[0], atol=1e-5)  # walk: as it was
+        assert new.local_actions[1].shape != old.local_actions[1].shape or \
+            not np.allclose(new.local_actions[1], old.local_actions[1], atol=1e-4)  # jump: another sample
+    assert new.variants == {0: 0, 1: 1} and not np.allclose(new.joints, old.joints, atol=1e-5)  # the take follows
+
+    # through the operator (what the button runs); a regenerate that cannot start puts the variant back
+    assert bpy.ops.guidedmotion.resample_action(index=0) == {"FINISHED"}
+    assert [x.variant for x in settings.actions] == [1, 1] and json.loads(settings.takes[2].variants) == {"0": 1, "1": 1}
+    settings.prompt = "a person waves"
+    parse(addon, settings)
+    with pytest.raises(RuntimeError, match="The λ sliders belong to another prompt"):
+        bpy.ops.guidedmotion.resample_action(index=0)
+    assert settings.actions[0].variant == 0 and len(settings.takes) == 3
+
+
+def test_an_action_the_model_never_saw_is_flagged(gm):
+    addon, settings = gm
+    parse(addon, settings)
+    assert [(a.verb, a.known) for a in settings.actions] == [("walk", "YES"), ("jump", "NO")]
+    assert generate(addon) == "DONE", settings.error
+    assert "jumps — not in the training data: give it a reference clip" in settings.info

@@ -135,3 +135,98 @@ def test_precheck_and_check_formatting(tmp_path):
                               "model": {"ok": False, "message": "config.json missing in /m"}})
     assert not ok and lines[1:] == ["torch: missing (pip install the project's requirements.lock there)",
                                     "GuidedMotion core: importable", "Model: config.json missing in /m"]
+
+
+def test_cancellation_is_recognised_by_type_not_by_name():
+    from core.cancel import GenerationCancelled
+
+    import blender_ops.errors
+
+    assert blender_ops.errors.GenerationCancelled is GenerationCancelled  # one class everywhere
+
+    def cancelled(progress, cancel):  # e.g. the worker reported a cancel the event did not see
+        raise GenerationCancelled("generation cancelled")
+
+    job = jobs.Job("generate", cancelled).start()
+    job.wait(5)
+    assert job.state == jobs.CANCELLED
+
+    class Subclassed(GenerationCancelled):
+        pass
+
+    job = jobs.Job("generate", lambda p, c: (_ for _ in ()).throw(Subclassed("x"))).start()
+    job.wait(5)
+    assert job.state == jobs.CANCELLED
+
+    impostor = type("GenerationCancelled", (RuntimeError,), {})  # same name, another class: a failure
+    job = jobs.Job("generate", lambda p, c: (_ for _ in ()).throw(impostor("x"))).start()
+    job.wait(5)
+    assert job.state == jobs.FAILED
+
+
+def test_core_pipeline_raises_the_same_class():
+    pytest.importorskip("torch")
+    import core.pipeline
+    from core.cancel import GenerationCancelled
+
+    assert core.pipeline.GenerationCancelled is GenerationCancelled
+
+
+def test_an_unexpected_failure_prints_its_traceback_and_shows_one_line():
+    import io
+
+    from guidedmotion_addon.errors import CONSOLE_NOTE, UserError, report_failure
+
+    def deep_in_the_backend(progress, cancel):
+        return {}["joints"]
+
+    job = jobs.Job("generate", deep_in_the_backend).start()
+    job.wait(5)
+    console = io.StringIO()
+    line = report_failure(job.error, job.traceback, stream=console)
+    assert line == f"Unexpected KeyError: 'joints' {CONSOLE_NOTE}" and "\n" not in line
+    printed = console.getvalue()
+    assert "Traceback (most recent call last)" in printed and "deep_in_the_backend" in printed
+    assert printed.startswith("GuidedMotion: Unexpected KeyError")
+
+    console = io.StringIO()  # raised on this thread: its own traceback is printed
+    try:
+        int("x")
+    except ValueError as exc:
+        line = report_failure(exc, stream=console)
+    assert line.startswith("Unexpected ValueError: invalid literal") and "test_an_unexpected" in console.getvalue()
+
+    console = io.StringIO()  # the user's own mistake: the message is the whole story, nothing printed
+    assert report_failure(UserError("Type a description first"), stream=console) == "Type a description first"
+    assert console.getvalue() == ""
+
+
+def test_a_backend_error_shows_its_first_line_and_prints_the_rest():
+    import io
+
+    from blender_ops.errors import BackendError
+    from guidedmotion_addon.errors import report_failure
+
+    console = io.StringIO()
+    died = BackendError("the worker (/v/bin/python) exited with code 7 during a generate request; it restarts "
+                        "on the next request.\nImportError: libfoo.so missing")
+    line = report_failure(died, stream=console)
+    assert line == ("the worker (/v/bin/python) exited with code 7 during a generate request; it restarts on the "
+                    "next request. (details in the system console)")
+    assert "libfoo.so missing" in console.getvalue()
+
+    console = io.StringIO()
+    failed = BackendError("the worker failed: RuntimeError: boom", details="Traceback ...\n  File \"sampler.py\"")
+    assert report_failure(failed, stream=console).startswith("the worker failed: RuntimeError: boom (details")
+    assert 'File "sampler.py"' in console.getvalue()
+
+
+def test_the_addons_copies_of_core_constants_match_the_core():
+    """properties.py mirrors a few core constants (the core may be absent from Blender's Python)."""
+    pytest.importorskip("torch")
+    import core.pipeline
+    from core.motion import skeleton
+    from guidedmotion_addon import properties
+
+    assert (properties.MODEL_FPS, properties.MAX_MODEL_FRAMES) == (skeleton.FPS, skeleton.MAX_FRAMES)
+    assert properties.MAX_VARIANTS == core.pipeline.MAX_VARIANTS

@@ -18,10 +18,8 @@ TICK = 0.02
 
 
 @pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    from core.models import save_random_model
-
-    return save_random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+def model_dir(tmp_path_factory, random_model):
+    return random_model(tmp_path_factory.mktemp("model"), preset="tiny")
 
 
 def drive(addon, regenerate: bool):
@@ -54,12 +52,14 @@ def drive(addon, regenerate: bool):
 
 
 @pytest.mark.parametrize("kind", ["WORKER", "INPROCESS"])
-def test_click_to_keyframes_and_main_thread_stall(model_dir, kind, capsys):
+def test_click_to_keyframes_and_main_thread_stall(model_dir, kind, capsys, worker_python):
+    if kind == "INPROCESS":
+        pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
     bpy.ops.wm.read_factory_settings(use_empty=True)
     addon = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
     try:
         prefs = bpy.context.preferences.addons[MODULE].preferences
-        prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = kind, sys.executable, str(model_dir), "CPU"
+        prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = kind, str(worker_python), str(model_dir), "CPU"
         settings = bpy.context.scene.guidedmotion
         settings.prompt, settings.seconds = PROMPT, 9.8
         assert bpy.ops.guidedmotion.parse() == {"FINISHED"}  # warms the backend, as a user's Parse would

@@ -205,3 +205,59 @@ def test_preferences_draw(addon):
     assert [e[3] for e in log if e[0] == "prop"] == ["backend", "worker_python", "device", "model_dir"]
     assert len(ops(log, "guidedmotion.check_backend")) == 1
     assert labels(log)[-2:] == ["python: 3.11.9", "torch: missing"]
+
+
+def test_an_action_the_model_never_saw_is_marked_and_offered_library_clips(addon, tmp_path):
+    settings = bpy.context.scene.guidedmotion
+    settings.prompt = "a person jumps twice then waves"
+    addon.generation.fill_actions(settings, settings.prompt, [
+        {"verb": "jump", "text": "jumps twice", "local_description": "a person jumps twice", "weight": 0.5,
+         "known": False},
+        {"verb": "wave", "text": "waves", "local_description": "a person waves", "weight": 0.5, "known": True},
+    ])
+    assert [a.known for a in settings.actions] == ["NO", "YES"]
+    warning = "jumps twice — not in the training data: give it a reference clip"
+    log = draw("GUIDEDMOTION_PT_actions")
+    alerts = [e for e in log if e[0] == "label" and e[1].effective("alert")]
+    assert " ".join(e[2] for e in alerts) == warning and alerts[0][3]["icon"] == "ERROR"
+    assert "Pick a clip folder in Local Action Library, or a BVH file" in labels(log)  # no library yet
+
+    for name in ["dataset-1_jump_happy_001", "dataset-1_jump_tired_002", "dataset-2_walk_normal_001"]:
+        (tmp_path / f"{name}.bvh").write_text("HIERARCHY\n")
+    settings.library_dir = str(tmp_path)
+    scan, = ops(draw("GUIDEDMOTION_PT_actions"), "guidedmotion.library_scan")  # not scanned while drawing
+    assert bpy.ops.guidedmotion.library_scan() == {"FINISHED"}
+    offers = ops(draw("GUIDEDMOTION_PT_actions"), "guidedmotion.use_library_clip")
+    assert [e[3]["text"] for e in offers] == ["dataset-1_jump_happy_001", "dataset-1_jump_tired_002"]
+    assert all(e[4].values["index"] == 0 for e in offers)  # only the unseen action gets offers
+
+    assert bpy.ops.guidedmotion.use_library_clip(index=0, path=offers[1][4].values["path"]) == {"FINISHED"}
+    item = settings.actions[0]
+    assert item.clip_source == "BVH" and item.clip_path.endswith("dataset-1_jump_tired_002.bvh")
+    log = draw("GUIDEDMOTION_PT_actions")  # with a reference: a note, no alert, no offers
+    assert "jumps twice — not in the training data: guided by your clip" in labels(log)
+    assert not [e for e in log if e[0] == "label" and e[1].effective("alert")]
+    assert not ops(log, "guidedmotion.use_library_clip")
+    with pytest.raises(RuntimeError, match="Clip file not found"):
+        bpy.ops.guidedmotion.use_library_clip(index=0, path=str(tmp_path / "gone.bvh"))
+
+    addon.generation.fill_actions(settings, settings.prompt, [  # a model folder without a vocabulary
+        {"verb": "jump", "text": "jumps twice", "local_description": "a person jumps twice", "weight": 0.5}])
+    assert settings.actions[0].known == "UNKNOWN"
+    assert "not in the training data" not in " ".join(labels(draw("GUIDEDMOTION_PT_actions")))
+
+
+def test_an_unexpected_failure_shows_one_line_and_prints_the_traceback(addon, capsys):
+    settings = bpy.context.scene.guidedmotion
+
+    def broken_backend(progress, cancel):
+        raise KeyError("joints")
+
+    job = addon.jobs.SLOT.start("parse", broken_backend, {"prompt": "a person waves"})
+    job.wait(5)
+    assert addon.generation.finish_parse(bpy.context, job) == "FAILED"
+    assert settings.error == "Unexpected KeyError: 'joints' (traceback printed to the system console)"
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "broken_backend" in err and "KeyError: 'joints'" in err
+    log = draw("GUIDEDMOTION_PT_generate")
+    assert " ".join(e[2] for e in log if e[0] == "label" and e[1].effective("alert")) == settings.error

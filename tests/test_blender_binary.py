@@ -5,7 +5,6 @@ no slots) and its keyframes, and by the venv's bpy 5.0 to check both evaluate to
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -13,7 +12,6 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "blender_chroot.sh"
 pytestmark = [pytest.mark.blender_binary, pytest.mark.slow]
 
 INSPECT = r'''
@@ -40,14 +38,8 @@ json.dump({"version": bpy.app.version_string, "takes": takes}, open(out + "/insp
 
 
 @pytest.fixture(scope="module")
-def chroot():
-    if shutil.which("bash") is None or not SCRIPT.is_file():
-        pytest.skip("scripts/blender_chroot.sh needs bash")
-    r = subprocess.run(["bash", str(SCRIPT), "build"], capture_output=True, text=True, timeout=1800)
-    if r.returncode != 0:
-        reason = (r.stderr.strip().splitlines() or ["no output"])[-1]
-        pytest.skip(f"cannot build the Blender chroot here: {reason}")
-    return SCRIPT
+def chroot(blender_chroot):
+    return blender_chroot  # conftest: built on first use; under CI=true a missing one fails
 
 
 def in_chroot(chroot, binds, *cmd, timeout=600):
@@ -57,10 +49,8 @@ def in_chroot(chroot, binds, *cmd, timeout=600):
     return subprocess.run(args + ["--", *map(str, cmd)], capture_output=True, text=True, timeout=timeout)
 
 
-def test_batch_in_blender_43_through_the_worker(chroot, tmp_path):
-    from core.models import save_random_model
-
-    model = save_random_model(tmp_path / "model", preset="tiny")
+def test_batch_in_blender_43_through_the_worker(chroot, random_model, tmp_path):
+    model = random_model(tmp_path / "model")
     out = tmp_path / "out"
     r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
                   "--python", "blender_ops/batch.py", "--", "--prompt", "a person walks forward then sits down",

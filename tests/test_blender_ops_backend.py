@@ -14,22 +14,26 @@ PROMPT = "a person walks forward then sits down"
 
 
 @pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    from core.models import save_random_model
-
-    return save_random_model(tmp_path_factory.mktemp("model") / "tiny", preset="tiny")
+def model_dir(tmp_path_factory, random_model):
+    return random_model(tmp_path_factory.mktemp("model") / "tiny", preset="tiny")
 
 
 def test_choosing_a_backend(tmp_path):
     model_dir = tmp_path / "model"  # backends check the folder now and load it on first use
     model_dir.mkdir()
     (model_dir / "config.json").write_text("{}")
-    assert isinstance(get_backend("auto", model_dir=model_dir), InProcessBackend)  # this venv has torch
+    from tests.conftest import TORCH_HERE  # "auto" runs in-process where torch imports, else in a worker
+
+    assert isinstance(get_backend("auto", model_dir=model_dir), InProcessBackend if TORCH_HERE else WorkerBackend)
     w = get_backend("auto", python="/usr/bin/python3", model_dir=model_dir)
     assert isinstance(w, WorkerBackend) and not w.running  # the worker starts on first use
     assert isinstance(get_backend("worker", model_dir=model_dir), WorkerBackend)
     with pytest.raises(BackendError, match="unknown backend 'gpu'"):
         get_backend("gpu")
+    if not TORCH_HERE:  # the in-process backend says what this Python lacks, and what to use instead
+        with pytest.raises(BackendError, match="torch.* not installed in .*use the worker backend"):
+            get_backend("inprocess", model_dir=model_dir)
+        return
     with pytest.raises(BackendError, match=r"model folder .*missing not found"):
         get_backend("inprocess", model_dir=tmp_path / "missing")
     with pytest.raises(BackendError, match="not a model folder: config.json is missing"):
@@ -38,6 +42,7 @@ def test_choosing_a_backend(tmp_path):
 
 @pytest.mark.slow
 def test_in_process_parse_generate_cancel(model_dir):
+    pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
     backend = get_backend("inprocess", model_dir=model_dir, device="cpu")
     info = backend.check()
     assert info["backend"] == "inprocess" and info["core"] is True and info["torch"]

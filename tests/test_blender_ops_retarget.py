@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from blender_ops.errors import MotionError, TargetError  # noqa: E402
 from blender_ops.evaluate import bone_heads_world  # noqa: E402
 from blender_ops import keyframes  # noqa: E402
 from blender_ops.retarget import apply_motion  # noqa: E402
-from blender_ops.rig_presets import PRESETS, name_key, resolve_mapping  # noqa: E402
+from blender_ops.rig_presets import RIG_TABLE, name_key, resolve_mapping  # noqa: E402
 from blender_ops.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, to_blender, to_hml  # noqa: E402
 
 pytestmark = pytest.mark.bpy
@@ -53,7 +54,7 @@ def _tail(heads, j):
 
 def mixamo_rig() -> bpy.types.Object:
     """Mixamo names as an FBX import leaves them: Y-up bones in cm under a 90 deg X turn, scale 0.01."""
-    names = {j: PRESETS["mixamo"][j][0] for j in JOINT_NAMES}
+    names = {j: RIG_TABLE["mixamo"].names[j][0] for j in JOINT_NAMES}
     heads = _smpl_layout(1.2)
     local = lambda p: 100.0 * to_hml(p)  # noqa: E731 - armature space of the imported rig
     bones = {}
@@ -82,7 +83,7 @@ def rigify_rig() -> bpy.types.Object:
         sh = JOINT_INDEX[f"{side}_shoulder"]
         for j in (f"{side}_elbow", f"{side}_wrist"):
             heads[JOINT_INDEX[j]] = _rotate_about(heads[JOINT_INDEX[j]], heads[sh], (0, sign, 0), math.radians(35))
-    names = {j: PRESETS["rigify_metarig"][j][0] for j in JOINT_NAMES if j != "spine2"} | {"spine2": "spine.002"}
+    names = {j: RIG_TABLE["rigify"].names[j][0] for j in JOINT_NAMES}
     bones = {}
     for j in range(22):
         parent = names[JOINT_NAMES[PARENTS[j]]] if PARENTS[j] >= 0 else None
@@ -130,13 +131,17 @@ def test_retarget_onto_rigify_metarig(scene, joints):
     rig = rigify_rig()
     rig.location = (1.0, 2.0, 0.0)
     take = apply_motion(rig, joints, action_name="walk")
-    assert take.preset == "rigify_metarig"
+    assert take.preset == "rigify"
     assert take.scale == pytest.approx(0.9, rel=1e-3)
-    assert sorted(take.unmapped_bones) == ["breast.L", "heel.02.L", "pelvis.L", "spine.005"]
+    assert sorted(take.unmapped_bones) == ["breast.L", "heel.02.L", "pelvis.L"]
+    assert take.held_bones == ["spine.005"] and take.reference == "rest"
     _check_follow(scene, rig, take, joints, origin=np.array([1.0, 2.0, 0.0]))
-    # unmapped bones carry no keys
+    # side bones carry no keys; spine.005, between neck and head, holds its rest pose
     paths = {fc.data_path for fc in keyframes.action_fcurves(take.action, rig)}
-    assert not any("pelvis.L" in p or "spine.005" in p for p in paths)
+    assert not any("pelvis.L" in p or "breast.L" in p for p in paths)
+    held = [fc for fc in keyframes.action_fcurves(take.action, rig) if "spine.005" in fc.data_path]
+    assert len(held) == 4 and all(abs(k.co[1] - (1.0 if fc.array_index == 0 else 0.0)) < 1e-6
+                                  for fc in held for k in fc.keyframe_points)
 
 
 def test_euler_bones_get_euler_keys(scene, joints):
@@ -159,7 +164,8 @@ def test_presets_and_name_matching():
     mapping, preset = resolve_mapping(cmu)
     assert preset == "cmu" and mapping["spine1"] == "Spine" and "spine2" not in mapping
     bandai = ["joint_Root", "Hips", "Spine", "Chest", "Neck", "Head", "UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L"]
-    assert resolve_mapping(bandai) == ({"pelvis": "Hips", "spine1": "Spine", "spine3": "Chest", "neck": "Neck",
+    # the dataset build reads Chest as spine2 (core.motion.rigs): the same table here
+    assert resolve_mapping(bandai) == ({"pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "neck": "Neck",
                                          "head": "Head", "left_hip": "UpperLeg_L", "left_knee": "LowerLeg_L",
                                          "left_ankle": "Foot_L", "left_foot": "Toes_L"}, "bandai")
     smplx = resolve_mapping(JOINT_NAMES + ["jaw", "left_index1"])
@@ -183,7 +189,9 @@ def test_custom_mapping_dict(scene, joints):
                                "shin": ((0.1, 0, 0.5), (0.1, 0, 0.1), "leg")})
     take = apply_motion(rig, joints[:10], action_name="c", mapping={"pelvis": "root", "left_hip": "leg", "left_knee": "shin"})
     assert take.mapping == {"pelvis": "root", "left_hip": "leg", "left_knee": "shin"}
-    assert take.unmapped_bones == []
+    assert take.unmapped_bones == [] and take.preset == "custom"
+    with pytest.raises(TargetError, match=r"names bone\(s\) \['thigh'\] that 'Custom' does not have"):
+        apply_motion(rig, joints[:10], action_name="c", mapping={"pelvis": "root", "left_hip": "thigh"})
 
 
 def _scene_state():
@@ -222,3 +230,77 @@ def test_bad_motion(scene, bad, message):
     with pytest.raises(MotionError, match=message):
         apply_motion(rig, bad, action_name="x")
     assert _scene_state() == before
+
+
+def _keys(action, obj):
+    return {(fc.data_path, fc.array_index): np.array([k.co[1] for k in fc.keyframe_points])
+            for fc in keyframes.action_fcurves(action, obj)}
+
+
+def test_capture_solve_write_is_apply_motion_with_the_solve_off_the_main_thread(scene, joints):
+    import threading
+
+    from blender_ops.retarget import capture_rig, solve_take, write_take
+
+    a, b = rigify_rig(), rigify_rig()
+    b.name = "metarig B"
+    whole = apply_motion(a, joints[:60], action_name="whole")
+    snapshot = capture_rig(b)
+    box = {}
+    worker = threading.Thread(target=lambda: box.update(solved=solve_take(snapshot, joints[:60], fps=20)))
+    worker.start()
+    worker.join()
+    split = write_take(b, box["solved"], "split")
+    assert (split.frame_start, split.frame_end, split.mapping, split.held_bones) == \
+        (whole.frame_start, whole.frame_end, whole.mapping, whole.held_bones)
+    ka, kb = _keys(whole.action, a), _keys(split.action, b)
+    assert ka.keys() == kb.keys()
+    assert max(np.abs(ka[k] - kb[k]).max() for k in ka) == 0.0
+
+
+def test_solve_take_runs_without_bpy(scene, joints, tmp_path):
+    """The solve imports and runs in a Python where bpy cannot even be imported."""
+    import json
+    import subprocess
+    import sys
+
+    from blender_ops.retarget import capture_rig, solve_take
+
+    snap = capture_rig(mixamo_rig())
+    rest = snap.rest
+    np.savez(tmp_path / "snap.npz", rest_rot=rest.rest_rot, rest_head=rest.rest_head, world=snap.matrix_world,
+             joints=joints[:30])
+    (tmp_path / "snap.json").write_text(json.dumps({"names": rest.names, "parents": rest.parents,
+                                                    "connected": rest.connected, "modes": snap.rotation_modes}))
+    code = f"""
+import sys, json
+sys.modules["bpy"] = None  # any bpy import fails
+sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+import numpy as np
+from blender_ops.pose_solver import RigRest
+from blender_ops.take_solver import RigSnapshot, solve_take
+a = np.load({str(tmp_path / 'snap.npz')!r}, allow_pickle=False)
+m = json.load(open({str(tmp_path / 'snap.json')!r}))
+rest = RigRest(m["names"], m["parents"], a["rest_rot"], a["rest_head"], m["connected"])
+solved = solve_take(RigSnapshot("Mixamo", rest, m["modes"], a["world"], 20.0), a["joints"], fps=20)
+np.savez({str(tmp_path / 'out.npz')!r}, **{{f"{{b}}|{{p}}": v for b, p, v in solved.channels}})
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    here = solve_take(snap, joints[:30], fps=20)
+    there = np.load(tmp_path / "out.npz", allow_pickle=False)
+    assert sorted(there.files) == sorted(f"{b}|{p}" for b, p, _ in here.channels)
+    for b, p, v in here.channels:
+        np.testing.assert_array_equal(there[f"{b}|{p}"], v)
+
+
+def test_write_take_refuses_a_rig_that_changed_and_leaves_the_scene(scene, joints):
+    from blender_ops.retarget import capture_rig, solve_take, write_take
+
+    rig = create_smpl_armature("Rig")
+    solved = solve_take(capture_rig(rig), joints[:20], fps=20)
+    rig.pose.bones["left_knee"].rotation_mode = "XYZ"
+    before = _scene_state()
+    with pytest.raises(TargetError, match="rotation mode of 'left_knee' changed.*generate again"):
+        write_take(rig, solved, "late")
+    assert _scene_state() == before and rig.animation_data is None

@@ -186,3 +186,45 @@ def test_posture_participle_is_a_manner_not_an_action():
     (stand,) = g.actions
     assert stand.verb == "stand"
     assert roles(stand)["ARGM-MNR"] == ["with both arms stretched out"]
+
+
+@pytest.mark.parametrize("text, verbs", [
+    # human wordings of the Bandai contents: the user's verb is kept (it names the slider)
+    ("a man strolls straight ahead", ["stroll"]),
+    ("a woman saunters forward", ["saunter"]),
+    ("a man treads slowly forward", ["tread"]),
+    ("a person trots forward", ["trot"]),
+    ("someone dashes forward", ["dash"]),
+    ("a person takes a bow", ["bow"]),
+    ("the human takes a deep bow", ["bow"]),
+    ("a person bends forward at the waist", ["bend"]),
+    ("someone shoots his right arm up", ["shoot up"]),
+    ("a person puts up both hands", ["put up"]),
+    ("a person sticks her left hand up", ["stick up"]),
+    ("a person reaches up with the left hand", ["reach up"]),
+    ("the person lifts his right arm above his head", ["lift"]),
+    ("a person veers left", ["veer"]),
+    ("a person curves to the right", ["curve"]),
+    # purposes and manners are not actions of their own
+    ("a man waves a hand to say goodbye", ["wave"]),
+    ("a man waves both hands to say hello", ["wave"]),
+    ("a man waves his right hand in greeting", ["wave"]),
+    ("a person walks diagonally backward to the left as if exhausted", ["walk"]),
+    ("a human dances as though worn out", ["dance"]),
+    ("a character first wanders straight forward stiffly like an old person, then pivots to the right",
+     ["wander", "pivot"]),
+    # verbs the tagger hung on the previous clause
+    ("a person first ambles forward at an angle to the left sluggishly, then shuffles to the left", ["amble", "shuffle"]),
+    ("a human strolls sideways to his left like a giant, after that lifts both of his arms above his head",
+     ["stroll", "lift"]),
+    ("a person raises both hands happily, kicks theatrically, like in a musical, and then waves bye-bye",
+     ["raise", "kick", "wave"]),
+    ("a person calls out to someone, then dances timidly, and waves goodbye proudly", ["call out", "dance", "wave"]),
+    ("the subject runs in a straight line in a sad way, then turns to its left", ["run", "turn"]),
+    ("a human throws punches proudly", ["throw"]),
+    # KIT-ML
+    ("A human performs a 90 degree right curve", ["curve"]),
+    ("A human slowly walks forwards then stops.", ["walk", "stop"]),
+])
+def test_human_wordings_of_the_training_contents(text, verbs):
+    assert [a.verb for a in parse(text).actions] == verbs

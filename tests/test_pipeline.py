@@ -8,7 +8,8 @@ import torch
 
 from core.models import save_random_model
 from core.models.io import ModelFolderError, load_model, stored_keys
-from core.pipeline import GenerationCancelled, GuidedMotionPipeline, MotionResult
+from core.motion.bvh import Motion, save_bvh
+from core.pipeline import LAMBDA_RANGE, GenerationCancelled, GuidedMotionPipeline, MotionResult
 
 TEXT = "a person walks forward then sits down slowly"
 FAST = (4, 4, 4)
@@ -83,8 +84,13 @@ def test_same_seed_identical_other_seed_differs(pipe, model_dir):
 
 
 def test_zero_lambda_is_exactly_unguided(pipe, model_dir):
-    unguided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[0.0, 0.0])
-    assert unguided.local_actions == [None, None]  # nothing to guide: locals not sampled
+    unguided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[0.0, 0.0], ranges=False)
+    assert unguided.local_actions == [None, None]  # nothing to guide, no ranges: locals not sampled
+    assert unguided.action_ranges is None
+    # with ranges the local actions are sampled for the alignment only: the motion is the same
+    ranged = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[0.0, 0.0])
+    assert ranged.local_actions[0] is not None and len(ranged.action_ranges) == 2
+    assert np.array_equal(ranged.joints, unguided.joints)
     guided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
     assert not np.array_equal(unguided.joints, guided.joints)
     # with rho = 0 the local actions are sampled and the guide runs, but nothing may change
@@ -120,6 +126,16 @@ def test_cached_regeneration_equals_full_regeneration(pipe, model_dir):
     assert np.array_equal(regen.joints, full.joints) and np.array_equal(regen.features, full.features)
     for x, y in zip(regen.local_actions, full.local_actions):
         assert np.array_equal(x, y)
+    assert regen.action_ranges == full.action_ranges
+    # the same with per-action variants: the first call picks one, the regeneration another
+    pipe.generate(TEXT, seed=6, n_frames=50, steps=FAST, n_variants=3, variants={0: 2})
+    calls.clear()
+    regen = pipe.generate(TEXT, seed=6, n_frames=50, steps=FAST, n_variants=3, variants={1: 1}, lambdas=[0.5, 0.7],
+                          callback=lambda lvl, i, n: calls.append(lvl))
+    assert set(calls) == {"action", "specific"}
+    full = fresh.generate(TEXT, seed=6, n_frames=50, steps=FAST, n_variants=3, variants={1: 1}, lambdas=[0.5, 0.7])
+    assert np.array_equal(regen.joints, full.joints) and regen.action_ranges == full.action_ranges
+    assert all(np.array_equal(x, y) for x, y in zip(regen.local_actions, full.local_actions))
 
 
 def test_callback_counts_every_step_and_cancel(pipe):
@@ -162,14 +178,162 @@ def test_lambda_forms_and_errors(pipe):
         pipe.generate(TEXT, steps=FAST, local_actions={5: np.zeros((10, 22, 3))})
 
 
+def test_lambda_range(pipe):
+    assert LAMBDA_RANGE == (0.0, 4.0)
+    ok = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, lambdas=[4.0, 0.0])
+    assert np.isfinite(ok.joints).all() and ok.lambdas == [4.0, 0.0]
+    for bad, who in (([100, 100], "'walk'"), ([1.0, -0.5], "'sit down'"), ([float("nan"), 1.0], "'walk'"),
+                     ({"sit down": float("inf")}, "'sit down'"), ({0: 4.01}, "'walk'")):
+        with pytest.raises(ValueError, match=rf"action \d \({who}\).*allowed range is 0 to 4"):
+            pipe.generate(TEXT, steps=FAST, lambdas=bad)
+    with pytest.raises(ValueError, match="must be a number from 0 to 4"):
+        pipe.generate(TEXT, steps=FAST, lambdas=["strong", 1.0])
+
+
+def test_guide_never_overshoots():
+    """A step may close at most the whole gap between z0_hat and the references' weighted mean:
+    with any weight the latent stays between the two (lambdas=[100, 100] used to give NaN)."""
+    from core.diffusion.guidance import MAX_PULL, LocalActionGuide
+    from core.diffusion.scheduler import predict_x0
+    from core.models.config import GuidanceConfig
+
+    g = torch.Generator().manual_seed(0)
+    z_t, eps, refs = (torch.randn(1, 4, 8, generator=g) for _ in range(3))
+    refs = refs[:, None]
+    a_bar = 0.6
+    x0 = predict_x0(z_t, eps, a_bar)
+    z_prev = a_bar ** 0.5 * x0 + (1 - a_bar) ** 0.5 * eps  # a DDIM step to the same noise level
+    cfg = GuidanceConfig()
+    small = LocalActionGuide(refs, torch.tensor([[0.5]]), cfg)
+    rho = 0.01 * a_bar
+    assert float(small.step_fraction(rho, a_bar)) < MAX_PULL
+    unguarded = z_prev - rho * small.gradient(z_t, eps, a_bar)
+    assert torch.equal(small.apply(z_prev, z_t, eps, a_bar, 0, 50), unguarded)  # inside: bit for bit
+    huge = LocalActionGuide(refs, torch.tensor([[1e4]]), cfg)
+    out = huge.apply(z_prev, z_t, eps, a_bar, 0, 50)
+    assert torch.isfinite(out).all()
+    moved_x0 = x0 - (z_prev - out) / a_bar ** 0.5  # z0_hat after the step, same noise estimate
+    torch.testing.assert_close(moved_x0, refs[:, 0], atol=1e-5, rtol=1e-5)  # lands on the target, no further
+    zero = LocalActionGuide(refs, torch.tensor([[0.0]]), cfg)
+    assert torch.equal(zero.apply(z_prev, z_t, eps, a_bar, 0, 50), z_prev)
+
+
+def test_largest_lambda_with_few_steps_stays_finite(pipe):
+    """Drafts (few steps) multiply the per-step pull by 50 / steps: the guard keeps them bounded."""
+    base = pipe.generate(TEXT, seed=3, n_frames=60, steps=(2, 2, 2), lambdas=[0.0, 0.0], ranges=False)
+    r = pipe.generate(TEXT, seed=3, n_frames=60, steps=(2, 2, 2), lambdas=[4.0, 4.0], ranges=False)
+    assert np.isfinite(r.joints).all() and not np.array_equal(r.joints, base.joints)
+    assert np.abs(r.features).max() < 10 * np.abs(base.features).max()
+
+
+def test_non_finite_motion_is_an_error(pipe, model_dir):
+    loaded = load_model(model_dir)
+    with torch.no_grad():
+        loaded.model.vaes["specific"].head.weight.fill_(float("inf"))  # a broken decoder
+    broken = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    with pytest.raises(RuntimeError, match="decoded motion is not finite.*lambdas"):
+        broken.generate(TEXT, seed=1, n_frames=40, steps=FAST)
+
+
 def test_variants(pipe):
     r0 = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2, variant=0)
     r1 = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2, variant=1)
     rall = pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, n_variants=2)
     assert not np.array_equal(r0.local_actions[0], r1.local_actions[0])
     assert not np.array_equal(r0.joints, r1.joints) and not np.array_equal(rall.joints, r0.joints)
+    assert r1.variants == [1, 1] and rall.variants == [None, None] and r1.n_variants == 2
     with pytest.raises(ValueError, match="variant"):
         pipe.generate(TEXT, steps=FAST, n_variants=2, variant=2)
+
+
+def test_per_action_variants(pipe):
+    kw = dict(seed=1, n_frames=40, steps=FAST, n_variants=3)
+    every = pipe.generate(TEXT, variant=1, **kw)
+    both = pipe.generate(TEXT, variants={0: 1, "sit down": 1}, **kw)
+    assert np.array_equal(every.joints, both.joints)  # the global variant = the same i for every action
+    mean = pipe.generate(TEXT, **kw)
+    walk2 = pipe.generate(TEXT, variants={"walk": 2}, **kw)
+    assert walk2.variants == [2, None]
+    assert not np.array_equal(walk2.joints, mean.joints)
+    # each action shows its own chosen variant; the other keeps the mean's (shown as variant 0)
+    only0 = pipe.generate(TEXT, variant=0, **kw)
+    v2 = pipe.generate(TEXT, variant=2, **kw)
+    assert np.array_equal(walk2.local_actions[0], v2.local_actions[0])
+    assert np.array_equal(walk2.local_actions[1], only0.local_actions[1])
+    assert pipe.generate(TEXT, variants=[2, None], **kw).variants == [2, None]
+    # a variant picks only its own action's reference: with action 1 off, its choice changes nothing
+    off = dict(kw, lambdas=[0.6, 0.0])
+    assert np.array_equal(pipe.generate(TEXT, variants={1: 2}, **off).joints, pipe.generate(TEXT, **off).joints)
+    # variants overrides the global variant for the actions it lists
+    mixed = pipe.generate(TEXT, variant=1, variants={0: 2}, **kw)
+    assert mixed.variants == [2, 1]
+    with pytest.raises(ValueError, match=r"variants\[1\] \('sit down'\).*0\.\.2 \(n_variants=3\), got 3"):
+        pipe.generate(TEXT, variants={1: 3}, **kw)
+    with pytest.raises(ValueError, match=r"variants: 'jump' is neither.*\['walk', 'sit down'\]"):
+        pipe.generate(TEXT, variants={"jump": 0}, **kw)
+    with pytest.raises(ValueError, match=r"action index 2 out of range.*\['walk', 'sit down'\]"):
+        pipe.generate(TEXT, variants={2: 0}, **kw)
+    with pytest.raises(ValueError, match="one per action"):
+        pipe.generate(TEXT, variants=[0], **kw)
+    with pytest.raises(ValueError, match="0..0"):
+        pipe.generate(TEXT, seed=1, n_frames=40, steps=FAST, variants={0: 1})
+    with pytest.raises(ValueError, match="n_variants must be a whole number from 1 to 16"):
+        pipe.generate(TEXT, steps=FAST, n_variants=0)
+
+
+def test_action_ranges(pipe):
+    r = pipe.generate(TEXT, seed=2, n_frames=70, steps=FAST)
+    assert len(r.action_ranges) == 2 and r.action_ranges[0][0] == 0 and r.action_ranges[-1][1] == 70
+    assert r.action_ranges[0][1] == r.action_ranges[1][0] and all(s < e for s, e in r.action_ranges)
+    assert all(isinstance(x, int) for rng in r.action_ranges for x in rng) and "ranges" in r.timings
+    one = pipe.generate("a man jumps", seed=2, n_frames=30, steps=FAST)
+    assert one.action_ranges == [(0, 30)]
+    assert pipe.generate(TEXT, seed=2, n_frames=70, steps=FAST, ranges=False).action_ranges is None
+
+
+def test_vocabulary_and_known(pipe, model_dir, tmp_path):
+    import shutil
+
+    assert pipe.vocabulary["verbs"]["walk"] > 0 and "source" in pipe.vocabulary
+    assert pipe.parse(TEXT).known == [True, True]
+    assert pipe.parse("a person juggles three balls then walks forward").known == [False, True]
+    bare = tmp_path / "bare"
+    shutil.copytree(model_dir, bare)
+    (bare / "vocabulary.json").unlink()
+    no_vocab = GuidedMotionPipeline(load_model(bare), pipe.text_encoder, pipe.device)
+    assert no_vocab.vocabulary is None and no_vocab.parse(TEXT).known == [None, None]
+    (bare / "vocabulary.json").write_text('{"verbs": ["walk"]}')
+    with pytest.raises(ModelFolderError, match="'verbs' must be an object"):
+        load_model(bare)
+    (bare / "vocabulary.json").write_text('{"verbs": ')
+    with pytest.raises(ModelFolderError, match="vocabulary.json is not valid JSON"):
+        load_model(bare)
+
+
+def test_user_clip_forms(pipe, ref_joints, tmp_path):
+    kw = dict(seed=4, n_frames=40, steps=FAST, lambdas=[1.0, 0.5])
+    arr = pipe.generate(TEXT, local_actions={0: ref_joints}, **kw)
+    motion = pipe.generate(TEXT, local_actions={"walk": Motion(joints=ref_joints, name="012314")}, **kw)
+    assert np.array_equal(arr.joints, motion.joints)  # a Motion, by verb, is the same clip
+    path = save_bvh(tmp_path / "clip.bvh", ref_joints)
+    from_file = pipe.generate(TEXT, local_actions={0: str(path)}, **kw)
+    assert len(from_file.local_actions[0]) == len(ref_joints) - 1
+    np.testing.assert_allclose(from_file.joints, arr.joints, atol=1e-3)  # BVH round trip: ~1e-5 m apart
+    with pytest.raises(ValueError, match=r"local_actions\[1\] \('sit down'\): joints must be \(T, 22, 3\).*\(30, 24, 3\)"):
+        pipe.generate(TEXT, local_actions={1: np.zeros((30, 24, 3))}, **kw)
+    with pytest.raises(ValueError, match=r"local_actions\[0\] \('walk'\): no BVH file at .*missing.bvh"):
+        pipe.generate(TEXT, local_actions={0: str(tmp_path / "missing.bvh")}, **kw)
+    (tmp_path / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    with pytest.raises(ValueError, match=r"local_actions\[0\] \('walk'\): cannot load .*broken.bvh"):
+        pipe.generate(TEXT, local_actions={0: tmp_path / "broken.bvh"}, **kw)
+    with pytest.raises(ValueError, match=r"local_actions\[0\] \('walk'\): the clip runs at 30"):
+        pipe.generate(TEXT, local_actions={0: Motion(joints=ref_joints, fps=30)}, **kw)
+    with pytest.raises(ValueError, match=r"local_actions\[0\] \('walk'\): the clip has NaN"):
+        pipe.generate(TEXT, local_actions={0: np.full((10, 22, 3), np.nan)}, **kw)
+    with pytest.raises(ValueError, match=r"local_actions\[0\] \('walk'\): .*zero length"):
+        pipe.generate(TEXT, local_actions={0: np.zeros((10, 22, 3))}, **kw)
+    with pytest.raises(ValueError, match="local_actions: 'jump' is neither"):
+        pipe.generate(TEXT, local_actions={"jump": ref_joints}, **kw)
 
 
 def test_generate_many_matches_generate(pipe):

@@ -238,3 +238,86 @@ def test_close_does_not_wait_for_a_busy_worker(model_dir):
     job.join(30)
     assert not job.is_alive() and errors
     assert re.search("killed by signal 9|backend was closed", str(errors[0]))
+
+
+# ------------------------------------------- protocol 2 fields, spoken to the worker directly
+
+class _RawWorker:
+    """python -m core.worker on pipes, spoken to with the shared framing (no client in between)."""
+
+    def __init__(self, model_dir):
+        import sys
+
+        root = Path(__file__).resolve().parents[1]
+        env = dict(os.environ, PYTHONPATH=str(root), HF_HUB_OFFLINE="1", TRANSFORMERS_OFFLINE="1")
+        self.proc = subprocess.Popen([sys.executable, "-m", "core.worker", "--model", str(model_dir), "--device", "cpu"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     cwd=root, env=env)
+        self.hello, _ = read_message(self.proc.stdout)
+        self.ready, _ = read_message(self.proc.stdout)
+        self.next_id = 0
+
+    def request(self, header, arrays=None):
+        self.next_id += 1
+        self.proc.stdin.write(encode_message({**header, "id": self.next_id}, arrays))
+        self.proc.stdin.flush()
+        while True:
+            reply, arrays_in = read_message(self.proc.stdout)
+            if reply["type"] != "progress":
+                assert reply["id"] == self.next_id
+                return reply, arrays_in
+
+    def close(self):
+        self.proc.stdin.write(encode_message({"type": "shutdown"}))
+        self.proc.stdin.close()
+        self.proc.wait(30)
+
+
+@pytest.fixture(scope="module")
+def raw_worker(model_dir):
+    w = _RawWorker(model_dir)
+    yield w
+    w.close()
+
+
+@pytest.mark.slow
+def test_protocol_2_variants_ranges_known(raw_worker, model_dir, ref_joints, tmp_path):
+    from core.motion.bvh import save_bvh
+    from core.pipeline import GuidedMotionPipeline
+
+    assert raw_worker.hello["protocol"] == PROTOCOL == 2 and raw_worker.ready["type"] == "ready"
+    parsed, _ = raw_worker.request({"type": "parse", "text": "a person juggles then sits down"})
+    assert [a["known"] for a in parsed["actions"]] == [False, True]  # the random model's vocabulary.json
+
+    req = {"type": "generate", "text": PROMPT, "seed": 3, "n_frames": 40, "steps": [4, 4, 4],
+           "n_variants": 2, "variants": {"0": 1}, "lambdas": {"1": 0.8}}
+    reply, arrays = raw_worker.request(req)
+    assert reply["type"] == "result", reply
+    assert reply["variants"] == [1, None] and reply["n_variants"] == 2
+    ranges = reply["action_ranges"]
+    assert len(ranges) == 2 and ranges[0][0] == 0 and ranges[1][1] == 40 and ranges[0][1] == ranges[1][0]
+    assert [a["known"] for a in reply["actions"]] == [True, True]
+    pipe = GuidedMotionPipeline.from_pretrained(model_dir, device="cpu")
+    local = pipe.generate(PROMPT, seed=3, n_frames=40, steps=(4, 4, 4), n_variants=2, variants={0: 1},
+                          lambdas={1: 0.8})
+    np.testing.assert_allclose(arrays["joints"], local.joints, atol=1e-5)
+    assert ranges == [list(r) for r in local.action_ranges]
+
+    no_ranges, _ = raw_worker.request({**req, "ranges": False})
+    assert no_ranges["action_ranges"] is None
+
+    # a user clip as a .bvh path (local_paths) is the same clip as the joints sent as an array
+    path = save_bvh(tmp_path / "clip.bvh", ref_joints)
+    by_path, a1 = raw_worker.request({**req, "local_paths": {"0": str(path)}})
+    by_array, a2 = raw_worker.request(req, {"local:0": ref_joints})
+    assert by_path["type"] == by_array["type"] == "result"
+    np.testing.assert_allclose(a1["joints"], a2["joints"], atol=1e-3)
+
+    bad, _ = raw_worker.request({**req, "variants": {"1": 5}})
+    assert bad["type"] == "error" and bad["kind"] == "ValueError" and "0..1" in bad["message"]
+    bad, _ = raw_worker.request({**req, "lambdas": [100, 100]})
+    assert bad["kind"] == "ValueError" and "allowed range is 0 to 4" in bad["message"]
+    bad, _ = raw_worker.request({**req, "local_paths": {"0": str(tmp_path / "nope.bvh")}})
+    assert bad["kind"] == "ValueError" and "local_actions[0] ('walk'): no BVH file" in bad["message"]
+    bad, _ = raw_worker.request({**req, "local_paths": {"0": str(path)}}, {"local:0": ref_joints})
+    assert bad["kind"] == "ValueError" and "one clip per action" in bad["message"]

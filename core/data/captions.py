@@ -2,101 +2,24 @@
 
 A caption is a subject plus one or more local actions, each in the third person with the style
 as its manner: "a person walks forward proudly", "someone waves their right hand in a tired
-way", "a person walks forward, then raises both hands, and bows". Wording is drawn from phrase
-tables so each clip gets several differently worded captions.
+way", "a man strolls straight ahead, then lifts both of his arms into the air, and takes a deep
+bow". Wording is drawn from the phrase tables of `paraphrases` (verb synonyms, hands or arms,
+possessives that agree with the subject, KIT-ML-like frames), so each clip gets several
+differently worded captions. A phrase may hold `{poss}`, filled per caption from its subject.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
+from .paraphrases import (BACKWARD, DEFAULT_POSSESSIVE, FORWARD, GAITS, GESTURES, IN_PLACE, SIDESTEPS,
+                          STYLES, SUBJECT_POSSESSIVES, TURN_JOINS, WALK_CONTENTS, diagonal_backward,
+                          diagonal_forward, sideways, turning_travel, turns, turns_around, turns_full)
 from .trajectory import PathSummary
 
-SUBJECTS = ["a person", "someone", "the person", "a character", "a figure", "a human"]
-
-# content label -> list of (verb lemma, third-person phrase); `{side}` is filled with left/right
-GESTURES: dict[str, list[tuple[str, str]]] = {
-    "bow": [("bow", "bows"), ("bow", "bows politely"), ("bow", "bows from the waist"), ("bow", "bows deeply")],
-    "bye": [("wave", "waves goodbye"), ("wave", "waves a hand to say goodbye"), ("wave", "waves goodbye with one hand")],
-    "byebye": [
-        ("wave", "waves bye-bye"),
-        ("wave", "waves goodbye, moving a hand from side to side"),
-        ("say", "says bye-bye with a wave of the hand"),
-    ],
-    "guide": [
-        ("guide", "guides someone with a sweeping arm gesture"),
-        ("show", "shows the way with an open hand"),
-        ("gesture", "gestures the way with one arm"),
-    ],
-    "respond": [("respond", "responds with a gesture"), ("reply", "replies with a hand gesture"), ("respond", "responds to someone")],
-    "call": [("call", "calls out to someone"), ("call", "calls someone over"), ("beckon", "beckons someone to come")],
-    "punch": [("punch", "punches"), ("throw", "throws punches"), ("punch", "punches forward with the fists")],
-    "kick": [("kick", "kicks"), ("kick", "kicks with one leg"), ("throw", "throws a kick")],
-    "slash": [
-        ("slash", "slashes as if holding a sword"),
-        ("swing", "swings an imaginary sword"),
-        ("slash", "makes slashing strikes with the arms"),
-    ],
-    "dance-short": [("dance", "dances"), ("dance", "does a short dance"), ("dance", "dances to a rhythm")],
-    "dance-long": [("dance", "dances"), ("dance", "performs a dance"), ("dance", "dances to a rhythm")],
-    "raise-up-both-hands": [
-        ("raise", "raises both hands"),
-        ("raise", "raises both arms up"),
-        ("lift", "lifts both hands above the head"),
-        ("put up", "puts both hands up"),
-    ],
-    "raise-up-left-hand": [
-        ("raise", "raises the left hand"),
-        ("raise", "raises their left hand"),
-        ("lift", "lifts the left arm up"),
-        ("put up", "puts the left hand up"),
-    ],
-    "raise-up-right-hand": [
-        ("raise", "raises the right hand"),
-        ("raise", "raises their right hand"),
-        ("lift", "lifts the right arm up"),
-        ("put up", "puts the right hand up"),
-    ],
-    "wave-both-hands": [("wave", "waves both hands"), ("wave", "waves with both arms"), ("wave", "waves both hands in the air")],
-    "wave-left-hand": [("wave", "waves the left hand"), ("wave", "waves their left hand"), ("wave", "waves with the left hand")],
-    "wave-right-hand": [("wave", "waves the right hand"), ("wave", "waves their right hand"), ("wave", "waves with the right hand")],
-}
-
-# locomotion content -> gait verb forms (lemma, third person); the direction comes from the path
-GAITS: dict[str, list[tuple[str, str]]] = {
-    "walk": [("walk", "walks")],
-    "walk-back": [("walk", "walks")],
-    "walk-left": [("walk", "walks")],
-    "walk-right": [("walk", "walks")],
-    "walk-turn-left": [("walk", "walks")],
-    "walk-turn-right": [("walk", "walks")],
-    "run": [("run", "runs"), ("jog", "jogs")],
-    "dash": [("dash", "dashes"), ("sprint", "sprints")],
-}
-
-# style label -> manners; "" = no manner (normal clips are mostly captioned plainly)
-STYLES: dict[str, list[str]] = {
-    "normal": ["", "", "normally"],
-    "active": ["energetically", "in an energetic way", "actively"],
-    "angry": ["angrily", "in an angry way", "furiously"],
-    "childish": ["in a childish way", "like a child", "playfully like a child"],
-    "chimpira": ["like a thug", "in a swaggering, thuggish way", "with a cocky swagger"],
-    "feminine": ["in a feminine way", "femininely", "gracefully in a feminine manner"],
-    "giant": ["like a giant", "heavily like a giant", "in a big, lumbering way"],
-    "happy": ["happily", "cheerfully", "in a happy way"],
-    "masculinity": ["in a masculine way", "in a manly way", "with masculine confidence"],
-    "masculine": ["in a masculine way", "in a manly way", "with masculine confidence"],
-    "musical": ["theatrically, like in a musical", "in a musical, showy way", "with theatrical flair"],
-    "not-confident": ["timidly", "without confidence", "hesitantly"],
-    "old": ["like an old person", "in an elderly way", "slowly like an old man"],
-    "elderly": ["like an elderly person", "in an elderly way", "like an old person"],
-    "proud": ["proudly", "in a proud way", "with pride"],
-    "sad": ["sadly", "in a sad way", "sorrowfully"],
-    "tired": ["in a tired way", "wearily", "tiredly"],
-    "exhausted": ["as if exhausted", "in an exhausted way", "wearily"],
-    "youthful": ["youthfully", "in a youthful way", "with youthful energy"],
-}
+SUBJECTS = list(SUBJECT_POSSESSIVES)  # SUBJECTS[0] ("a person") words caption 0
 
 LOCOMOTION = set(GAITS)
 TURN_MIN_DEG = 35.0  # below this a heading change is drift, not a turn
@@ -107,6 +30,19 @@ class CaptionError(ValueError):
     """A content or style label that the phrase tables do not know."""
 
 
+class Wording(NamedTuple):
+    """One wording of an action: its verb, its phrase (may hold `{poss}`) and the verbs that
+    `core.graph.parse` reads off it (two for "walks forward and turns left")."""
+
+    verb: str
+    text: str
+    parsed: tuple[str, ...]
+
+
+def _wording(choice) -> Wording:
+    return choice if isinstance(choice, Wording) else Wording(choice[0], choice[1], (choice[0],))
+
+
 @dataclass
 class Action:
     """One local action: the verb, its third-person phrase (manner included) and its frames."""
@@ -115,7 +51,7 @@ class Action:
     text: str
     start: int
     end: int  # exclusive
-    choices: list[tuple[str, str]] = field(default_factory=list, repr=False)  # alternative wordings
+    choices: list[Wording] = field(default_factory=list, repr=False)  # alternative wordings
 
     def to_json(self) -> dict:
         return {"text": self.text, "verb": self.verb, "start": int(self.start), "end": int(self.end)}
@@ -131,14 +67,14 @@ def direction_phrases(move_deg: float) -> list[str]:
     """Travel direction relative to the body's facing (0 forward, +90 left, 180 back)."""
     a, side = abs(move_deg), ("left" if move_deg > 0 else "right")
     if a < 25:
-        return ["forward", "straight ahead", "forwards"]
+        return list(FORWARD)
     if a < 65:
-        return [f"diagonally forward to the {side}", f"forward and to the {side}", f"diagonally to the {side}"]
+        return diagonal_forward(side)
     if a < 115:
-        return [f"sideways to the {side}", f"to the {side} side", f"sideways to their {side}"]
+        return sideways(side)
     if a < 155:
-        return [f"diagonally backward to the {side}", f"backward and to the {side}"]
-    return ["backward", "backwards"]
+        return diagonal_backward(side)
+    return list(BACKWARD)
 
 
 def turn_phrases(turn_deg: float) -> list[tuple[str, str]]:
@@ -147,20 +83,30 @@ def turn_phrases(turn_deg: float) -> list[tuple[str, str]]:
     if a < TURN_MIN_DEG:
         return []
     if a < 135:
-        return [("turn", f"turns {side}"), ("turn", f"turns to the {side}"), ("turn", f"makes a {side} turn")]
+        return turns(side)
     if a < 225:
-        return [("turn", f"turns around to the {side}"), ("turn", f"turns around to their {side}")]
-    return [("turn", f"turns all the way around to the {side}"), ("turn", f"makes a full turn to the {side}")]
+        return turns_around(side)
+    return turns_full(side)
+
+
+def fill_possessive(phrase: str, poss: str = DEFAULT_POSSESSIVE) -> str:
+    """'raises {poss} right hand' -> 'raises his right hand'."""
+    return phrase.replace("{poss}", poss)
+
+
+def _action(choices: list, start: int, end: int) -> Action:
+    words = [_wording(c) for c in choices]
+    return Action(words[0].verb, fill_possessive(words[0].text), start, end, words)
 
 
 def _manners(style: str) -> list[str]:
     if style not in STYLES:
-        raise CaptionError(f"unknown style label {style!r}; add it to core.data.captions.STYLES")
+        raise CaptionError(f"unknown style label {style!r}; add it to core.data.paraphrases.STYLES")
     return STYLES[style]
 
 
-def _with_manner(phrases: list[tuple[str, str]], manners: list[str]) -> list[tuple[str, str]]:
-    return [(v, f"{p} {m}".strip()) for v, p in phrases for m in manners]
+def _with_manner(phrases: list, manners: list[str]) -> list[Wording]:
+    return [w._replace(text=f"{w.text} {m}".strip()) for w in map(_wording, phrases) for m in manners]
 
 
 def clip_actions(
@@ -174,32 +120,36 @@ def clip_actions(
     """
     manners = _manners(style) if manner else [""]
     if content in GESTURES:
-        choices = _with_manner(GESTURES[content], manners)
-        return [Action(choices[0][0], choices[0][1], 0, n_frames, choices)]
+        return [_action(_with_manner(GESTURES[content], manners), 0, n_frames)]
     if content not in GAITS:
-        raise CaptionError(f"unknown content label {content!r}; add it to core.data.captions.GESTURES or GAITS")
+        raise CaptionError(f"unknown content label {content!r}; add it to core.data.paraphrases.GESTURES or GAITS")
     if path is None:
         raise CaptionError(f"locomotion clip ({content}) needs its root path to be captioned")
-    gaits = GAITS[content]
-    if path.distance < MOVE_MIN_M:
-        moves = [(v, f"{p} in place") for v, p in gaits]
-    else:
-        moves = [(v, f"{p} {d}") for v, p in gaits for d in direction_phrases(path.move_deg)]
-    turns = turn_phrases(path.turn_deg)
-    if not turns:
-        choices = _with_manner(moves, manners)
-        return [Action(choices[0][0], choices[0][1], 0, n_frames, choices)]
+    moves = locomotion_phrases(content, path)
+    turn = turn_phrases(path.turn_deg)
+    if not turn:
+        return [_action(_with_manner(moves, manners), 0, n_frames)]
     split = path.turn_start
     if split >= 10 and n_frames - split >= 10:
-        first = _with_manner(moves, manners)
-        second = turns
-        return [
-            Action(first[0][0], first[0][1], 0, split, first),
-            Action(second[0][0], second[0][1], split, n_frames, second),
-        ]
-    both = [(mv, f"{mp} and {tp}") for mv, mp in moves for _, tp in turns]
-    choices = _with_manner(both, manners)
-    return [Action(choices[0][0], choices[0][1], 0, n_frames, choices)]
+        return [_action(_with_manner(moves, manners), 0, split), _action(turn, split, n_frames)]
+    both = [Wording(mv, j.format(mp, tp), (mv, tv)) for mv, mp in moves for tv, tp in turn for j in TURN_JOINS]
+    if abs(path.turn_deg) < 135:
+        side = "left" if path.turn_deg > 0 else "right"
+        both += [Wording(mv, f"{mp} {suffix}", (mv, *tv)) for mv, mp in moves for tv, suffix in turning_travel(side)]
+    # the first wording stays "walks ... and turns ..." (caption 0 of older builds)
+    return [_action(_with_manner(both, manners), 0, n_frames)]
+
+
+def locomotion_phrases(content: str, path: PathSummary) -> list[tuple[str, str]]:
+    """(verb, phrase) for the travel of a locomotion clip: gait verb + direction read off the path."""
+    gaits = list(GAITS[content])
+    if path.distance < MOVE_MIN_M:
+        dirs = list(IN_PLACE)
+    else:
+        dirs = direction_phrases(path.move_deg)
+        if content in WALK_CONTENTS and 65 <= abs(path.move_deg) < 115:
+            gaits += SIDESTEPS
+    return [(v, p.replace("{dir}", d)) for v, p in gaits for d in dirs]
 
 
 def join_actions(texts: list[str], rng: np.random.Generator) -> str:
@@ -223,14 +173,23 @@ def make_captions(actions: list[Action], rng: np.random.Generator, n: int = 4) -
 
     The first caption uses each action's first wording, so `Action.text` matches caption 0.
     """
-    seen: list[str] = []
+    return [cap for cap, _ in draw_captions(actions, rng, n)]
+
+
+def draw_captions(actions: list[Action], rng: np.random.Generator, n: int = 4) -> list[tuple[str, list[str]]]:
+    """`make_captions` with, for each caption, the verbs the parser should read off it, in order."""
+    seen: dict[str, list[str]] = {}
     tries = 0
     while len(seen) < n and tries < 12 * n:
         first = tries == 0
         tries += 1
         subject = SUBJECTS[0] if first else SUBJECTS[rng.integers(len(SUBJECTS))]
-        texts = [a.text if first or not a.choices else a.choices[rng.integers(len(a.choices))][1] for a in actions]
+        options = SUBJECT_POSSESSIVES[subject]
+        poss = DEFAULT_POSSESSIVE if first else options[rng.integers(len(options))]
+        picked = [_wording((a.verb, a.text)) if not a.choices else
+                  a.choices[0] if first else a.choices[rng.integers(len(a.choices))] for a in actions]
+        texts = [a.text if first else fill_possessive(w.text, poss) for a, w in zip(actions, picked)]
         cap = f"{subject} {join_actions(texts, rng)}"
         if cap not in seen:
-            seen.append(cap)
-    return seen
+            seen[cap] = [v for w in picked for v in w.parsed]
+    return list(seen.items())

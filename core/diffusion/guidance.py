@@ -8,6 +8,12 @@ noise prediction is held constant in the gradient (no backward pass through the 
 grad = 2 (z0_hat - c_k) / sqrt(a_bar_t). rho_t = rho * s(t) * 50 / n_steps inside the step window,
 0 outside; s = 1, a_bar_t or sqrt(a_bar_t). The 50 / n_steps factor keeps the total pull of a
 draft (fewer steps) like that of the default 50 steps. docs/GUIDANCE.md has the measurements.
+
+Guard: one step moves z0_hat (x0) or z_t (zt) toward the weighted mean of the references by the
+fraction f = 2 rho_t sum_k |w_k| (/ a_bar_t for x0, an upper bound). Past f = 1 it overshoots, past
+2 it diverges (how lambdas=[100, 100] gave NaN). The update is scaled so f <= MAX_PULL: any rho and
+lambda give a bounded latent, and settings with f <= MAX_PULL (the default rho at lambda <= 4 and
+50 steps has f <= 0.16 for two actions) are untouched bit for bit.
 """
 from __future__ import annotations
 
@@ -25,6 +31,7 @@ def energy(z: torch.Tensor, refs: torch.Tensor) -> torch.Tensor:
 
 
 REFERENCE_STEPS = 50
+MAX_PULL = 1.0  # most of the gap to the references' weighted mean one step may close (see above)
 
 
 def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
@@ -59,10 +66,21 @@ class LocalActionGuide:
         w = self.weights.to(z_t.dtype)[..., None, None]
         return (2.0 * dz) * (w * diff).sum(1)
 
+    def step_fraction(self, rho: float, a_bar: float) -> torch.Tensor:
+        """(B,) fraction of the way to the references' weighted mean that one step with rho_t = rho
+        moves z0_hat ("x0", bounded above: the exact value has sqrt(a_bar_t a_bar_t-1)) or z_t ("zt")."""
+        total = self.weights.abs().sum(1).float()
+        return 2.0 * rho * total / (a_bar if self.cfg.energy == "x0" else 1.0)
+
     def apply(self, z_prev: torch.Tensor, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float,
               step: int, n_steps: int) -> torch.Tensor:
         rho = rho_at(self.cfg, step, n_steps, a_bar)
         if rho == 0.0:
             return z_prev
+        update = rho * self.gradient(z_t, eps, a_bar)
+        frac = self.step_fraction(rho, a_bar).to(z_prev.device)
+        if bool((frac > MAX_PULL).any()):  # scaled only where it would overshoot: others stay bit-equal
+            scale = torch.where(frac > MAX_PULL, MAX_PULL / frac.clamp_min(1e-30), torch.ones_like(frac))
+            update = update * scale.to(update.dtype)[:, None, None]
         # Zero weights give an exact zero update (z - 0 == z bit for bit): w = 0 is unguided.
-        return z_prev - rho * self.gradient(z_t, eps, a_bar)
+        return z_prev - update

@@ -8,12 +8,10 @@ import numpy as np
 import torch
 from diffusers import DDIMScheduler
 
+from ..cancel import GenerationCancelled
 from ..models.denoiser import Condition, Denoiser
 from .guidance import LocalActionGuide
-
-
-class GenerationCancelled(RuntimeError):
-    """Raised when the cancel flag is set during sampling."""
+from .scheduler import to_epsilon
 
 
 def is_cancelled(cancel) -> bool:
@@ -39,8 +37,10 @@ def initial_noise(seeds: list[int], shape: tuple[int, ...], device, dtype=torch.
 def sample_level(denoiser: Denoiser, cond: Condition, uncond: Condition | None, z_T: torch.Tensor, *,
                  scheduler: DDIMScheduler, steps: int, cfg_scale: float = 7.5, eta: float = 0.0,
                  guide: LocalActionGuide | None = None, level: str = "", callback: Callable | None = None,
-                 cancel=None) -> torch.Tensor:
-    """Run `steps` DDIM steps from z_T (B, Q, D). ``uncond`` None (or cfg_scale 1) disables CFG."""
+                 cancel=None, prediction_type: str = "epsilon") -> torch.Tensor:
+    """Run `steps` DDIM steps from z_T (B, Q, D). ``uncond`` None (or cfg_scale 1) disables CFG.
+    The denoiser's output (of `prediction_type`) is combined for CFG, then turned into the noise
+    estimate that the DDIM step and the guidance read (CFG is linear, so the order is the same)."""
     if steps < 1:
         raise ValueError(f"{level or 'level'}: steps must be >= 1, got {steps}")
     scheduler.set_timesteps(steps, device=z_T.device)
@@ -59,9 +59,11 @@ def sample_level(denoiser: Denoiser, cond: Condition, uncond: Condition | None, 
                 eps = e_u + cfg_scale * (e_c - e_u)
             else:
                 eps = denoiser(z, t, both)
+            a_bar = float(scheduler.alphas_cumprod[int(t)])
+            eps = to_epsilon(eps, z, a_bar, prediction_type)
             z_prev = scheduler.step(eps, t, z, eta=eta).prev_sample
             if guide is not None:
-                z_prev = guide.apply(z_prev, z, eps, float(scheduler.alphas_cumprod[int(t)]), i, steps)
+                z_prev = guide.apply(z_prev, z, eps, a_bar, i, steps)
         z = z_prev
         if callback is not None:
             callback(level, i + 1, steps)

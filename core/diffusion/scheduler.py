@@ -18,6 +18,30 @@ def make_scheduler(cfg: SchedulerConfig | None = None) -> DDIMScheduler:
     )
 
 
+def to_epsilon(output: torch.Tensor, z_t: torch.Tensor, a_bar: float, prediction_type: str) -> torch.Tensor:
+    """The noise estimate implied by a denoiser output of `prediction_type` at alpha_bar `a_bar`."""
+    if prediction_type == "epsilon":
+        return output
+    a, s = a_bar ** 0.5, (1.0 - a_bar) ** 0.5
+    if prediction_type == "v_prediction":      # v = a eps - s z0  ->  eps = a v + s z_t
+        return a * output + s * z_t
+    if prediction_type == "sample":            # z_t = a z0 + s eps
+        return (z_t - a * output) / max(s, 1e-6)
+    raise ValueError(f"unknown prediction_type {prediction_type!r}")
+
+
+def training_target(z0: torch.Tensor, noise: torch.Tensor, a_bar: torch.Tensor, prediction_type: str) -> torch.Tensor:
+    """What a denoiser of `prediction_type` should output for z_t = sqrt(a) z0 + sqrt(1 - a) noise;
+    `a_bar` broadcasts against z0 (e.g. (B, 1, 1))."""
+    if prediction_type == "epsilon":
+        return noise
+    if prediction_type == "v_prediction":
+        return a_bar.sqrt() * noise - (1 - a_bar).sqrt() * z0
+    if prediction_type == "sample":
+        return z0
+    raise ValueError(f"unknown prediction_type {prediction_type!r}")
+
+
 def alpha_bar(scheduler: DDIMScheduler, t: int | torch.Tensor) -> float:
     return float(scheduler.alphas_cumprod[int(t)])
 

@@ -1,6 +1,9 @@
 """python -m core.eval --model models/default --split test [--reps 20] [--data DIR] ...
 
-Prints one markdown table (real motion, VAE reconstruction per level, generated without and with
+Subcommands: `python -m core.eval probes ...` (prompt probes, core/eval/probes.py) and
+`python -m core.eval boundaries ...` (core/eval/boundaries.py); each takes its own options.
+
+Without a subcommand it prints one markdown table (real motion, VAE reconstruction per level, generated without and with
 local-action guidance, the complex subset), the reconstruction errors and the controllability
 line; `--results docs/RESULTS.md` also writes them there with the command and the date.
 """
@@ -18,17 +21,23 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _steps(text: str) -> tuple[int, int, int]:
-    try:
-        s = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        s = ()
-    if len(s) != 3 or min(s) < 1:
-        raise argparse.ArgumentTypeError(f"--steps wants three positive numbers m,a,s (e.g. 10,10,20), got {text!r}")
-    return s
+    from core.eval.cli_args import steps_arg
+
+    return steps_arg(text)
+
+
+SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries"}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m core.eval", description=__doc__.split("\n")[0])
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in SUBCOMMANDS:
+        import importlib
+
+        # imported only when asked for: each pulls in its own dependencies
+        return importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:])
+    ap = argparse.ArgumentParser(prog="python -m core.eval", description=__doc__.split("\n")[0],
+                                 epilog="subcommands: " + ", ".join(SUBCOMMANDS) + " (python -m core.eval probes --help)")
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
     ap.add_argument("--evaluator", default=str(ROOT / "models" / "evaluator"), help="evaluator folder")
     ap.add_argument("--data", default=str(ROOT / ".cache" / "datasets" / "bandai"), help="HumanML3D-layout dataset folder")

@@ -100,6 +100,14 @@ def _verb_like_position(tok: Any) -> bool:
     prev = previous_word(tok)
     if prev is not None and prev.lower_ in lx.SUBJECT_WORDS and tok.dep_ not in ("pobj", "dobj"):
         return True   # "a person shrugs shoulders" tagged as one noun compound
+    if prev is not None and prev.lower_ == "then" and tok.lower_.endswith("s") and tok.i == prev.i + 1:
+        return True   # "... and then saunters in a line": "then" + a third-person form is a verb
+    if tok.dep_ == "compound" and tok.head.lower_ in _GREETINGS:
+        return True   # "and waves goodbye": the tagger made "waves goodbye" a noun compound
+    if prev is not None and prev.lower_ == "," and tok.i == prev.i + 1 and tok.lower_.endswith("s") \
+            and not any(c.dep_ in ("det", "poss", "nummod", "amod") for c in tok.children) \
+            and tok.i + 1 < len(tok.doc) and tok.nbor(1).pos_ in ("ADV", "ADP", "PUNCT"):
+        return True   # "raises both hands, kicks theatrically, ...": a verb after a finished clause
     if any(c.dep_ in ("det", "poss", "nummod", "amod") for c in tok.children):
         return False
     if tok.dep_ in ("pobj", "compound") and tok.head.pos_ in ("ADP", "NOUN"):
@@ -107,6 +115,23 @@ def _verb_like_position(tok: Any) -> bool:
     if prev is None:
         return tok.dep_ == "ROOT"
     return prev.lower_ in ("and", "then", ",", "to") and tok.dep_ not in ("dobj", "pobj")
+
+
+def _next_clause_verb(tok: Any) -> bool:
+    """'..., then shuffles to the left': a third-person verb opening the next clause, which the
+    parser hung on the previous verb as its object."""
+    prev = tok.nbor(-1) if tok.i > 0 else None
+    return tok.tag_ == "VBZ" and prev is not None and prev.lower_ in ("then", ",", "and")
+
+
+def _after_that(det: Any) -> bool:
+    """'after that lifts ...': "that" belongs to the connector, not to a noun."""
+    return det.lower_ in ("that", "this") and det.i > 0 and det.nbor(-1).lower_ == "after"
+
+
+def _after_as_if(tok: Any) -> bool:
+    return tok.i >= 2 and tok.nbor(-1).lower_ in ("if", "though") and tok.nbor(-2).lower_ == "as" \
+        and tok.tag_ in ("VBN", "VBD", "JJ")
 
 
 def previous_word(tok: Any) -> Any | None:
@@ -125,23 +150,40 @@ def _is_action(tok: Any, limit: int) -> bool:
     if tok.lower_ in ("left", "right", "back", "side", "front", "forward", "forwards"):
         return False   # in motion captions these are directions, whatever the tagger says
     if tok.pos_ == "VERB":
+        if tok.dep_ == "compound" and tok.head.lower_ in _GREETINGS:
+            return True   # "waves goodbye" parsed as a noun compound
         if tok.dep_ in ("amod", "aux", "auxpass", "compound", "nmod"):
             return False
+        if tok.lower_.endswith("ly") and len(tok.text) > 4 and not lx.movement_lemma(tok.text):
+            return False   # "stiffly like an old person": an adverb the tagger called a verb
+        if _after_as_if(tok):
+            return False   # "as if exhausted", "as though worn out": a manner, not an action
+        if any(c.dep_ == "nsubj" and c.i == tok.i - 1 and c.pos_ == "NOUN" and lx.movement_lemma(c.text)
+               and any(g.lower_ in lx.SUBJECT_WORDS for g in c.children) for c in tok.children):
+            return False   # "a human throws punches": "throws" is the verb, "punches" its object
+        if tok.dep_ == "nsubj" and lx.movement_lemma(tok.text) and any(
+                c.i < tok.i and c.lower_ in lx.SUBJECT_WORDS for c in tok.children):
+            return True   # "the subject runs in a line, then turns": the parser made "runs" a subject
         if is_light_verb_gerund(tok) or is_object_control(tok):
             return False
         if is_posture(tok):
             return False   # "with both arms stretched out": a posture, not an action
-        if tok.dep_ in ("pobj", "dobj") and tok.tag_ != "VBG":
+        if tok.dep_ in ("pobj", "dobj") and tok.tag_ != "VBG" and not _next_clause_verb(tok):
             return False   # "from side to side", "throws punches": a noun the tagger called a verb
         if tok.dep_ in ("dobj", "pobj", "attr", "appos", "nsubj") and any(
                 c.dep_ in ("det", "nummod", "poss", "amod") and c.lower_ not in lx.TIME_WORDS
-                for c in tok.children):
+                and not _after_that(c) for c in tok.children):
             return False   # a noun the tagger called a verb: "performs one punch"
         if lemma == "do" and any(c.lower_ == "so" for c in tok.children):
             return False   # "while doing so" refers back to another action
         if any(c.lower_ == "where" and c.i < tok.i for c in tok.children):
             return False   # "back to where they started": a place, not an action
+        if tok.lower_ == "greeting" and tok.dep_ in ("pobj", "pcomp") and tok.head.lower_ == "in":
+            return False   # "waves in greeting": the wave's purpose, a noun the tagger called a verb
         if lemma == "say":
+            if any(c.dep_ == "aux" and c.lower_ == "to" for c in tok.children) and any(
+                    lx.movement_lemma(a.text) for a in tok.ancestors):
+                return False   # "waves a hand to say goodbye": the wave's purpose, not a second action
             # "says bye-bye" / "says hello" is a gesture; "says something" is not a movement
             return any(t.lower_ in _GREETINGS for t in tok.doc[tok.i + 1: tok.i + 3])
         if lemma == "look":

@@ -21,6 +21,7 @@ skip mimic imitate gallop prance strut swagger glide hover descend
 ascend mount dismount enter exit return approach retreat advance follow chase
 recover fidget twirl pivot spiral zigzag whirl stroke amble gesticulate strum cast drum box
 beat stretch wiggle shimmy moonwalk waltz tango salsa boogie hula skip somersault handstand
+saunter tread trudge plod trot race rush dash bolt veer curve stick hoist elevate lumber point beckon reply respond
 """.split())
 
 # Verbs that only frame another verb: "starts to walk", "keeps walking" -> the action is "walk".
@@ -58,6 +59,8 @@ PHRASAL: frozenset[tuple[str, str]] = frozenset({
     ("throw", "away"), ("spin", "around"), ("move", "back"), ("wave", "around"), ("stand", "still"),
     ("warm", "up"), ("cool", "down"), ("calm", "down"), ("kick", "off"), ("take", "off"),
     ("hold", "up"), ("hold", "out"), ("stretch", "out"), ("bow", "down"), ("sit", "back"),
+    # raising an arm: "puts his hand up", "sticks an arm up", "shoots the right arm up"
+    ("put", "up"), ("stick", "up"), ("shoot", "up"), ("throw", "up"), ("reach", "up"), ("stick", "out"),
 })
 
 # Direction words (adverbs or the noun after "to the"): ARGM-DIR.
@@ -118,6 +121,8 @@ IRREGULAR_LEMMA: dict[str, str] = {
     "struck": "strike", "shook": "shake", "bent": "bend", "held": "hold", "led": "lead",
     "tapping": "tap", "tapped": "tap", "flapping": "flap", "grabbing": "grab", "grabbed": "grab",
     "dragging": "drag", "dragged": "drag", "patting": "pat", "patted": "pat", "wiping": "wipe",
+    "trodden": "tread", "trod": "tread", "trotting": "trot", "trotted": "trot", "shot": "shoot",
+    "shooting": "shoot", "stuck": "stick", "sticking": "stick", "plodding": "plod", "plodded": "plod",
 }
 
 

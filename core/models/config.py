@@ -19,6 +19,7 @@ LEVELS = ("motion", "action", "specific")
 LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
 # The level whose latent conditions the next one (teacher-forced in training).
 PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
+PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
 
 
 
@@ -119,17 +120,31 @@ class GuidanceConfig:
 
 @dataclass
 class LengthConfig:
-    """Frames predicted from the graph when n_frames is None: a linear rule in the number of
-    actions and specifics, least-squares fitted on the training set by the diffusion stage."""
+    """Frames predicted from the graph when n_frames is None. With `per_verb` (mean frames of one
+    action of that verb in the training set, fitted by the diffusion stage) a take lasts the sum of
+    its actions' typical lengths (raise ~ 49 frames, bow ~ 93, walk ~ 149 in the Bandai data);
+    verbs the table lacks, or old model folders without it, fall back to the linear rule in the
+    number of actions and specifics."""
     intercept: float = 60.0
     per_action: float = 40.0
     per_specific: float = 0.0
     min_frames: int = 40
     max_frames: int = 196
+    per_verb: dict = field(default_factory=dict)
+    overlap: float = 0.0        # frames shared by consecutive actions (cross-fades in compositions)
 
-    def predict(self, n_actions: int, n_specifics: int) -> int:
-        n = self.intercept + self.per_action * n_actions + self.per_specific * n_specifics
+    def predict(self, n_actions: int, n_specifics: int, verbs=None) -> int:
+        if verbs and self.per_verb:
+            fallback = self.intercept + self.per_action
+            n = sum(float(self.per_verb.get(v, fallback)) for v in verbs) - self.overlap * (len(verbs) - 1)
+        else:
+            n = self.intercept + self.per_action * n_actions + self.per_specific * n_specifics
         return int(min(self.max_frames, max(self.min_frames, round(n))))
+
+    def predict_graph(self, graph) -> int:
+        """Frames for a SemanticGraph (its actions' verbs; at least one action)."""
+        verbs = [a.verb for a in graph.actions]
+        return self.predict(max(1, len(verbs)), len(graph.specifics), verbs)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -158,6 +173,15 @@ class GuidedMotionConfig:
     nfeats: int = 263
     fps: int = 20
     preset: str = "custom"
+    # What the denoisers predict: "epsilon" (the noise; the 2026-12-12 model), "v_prediction"
+    # (sqrt(a) eps - sqrt(1 - a) z0) or "sample" (z0). The sampler turns any of them into the
+    # noise estimate, so CFG and the local-action guidance read the same quantity.
+    prediction_type: str = "epsilon"
+    # Teacher forcing: Gaussian noise of std ~ U(0, prev_noise) on the true previous-level latent
+    # in training, so a level cannot just copy the level above and must read the text.
+    prev_noise: float = 0.0
+    # Trainable bag of words beside the frozen text features (left/right/both... reach the model).
+    words: list = field(default_factory=list)
 
     def __post_init__(self):
         for lvl in LEVELS:
@@ -180,6 +204,11 @@ class GuidedMotionConfig:
             raise ValueError(f"GuidedMotionConfig: gat in_dim {self.gat.get('in_dim')} != text_dim {self.text_dim}")
         if not 0.0 <= self.cond_drop < 1.0:
             raise ValueError("GuidedMotionConfig: cond_drop must be in [0, 1)")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"GuidedMotionConfig: prediction_type must be one of {PREDICTION_TYPES}, "
+                             f"got {self.prediction_type!r}")
+        if self.prev_noise < 0:
+            raise ValueError("GuidedMotionConfig: prev_noise must be >= 0")
 
     def vae(self, level: str) -> VAEConfig:
         return getattr(self, f"vae_{level}")

@@ -1,10 +1,14 @@
-"""Latent denoisers phi_m, phi_a, phi_s (paper Eq. 10-12): epsilon-prediction transformers.
+"""Latent denoisers phi_m, phi_a, phi_s (paper Eq. 10-12): transformers over the noisy latent.
+What the output means (noise, v or clean latent) is the model's `prediction_type`
+(core.models.config.GuidedMotionConfig); the sampler converts it to the noise estimate.
 
 Sequence = [timestep token, node tokens (the level's kinds), previous-level latent tokens,
 this level's latent tokens]; the output at the latent positions is the predicted noise.
 The condition is projected once per sample (`condition`) and reused at every sampling step.
 Classifier-free guidance: a dropped condition is one learned null token in place of the nodes;
 the previous-level latent stays (it is the hierarchy's input, not the text).
+Type and order embeddings start small (std 0.02): at N(0, 1) they were ~16x the node tokens
+and swamped the prompt-specific part of the condition (shared/notes/MODEL_DIAGNOSIS.md).
 """
 from __future__ import annotations
 
@@ -57,6 +61,8 @@ class Denoiser(nn.Module):
         self.node_proj = nn.Linear(cfg.node_dim, w)
         self.type_emb = nn.Embedding(6, w)
         self.action_order = nn.Embedding(cfg.max_actions, w)
+        nn.init.normal_(self.type_emb.weight, std=0.02)
+        nn.init.normal_(self.action_order.weight, std=0.02)
         self.null_token = nn.Parameter(torch.randn(w) * 0.02)
         if cfg.prev_tokens:
             self.prev_in = nn.Linear(cfg.prev_latent_dim, w)
@@ -113,7 +119,8 @@ class Denoiser(nn.Module):
 
     # ------------------------------------------------------------------ forward
     def forward(self, z: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
-        """z (B, Q, D') noisy scaled latent, t (B,) or scalar timesteps -> predicted noise (B, Q, D')."""
+        """z (B, Q, D') noisy scaled latent, t (B,) or scalar timesteps -> (B, Q, D') prediction
+        (noise, v or clean latent, as the model's prediction_type says)."""
         c = self.cfg
         if z.dim() != 3 or z.shape[1:] != (c.num_tokens, c.latent_dim):
             raise ValueError(f"{c.level} denoiser: z must be (B, {c.num_tokens}, {c.latent_dim}), got {tuple(z.shape)}")

@@ -34,6 +34,7 @@ class GraphBatch:
     edge_type: torch.Tensor   # (B, N, N) long, EDGE_TYPES index, -1 = no edge
     node_kind: torch.Tensor   # (B, N) long: 0 motion, 1 action, 2 specific, -1 padding
     mask: torch.Tensor        # (B, N) bool, True = real node
+    texts: list | None = None  # per graph, each node's text (core.models.words.node_texts), for the word bag
 
     @property
     def n_actions(self) -> torch.Tensor:
@@ -45,7 +46,7 @@ class GraphBatch:
 
     def to(self, device) -> "GraphBatch":
         return GraphBatch(self.x.to(device), self.edge_type.to(device), self.node_kind.to(device),
-                          self.mask.to(device))
+                          self.mask.to(device), self.texts)
 
     @classmethod
     def from_graphs(cls, graphs: Sequence, node_features: Sequence) -> "GraphBatch":
@@ -74,7 +75,9 @@ class GraphBatch:
                 t = EDGE_INDEX[e.type]
                 edge_type[i, e.src, e.dst] = t
                 edge_type[i, e.dst, e.src] = t
-        return cls(x=x, edge_type=edge_type, node_kind=node_kind, mask=node_kind >= 0)
+        from .words import node_texts
+        return cls(x=x, edge_type=edge_type, node_kind=node_kind, mask=node_kind >= 0,
+                   texts=[node_texts(g) for g in graphs])
 
 
 class GAT(nn.Module):
@@ -82,11 +85,16 @@ class GAT(nn.Module):
 
     def __init__(self, in_dim: int, out_dim: int, n_edge_types: int = len(EDGE_TYPES),
                  dropout: float = 0.1, negative_slope: float = 0.2,
-                 relation_weight: float = RELATION_WEIGHT, skip: bool = True):
+                 relation_weight: float = RELATION_WEIGHT, skip: bool = True, vocabulary: Sequence[str] = ()):
         super().__init__()
         self.in_dim, self.out_dim, self.n_edge_types = in_dim, out_dim, n_edge_types
         self.relation_weight = relation_weight
         self.negative_slope = negative_slope
+        # Per node kind, the frozen features' mean and std over the training captions (set by the
+        # diffusion stage): un-centred MiniLM vectors share one large direction, and training
+        # amplified it until every prompt gave the same motion node (MODEL_DIAGNOSIS.md, cause 2).
+        self.register_buffer("in_mean", torch.zeros(3, in_dim))
+        self.register_buffer("in_scale", torch.ones(3, in_dim))
         self.W = nn.Linear(in_dim, out_dim, bias=False)
         # Attention vectors split in their source and neighbour halves: M^T[a||b] = M_src.a + M_dst.b
         self.M = nn.Parameter(torch.empty(2, out_dim))
@@ -99,6 +107,9 @@ class GAT(nn.Module):
         else:
             self.skip = nn.Linear(in_dim, out_dim, bias=False)
         self.reset_parameters()
+        # Learned word embeddings added to every node's output (core.models.words): None = off.
+        from .words import WordBag
+        self.words = WordBag(vocabulary, out_dim) if vocabulary else None
 
     def reset_parameters(self) -> None:
         nn.init.xavier_uniform_(self.W.weight)
@@ -107,9 +118,23 @@ class GAT(nn.Module):
         if isinstance(self.skip, nn.Linear):
             nn.init.xavier_uniform_(self.skip.weight)
 
-    def scores(self, batch: GraphBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    @torch.no_grad()
+    def set_input_statistics(self, features: Sequence[torch.Tensor], kinds: Sequence[Sequence[int]]) -> None:
+        """Mean and std per node kind of training node features ((num_nodes, D) each, kinds per node)."""
+        x, k = torch.cat([f.float() for f in features]), torch.cat([torch.as_tensor(list(c)) for c in kinds])
+        for kind in range(3):
+            sel = x[k == kind]
+            if len(sel) >= 2:
+                self.in_mean[kind] = sel.mean(0)
+                self.in_scale[kind] = sel.std(0).clamp_min(1e-4)
+
+    def normalised_input(self, batch: GraphBatch) -> torch.Tensor:
+        kind = batch.node_kind.clamp(min=0)
+        return (batch.x - self.in_mean[kind]) / self.in_scale[kind] * batch.mask[..., None]
+
+    def scores(self, batch: GraphBatch, x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(Wh (B,N,D'), raw scores e (B,N,N) with -inf off the neighbourhood, neighbourhood mask)."""
-        wh = self.W(batch.x)
+        wh = self.W(self.normalised_input(batch) if x is None else x)
         shared = (wh @ self.M[0])[:, :, None] + (wh @ self.M[1])[:, None, :]
         et = batch.edge_type
         has_edge = et >= 0
@@ -139,11 +164,16 @@ class GAT(nn.Module):
         return torch.softmax(e, dim=-1) * neigh
 
     def forward(self, batch: GraphBatch) -> torch.Tensor:
-        wh, e, neigh = self.scores(batch)
+        x = self.normalised_input(batch)
+        wh, e, neigh = self.scores(batch, x)
         alpha = self.dropout(self._softmax(e, neigh))
         out = F.elu(alpha @ wh)
         if self.skip is not None:
-            out = out + self.skip(batch.x)
+            out = out + self.skip(x)
+        if self.words is not None:
+            if batch.texts is None:
+                raise ValueError("this GAT reads node words: build the GraphBatch with GraphBatch.from_graphs")
+            out = out + self.words(self.words.ids(batch.texts, x.shape[1]).to(x.device))
         return out * batch.mask[..., None]
 
     def guiding_weights(self, batch: GraphBatch) -> torch.Tensor:

@@ -20,7 +20,7 @@ class GuidedMotion(nn.Module):
         self.cfg = cfg
         self.vaes = nn.ModuleDict({l: MotionVAE(cfg.vae(l)) for l in LEVELS})
         self.denoisers = nn.ModuleDict({l: Denoiser(cfg.denoiser(l)) for l in LEVELS})
-        self.gat = GAT(**cfg.gat)
+        self.gat = GAT(**cfg.gat, vocabulary=cfg.words)
         # Which parts hold real weights ("full" | "decoder" | "none"); a model folder written for
         # generation leaves out VAE_m and VAE_s's encoder (core.models.io.INFERENCE_PARTS).
         self.parts = {name: "full" for name in COMPONENTS}
@@ -71,8 +71,11 @@ class GuidedMotion(nn.Module):
     # ------------------------------------------------------------------ training
     def diffusion_loss(self, latents: dict[str, torch.Tensor], graph_batch, scheduler, *,
                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Sum of the three epsilon-losses. ``latents[level]`` are ground-truth scaled latents;
-        phi_a sees the ground-truth z^m and phi_s the ground-truth z^a (teacher forcing)."""
+        """Sum of the three levels' MSE losses on the model's prediction target (noise, v or z0).
+        ``latents[level]`` are ground-truth scaled latents; phi_a sees the ground-truth z^m and
+        phi_s the ground-truth z^a (teacher forcing), with noise of std ~ U(0, prev_noise) on them."""
+        from ..diffusion.scheduler import training_target
+
         V, kinds = self.embed_nodes(graph_batch)
         B = V.shape[0]
         dev = V.device
@@ -88,8 +91,12 @@ class GuidedMotion(nn.Module):
             z_t = a.sqrt() * z0 + (1 - a).sqrt() * noise
             prev_level = PREVIOUS_LEVEL[level]
             prev = latents[prev_level] if prev_level else None
+            if prev is not None and self.cfg.prev_noise > 0:
+                sigma = torch.rand(B, 1, 1, generator=generator, device="cpu").to(dev) * self.cfg.prev_noise
+                prev = prev + sigma * torch.randn(prev.shape, generator=generator, device="cpu").to(dev)
             cond = self.condition(level, V, kinds, prev, drop)
-            eps = self.denoisers[level](z_t, t, cond)
-            losses[level] = torch.mean((eps - noise) ** 2)
+            out = self.denoisers[level](z_t, t, cond)
+            target = training_target(z0, noise, a, self.cfg.prediction_type)
+            losses[level] = torch.mean((out - target) ** 2)
         losses["total"] = sum(losses[l] for l in LEVELS)
         return losses

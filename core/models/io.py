@@ -11,17 +11,22 @@ import numpy as np
 import torch
 from safetensors.torch import load_file
 
-from ..train.common import WeightsError, atomic_write_json, load_weights, save_weights
+from .weights import WeightsError, atomic_write_json, load_weights, save_weights
 from .config import GuidedMotionConfig, preset as config_preset
 from .guidedmotion import COMPONENTS, GuidedMotion
 
-FORMAT = "guidedmotion-model/1"
+FORMAT = "guidedmotion-model/2"
+# 2 (2026-12-15): centred text features in the GAT, word bag, v-prediction, segment-prior VAEs.
+OLD_FORMATS = ("guidedmotion-model/1",)
 NORMALIZATION = "normalization.safetensors"
+# Optional: what the training data covered, {"verbs": {verb: count}, "content": {label: count},
+# "source": "..."}; the pipeline flags prompt verbs the model never saw.
+VOCABULARY = "vocabulary.json"
 # What generation needs of each component: VAE_m is never run (only its latent shape matters),
 # VAE_s only decodes; VAE_a encodes user clips and decodes the local actions for display.
 INFERENCE_PARTS = {"vae_motion": "none", "vae_specific": "decoder"}
-VAE_ENCODER_PREFIXES = ("enc_in.", "dist_queries", "enc_pos", "encoder.", "to_mu.", "to_logvar.")
-VAE_DECODER_PREFIXES = ("from_latent.", "latent_pos", "dec_queries", "decoder.", "up.", "head.")
+VAE_ENCODER_PREFIXES = ("enc_pre.", "enc_blocks.", "enc_in.", "dist_queries", "enc_pos", "encoder.", "to_mu.", "to_logvar.")
+VAE_DECODER_PREFIXES = ("from_latent.", "latent_pos", "dec_queries", "decoder.", "up.", "dec_blocks.", "head.")
 
 RANDOM_LICENSE = """Random-weight GuidedMotion model (no training data).
 Written by core.models.save_random_model for tests; it generates noise-like motion.
@@ -41,6 +46,7 @@ class LoadedModel:
     config: GuidedMotionConfig
     manifest: dict
     path: Path
+    vocabulary: dict | None = None  # vocabulary.json, None when the folder has none
 
 
 def _sha256(path: Path) -> str:
@@ -113,6 +119,11 @@ def load_model(path, device="cpu") -> LoadedModel:
         manifest = json.loads((p / "manifest.json").read_text())
     except json.JSONDecodeError as e:
         raise ModelFolderError(f"{p / 'manifest.json'} is not valid JSON: {e}") from e
+    if manifest.get("format") in OLD_FORMATS:
+        raise ModelFolderError(
+            f"model folder {p} was written in the older format {manifest['format']!r} (before 2026-12-15), "
+            f"which this version cannot load (it expects {FORMAT!r}). Use the models/default shipped with this "
+            "version, or retrain and export: bash scripts/train_default.sh (see models/default/TRAINING.md)")
     parts = {n: manifest.get("parts", {}).get(n, "full") for n in COMPONENTS}
     bad = {n: v for n, v in parts.items() if v not in ("full", "decoder", "none")}
     if bad:
@@ -145,7 +156,28 @@ def load_model(path, device="cpu") -> LoadedModel:
         if key not in norm or tuple(norm[key].shape) != (cfg.nfeats,):
             raise ModelFolderError(f"{p / NORMALIZATION} needs '{key}' with {cfg.nfeats} values")
     model.eval().to(device)
-    return LoadedModel(model, norm["mean"].float().to(device), norm["std"].float().to(device), cfg, manifest, p)
+    return LoadedModel(model, norm["mean"].float().to(device), norm["std"].float().to(device), cfg, manifest, p,
+                       read_vocabulary(p))
+
+
+def read_vocabulary(folder: Path) -> dict | None:
+    """The folder's vocabulary.json checked for shape, or None when there is none."""
+    path = Path(folder) / VOCABULARY
+    if not path.is_file():
+        return None
+    try:
+        vocab = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ModelFolderError(f"{path} is not valid JSON: {e}; re-export the model or delete the file") from e
+    for key in ("verbs", "content"):
+        table = vocab.get(key, {}) if isinstance(vocab, dict) else None
+        if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
+                                                  for k, v in table.items()):
+            raise ModelFolderError(f"{path}: '{key}' must be an object {{name: count}}; re-export the model "
+                                   "or delete the file")
+    if "verbs" not in vocab:
+        raise ModelFolderError(f"{path} has no 'verbs'; re-export the model or delete the file")
+    return vocab
 
 
 def _load_part(path: Path, vae, part: str) -> None:
@@ -198,5 +230,15 @@ def save_random_model(out_dir, preset: str = "tiny", seed: int = 0) -> Path:
     finally:
         torch.random.set_rng_state(gen_state)
     mean, std = random_normalization(cfg.nfeats)
-    return save_model(out_dir, model, mean, std, license_text=RANDOM_LICENSE,
-                      manifest={"random": True, "seed": seed})
+    out = save_model(out_dir, model, mean, std, license_text=RANDOM_LICENSE,
+                     manifest={"random": True, "seed": seed})
+    atomic_write_json(out / VOCABULARY, RANDOM_VOCABULARY)
+    return out
+
+
+# A small fixed vocabulary so tests have one to check against (not counted from any data).
+RANDOM_VOCABULARY = {
+    "verbs": {"walk": 120, "run": 60, "sit down": 40, "jump": 30, "wave": 40, "raise": 50, "turn": 30, "bow": 10},
+    "content": {"walk": 120, "run": 60, "raise-up-both-hands": 50, "wave-right-hand": 40, "bow": 10},
+    "source": "core.models.save_random_model: fixed test vocabulary, not counted from data",
+}

@@ -36,6 +36,15 @@ class VAEConfig:
     max_frames: int = 196
     nfeats: int = 263
     latent_scale: float = 1.0  # std of mu over the train set; diffusion works on z / latent_scale
+    conv_blocks: int = 0       # residual conv blocks at full frame rate before the encoder / after the decoder
+    # Token q starts from the mean of the q-th of Q equal time segments (encoder) and each frame
+    # query from the latent tokens interpolated at its relative time (decoder). The tokens stay
+    # global (attention mixes everything), but a direct local path lets a CPU-sized run learn the
+    # pose: without it the decoders stayed at the mean pose (~10 cm) for 1,000+ steps.
+    segment_prior: bool = False
+    # Initial log-variance of the posterior (None: the layer's default, ~0 = unit noise). A
+    # small start (-6) keeps the reparameterisation noise from drowning mu early in training.
+    logvar_init: float | None = None
 
     def __post_init__(self):
         checks = [
@@ -45,6 +54,7 @@ class VAEConfig:
             (self.layers >= 1, "layers must be >= 1"),
             (self.max_frames >= 1 and self.nfeats >= 1, "max_frames and nfeats must be positive"),
             (self.latent_scale > 0, "latent_scale must be > 0"),
+            (self.conv_blocks >= 0, "conv_blocks must be >= 0"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -120,21 +130,68 @@ class SkipTransformer(nn.Module):
         return self.norm(x)
 
 
+class ResConvBlock(nn.Module):
+    """x + conv(gelu(conv(gelu(x)))), kernel 3, padded frames zeroed before each convolution."""
+
+    def __init__(self, width: int):
+        super().__init__()
+        self.c1 = nn.Conv1d(width, width, 3, padding=1)
+        self.c2 = nn.Conv1d(width, width, 3, padding=1)
+
+    def forward(self, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """x (B, W, T), m (B, 1, T) float mask."""
+        h = self.c1(F.gelu(x) * m)
+        return x + self.c2(F.gelu(h) * m) * m
+
+
+def segment_weights(tok_len: torch.Tensor, n_tok: int, Q: int) -> torch.Tensor:
+    """(B, Q, n_tok) averaging weights of each sample's valid tokens over Q equal segments."""
+    t = torch.arange(n_tok, device=tok_len.device)[None].float()
+    L = tok_len[:, None].float().clamp_min(1)
+    seg = torch.floor(t * Q / L).clamp(max=Q - 1)                 # (B, n_tok)
+    valid = t < L
+    w = (seg[:, None, :] == torch.arange(Q, device=tok_len.device)[None, :, None].float()) & valid[:, None, :]
+    w = w.float()
+    return w / w.sum(-1, keepdim=True).clamp_min(1.0)
+
+
+def interpolation_weights(tok_len: torch.Tensor, n_tok: int, Q: int) -> torch.Tensor:
+    """(B, n_tok, Q) linear interpolation weights of Q tokens at each frame token's relative time."""
+    t = torch.arange(n_tok, device=tok_len.device)[None].float()
+    L = tok_len[:, None].float().clamp_min(1)
+    u = ((t + 0.5) / L * Q - 0.5).clamp(0, Q - 1)                 # (B, n_tok) in token units
+    lo = torch.floor(u).long()
+    hi = (lo + 1).clamp(max=Q - 1)
+    frac = (u - lo.float())[..., None]
+    eye = torch.eye(Q, device=tok_len.device)
+    return eye[lo] * (1 - frac) + eye[hi] * frac
+
+
 class MotionVAE(nn.Module):
     def __init__(self, cfg: VAEConfig):
         super().__init__()
         self.cfg = cfg
         c, s, w = cfg, cfg.downsample, cfg.width
+        # Optional full-rate residual conv stacks: one strided conv and one transposed conv alone
+        # leave the per-frame pose detail to a single linear map (root-relative error stalled at ~10 cm).
+        self.enc_pre = nn.Conv1d(c.nfeats, w, kernel_size=3, padding=1) if c.conv_blocks else None
+        self.enc_blocks = nn.ModuleList(ResConvBlock(w) for _ in range(c.conv_blocks))
+        self.dec_blocks = nn.ModuleList(ResConvBlock(w) for _ in range(c.conv_blocks))
+        c_in = w if c.conv_blocks else c.nfeats
         # Encoder. Kernel 2s (s > 1) lets neighbouring windows overlap; padding s//2 keeps T' = ceil(T/s).
         if s == 1:
-            self.enc_in = nn.Conv1d(c.nfeats, w, kernel_size=3, padding=1)
+            self.enc_in = nn.Conv1d(c_in, w, kernel_size=3, padding=1)
         else:
-            self.enc_in = nn.Conv1d(c.nfeats, w, kernel_size=2 * s, stride=s, padding=s // 2)
+            self.enc_in = nn.Conv1d(c_in, w, kernel_size=2 * s, stride=s, padding=s // 2)
         self.dist_queries = nn.Parameter(torch.randn(2 * c.num_tokens, w) * 0.02)
         self.enc_pos = nn.Parameter(torch.randn(c.max_tokens, w) * 0.02)
         self.encoder = SkipTransformer(w, c.layers, c.heads, c.ff, c.dropout)
         self.to_mu = nn.Linear(w, c.latent_dim)
         self.to_logvar = nn.Linear(w, c.latent_dim)
+        if c.logvar_init is not None:
+            with torch.no_grad():
+                self.to_logvar.weight.mul_(0.01)
+                self.to_logvar.bias.fill_(c.logvar_init)
         # Decoder.
         self.from_latent = nn.Linear(c.latent_dim, w)
         self.latent_pos = nn.Parameter(torch.randn(c.num_tokens, w) * 0.02)
@@ -173,10 +230,20 @@ class MotionVAE(nn.Module):
         x = features * mask[..., None].to(features.dtype)
         pad_T = math.ceil(T / s) * s
         x = F.pad(x.transpose(1, 2), (0, pad_T - T))           # (B, nfeats, pad_T)
+        if self.enc_pre is not None:
+            m = F.pad(mask[:, None, :].to(x.dtype), (0, pad_T - T))
+            x = self.enc_pre(x) * m
+            for blk in self.enc_blocks:
+                x = blk(x, m)
         h = self.enc_in(x)[..., : pad_T // s].transpose(1, 2)  # (B, T', W)
         tok_mask = self._token_mask(lengths, T)
         h = h + self.enc_pos[: h.shape[1]]
         q = self.dist_queries.expand(B, -1, -1)
+        if self.cfg.segment_prior:
+            Q = self.cfg.num_tokens
+            tok_len = tok_mask.sum(1)
+            seg = segment_weights(tok_len, h.shape[1], Q) @ h            # (B, Q, W)
+            q = q + torch.cat([seg, seg], dim=1)
         seq = torch.cat([q, h], dim=1)
         pad = torch.cat([torch.zeros(B, q.shape[1], dtype=torch.bool, device=mask.device), ~tok_mask], dim=1)
         out = self.encoder(seq, pad)
@@ -206,13 +273,18 @@ class MotionVAE(nn.Module):
         n_tok = tok_mask.shape[1]
         lat = self.from_latent(z) + self.latent_pos
         queries = self.dec_queries[:n_tok].expand(B, -1, -1)
+        if c.segment_prior:
+            queries = queries + interpolation_weights(tok_mask.sum(1), n_tok, c.num_tokens) @ lat
         seq = torch.cat([lat, queries], dim=1)
         pad = torch.cat([torch.zeros(B, c.num_tokens, dtype=torch.bool, device=mask.device), ~tok_mask], dim=1)
         h = self.decoder(seq, pad)[:, c.num_tokens:]
         h = (h * tok_mask[..., None].to(h.dtype)).transpose(1, 2)   # (B, W, T')
         if self.up is not None:
             h = F.gelu(self.up(h))[..., :T]
-        h = h * mask[:, None, :].to(h.dtype)
+        m = mask[:, None, :].to(h.dtype)
+        h = h * m
+        for blk in self.dec_blocks:
+            h = blk(h, m)
         out = self.head(h).transpose(1, 2)
         return out * mask[..., None].to(out.dtype)
 

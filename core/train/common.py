@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 import os
 import platform
 import random
@@ -27,17 +28,33 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
+from core.models.weights import (  # noqa: F401  (re-exported: the trainers import them from here)
+    WeightsError, _cpu_tensors, atomic_write_bytes, atomic_write_json, load_weights, read_safetensors_metadata,
+    save_weights,
+)
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 # Files whose content identifies a dataset build (HumanML3D layout + our meta.json).
 DATA_HASH_FILES = ("meta.json", "Mean.npy", "Std.npy", "train.txt", "val.txt", "test.txt")
 
 
-class WeightsError(ValueError):
-    """A weight file does not fit the module it is loaded into."""
-
-
 class CheckpointError(RuntimeError):
     """A checkpoint folder is missing or unreadable."""
+
+
+# --------------------------------------------------------------------------- learning rate
+
+def lr_at(cfg, step: int, total: int) -> float:
+    """Linear warm-up to cfg.lr, then constant or a cosine down to cfg.lr_min over `total` steps.
+    `cfg` is either trainer's config (fields lr, warmup_steps, lr_schedule, lr_min)."""
+    w = cfg.warmup_steps
+    if w > 0 and step < w:
+        return cfg.lr * (step + 1) / w
+    if cfg.lr_schedule != "cosine" or total <= w:
+        return cfg.lr
+    frac = min(1.0, (step - w) / max(1, total - w))
+    return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + math.cos(math.pi * frac))
+
 
 
 # --------------------------------------------------------------------------- seeding / RNG
@@ -82,100 +99,6 @@ def restore_rng_state(meta: Mapping, tensors: Mapping[str, torch.Tensor]) -> Non
 
 
 # --------------------------------------------------------------------------- atomic writes
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write to a temp file in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode("utf-8"))
-
-
-def _cpu_tensors(tensors: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    # safetensors refuses shared / non-contiguous storage: give it private contiguous copies.
-    return {k: v.detach().to("cpu").contiguous().clone() for k, v in tensors.items()}
-
-
-def save_weights(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor] | torch.nn.Module,
-                 metadata: Mapping[str, str] | None = None, dtype: torch.dtype | None = None) -> None:
-    """Atomically save a module's state_dict (or a dict of tensors) as safetensors.
-    ``dtype`` (e.g. torch.float16) casts floating tensors only."""
-    if isinstance(tensors, torch.nn.Module):
-        tensors = tensors.state_dict()
-    out = _cpu_tensors(tensors)
-    if dtype is not None:
-        out = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in out.items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(out, tmp, metadata={str(k): str(v) for k, v in (metadata or {}).items()})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-# --------------------------------------------------------------------------- weight loading
-
-def load_weights(path: str | os.PathLike, module: torch.nn.Module, *, prefix: str = "",
-                 strict: bool = True) -> torch.nn.Module:
-    """Load a safetensors file into ``module`` after checking names and shapes.
-
-    ``prefix`` selects (and strips) keys such as ``"model."`` in a file holding several parts.
-    Raises WeightsError listing missing keys, unexpected keys and shape mismatches by name.
-    Floating tensors are cast to the module's dtype (fp16 files load into fp32 modules)."""
-    path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"weight file not found: {path} (train the model or point to its folder)")
-    try:
-        raw = load_file(str(path))
-    except Exception as e:  # corrupt / not safetensors
-        raise WeightsError(f"cannot read {path} as safetensors: {e}") from e
-    tensors = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
-    expected = module.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    mismatched = [
-        f"{k}: file {tuple(tensors[k].shape)} vs model {tuple(expected[k].shape)}"
-        for k in sorted(set(expected) & set(tensors)) if tensors[k].shape != expected[k].shape
-    ]
-    problems = []
-    if mismatched:
-        problems.append(f"{len(mismatched)} shape mismatch(es): " + "; ".join(mismatched[:20]))
-    if missing and strict:
-        problems.append(f"{len(missing)} missing key(s): " + ", ".join(missing[:20]))
-    if unexpected and strict:
-        problems.append(f"{len(unexpected)} unexpected key(s): " + ", ".join(unexpected[:20]))
-    if problems:
-        where = f" (prefix {prefix!r})" if prefix else ""
-        raise WeightsError(
-            f"weights in {path}{where} do not fit {type(module).__name__}: " + " | ".join(problems)
-            + ". The file was probably written for another config: load it with the config.json saved beside it."
-        )
-    state = {}
-    for k, ref in expected.items():
-        if k in tensors:
-            v = tensors[k]
-            state[k] = v.to(ref.dtype) if v.is_floating_point() and ref.is_floating_point() else v
-    module.load_state_dict(state, strict=strict)
-    return module
-
 
 # --------------------------------------------------------------------------- checkpoints
 
@@ -282,11 +205,6 @@ def load_checkpoint(ckpt_dir: str | os.PathLike, *, model: torch.nn.Module | Non
     if extra:
         state["extra_tensors"] = extra
     return state
-
-
-def read_safetensors_metadata(path: str | os.PathLike) -> dict[str, str]:
-    with safe_open(str(path), framework="pt") as f:
-        return dict(f.metadata() or {})
 
 
 # --------------------------------------------------------------------------- manifests

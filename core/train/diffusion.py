@@ -8,12 +8,13 @@
    epsilon losses. Teacher forcing: phi_a is conditioned on the ground-truth z^m and phi_s on the
    ground-truth z^a of the same clip (the paper trains the levels together; at sampling time the
    previous level's sample takes their place). Conditions are dropped with p = cond_drop for
-   classifier-free guidance. AdamW, fixed lr (1e-4).
+   classifier-free guidance. AdamW; the lr (warm-up + cosine, core.train.common.lr_at) is set by the loop.
 4. Fits the length rule (frames ~ actions + specifics of the parsed caption, least squares).
 Writes RUN/diffusion/checkpoint/ (resumable; see core.train.common) and RUN/diffusion/final/
 (config.json = the whole GuidedMotionConfig, model.safetensors = GAT + denoisers, metrics.json,
-manifest.json) after every epoch. Determinism: batch order, caption choice, timesteps, noise and
-condition dropout all come from generators seeded with (seed, epoch, batch[, rank]).
+manifest.json) after every epoch; the outer loop (limits, checkpoints, epoch records, early stop)
+is core.train.loop.TrainLoop, shared with the VAE stage. Determinism: batch order, caption choice,
+timesteps, noise and condition dropout all come from generators seeded with (seed, epoch, batch[, rank]).
 Several GPUs: `torchrun --nproc_per_node N -m core.train diffusion ...` (the same script): each
 rank takes its share of every global batch (batch_size per rank), gradients are averaged with
 all_reduce, rank 0 builds the cache and writes checkpoints, logs and final/.
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -38,10 +38,8 @@ from torch import nn
 from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
-from .common import (
-    add_run_arguments, atomic_write_json, find_checkpoint, load_checkpoint, load_weights, save_checkpoint, save_weights,
-    seed_everything, write_manifest,
-)
+from .common import add_run_arguments, atomic_write_json, load_weights, save_weights, seed_everything, write_manifest
+from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 CACHE_VERSION = 1
 LICENCE_NOTE = ("trained on the Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
@@ -59,6 +57,16 @@ class DiffusionTrainConfig:
     checkpoint_minutes: float = 3.0
     val_batches: int = 4
     threads: int = 0           # 0 = leave torch's default
+    warmup_steps: int = 0
+    lr_schedule: str = "constant"  # "constant" | "cosine" (to lr_min over schedule_steps or --max-steps)
+    schedule_steps: int = 0
+    lr_min: float = 1e-5
+    ema: float = 0.0           # EMA decay of the exported weights (0 = export the raw weights)
+    balance: float = 0.0       # single clips drawn with weight n_class^-balance (0 = uniform; 0.5 = sqrt)
+    patience: int = 0          # stop after this many epochs without a better val loss (0 = off)
+    vocab_min_count: int = 0   # > 0: a word bag over the training captions' words seen this often
+    log_every: int = 0         # progress line every N steps (0 = epoch lines only)
+    export_minutes: float = 0.0  # final/ is refreshed at an epoch end at most this often (0 = every epoch)
 
     @classmethod
     def from_dict(cls, d: dict) -> "DiffusionTrainConfig":
@@ -72,7 +80,8 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
     if not path.is_file():
         raise FileNotFoundError(f"config file not found: {path} (see configs/README.md, section diffusion)")
     raw = json.loads(path.read_text())
-    allowed = {"preset", "denoiser", "gat", "guidance", "cfg_scale", "cond_drop", "train", "comment"}
+    allowed = {"preset", "denoiser", "gat", "guidance", "cfg_scale", "cond_drop", "train", "comment",
+               "prediction_type", "prev_noise"}
     unknown = sorted(set(raw) - allowed)
     if unknown:
         raise ValueError(f"{path}: unknown top-level key(s) {unknown}; allowed: {sorted(allowed)}")
@@ -86,7 +95,7 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
             d[f"denoiser_{lvl}"]["node_dim"] = d["gat"]["out_dim"]
     if "guidance" in raw:
         d["guidance"] = {**d["guidance"], **raw["guidance"]}
-    for k in ("cfg_scale", "cond_drop"):
+    for k in ("cfg_scale", "cond_drop", "prediction_type", "prev_noise"):
         if k in raw:
             d[k] = raw[k]
     return GuidedMotionConfig.from_dict(d), DiffusionTrainConfig.from_dict(raw.get("train", {}))
@@ -257,27 +266,80 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
                          lat["names"], text[1], text[2])
 
 
-def fit_length_rule(cache: TrainingCache, base: LengthConfig) -> LengthConfig:
-    """Least squares frames ~ 1 + actions + specifics over (item, caption) pairs."""
-    rows, ys = [], []
+def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 10.0) -> LengthConfig:
+    """Least squares frames ~ 1 + actions + specifics over (item, caption) pairs, plus the median
+    length of one action per verb (from single-action captions): a take lasts the sum of its
+    actions' typical lengths, less `overlap` frames per join (the compositions' cross-fade)."""
+    rows, ys, per_verb = [], [], {}
     for n, caps in zip(cache.lengths, cache.item_captions):
         for c in caps:
             g = cache.graphs[c]
             rows.append([1.0, len(g.actions), len(g.specifics)])
             ys.append(float(n))
+            if len(g.actions) == 1:
+                per_verb.setdefault(g.actions[0].verb, []).append(float(n))
     if len(rows) < 3:
         return base
     coef, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(ys), rcond=None)
+    table = {v: round(float(np.median(ns)), 1) for v, ns in sorted(per_verb.items()) if len(ns) >= 3}
     return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
-                        min_frames=base.min_frames, max_frames=base.max_frames)
+                        min_frames=base.min_frames, max_frames=base.max_frames, per_verb=table,
+                        overlap=overlap if table else 0.0)
+
+
+def cache_caption(cache: TrainingCache, c: int) -> str:
+    return cache.graphs[c].text
+
+
+def content_class(name: str) -> str:
+    """Sampling class of a dataset item: the Bandai content label (mirrored copies, "M..." names,
+    take the mirrored label), "composition" for the builder's multi-action sequences, else the name."""
+    from ..data.captions import mirror_label
+
+    if name.startswith("comp_"):
+        return "composition"
+    mirrored = name.startswith("M")
+    parts = (name[1:] if mirrored else name).split("_")
+    if len(parts) < 3:
+        return name
+    return mirror_label(parts[1]) if mirrored else parts[1]
+
+
+def vocabulary_summary(cache: TrainingCache) -> dict:
+    """What the model was trained on: action verbs of the parsed captions and content labels, with counts."""
+    verbs: dict[str, int] = {}
+    for caps in cache.item_captions:
+        for c in caps:
+            for a in cache.graphs[c].actions:
+                verbs[a.verb] = verbs.get(a.verb, 0) + 1
+    content: dict[str, int] = {}
+    for n in cache.names:
+        k = content_class(n)
+        content[k] = content.get(k, 0) + 1
+    return {"verbs": dict(sorted(verbs.items(), key=lambda kv: (-kv[1], kv[0]))),
+            "content": dict(sorted(content.items(), key=lambda kv: (-kv[1], kv[0]))),
+            "source": "Bandai-Namco Research Motion Dataset 1 and 2 (CC BY-NC 4.0), captions of core.data.captions"}
+
+
+def sampling_weights(names: list[str], power: float) -> np.ndarray:
+    """Per-item probabilities: compositions keep their natural share; single clips of class c get
+    weight n_c^-power among themselves (power 0.5: bow, 15 source clips, goes from 0.3 % to ~2 %)."""
+    classes = [content_class(n) for n in names]
+    counts: dict[str, int] = {}
+    for c in classes:
+        counts[c] = counts.get(c, 0) + 1
+    is_comp = np.array([c == "composition" for c in classes])
+    w = np.array([counts[c] ** -power for c in classes], dtype=np.float64)
+    p = np.zeros(len(names))
+    comp_share = is_comp.mean()
+    if is_comp.any():
+        p[is_comp] = comp_share / is_comp.sum()
+    if (~is_comp).any():
+        p[~is_comp] = (1 - comp_share) * w[~is_comp] / w[~is_comp].sum()
+    return p / p.sum()
 
 
 # --------------------------------------------------------------------------- trainer
-
-def dist_info() -> tuple[int, int, int]:
-    """(rank, world size, local rank) from torchrun's environment (1 process without it)."""
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
-
 
 class Trainable(nn.Module):
     """The parts trained here (the VAEs stay frozen and are not checkpointed)."""
@@ -313,7 +375,13 @@ class DiffusionTrainer:
         self.trainable = Trainable(model)
         self.opt = torch.optim.AdamW(self.trainable.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
         self.scheduler = make_scheduler(cfg.scheduler)
-        self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "epoch_sums": {}}
+        self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "epoch_sums": {},
+                      "schedule_steps": 0, "best_val": None, "bad_epochs": 0}
+        # EMA of every trainable tensor (buffers included, copied as they are).
+        self.ema = ({k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
+                    if tcfg.ema > 0 else None)
+        self.weights = sampling_weights(train.names, tcfg.balance) if tcfg.balance > 0 else None
+        self.loop = TrainLoop(self, name="diffusion", early_stop=EarlyStop(tcfg.patience, "total", "best_val", "val loss"))
         if resume:
             self._resume()
 
@@ -322,9 +390,14 @@ class DiffusionTrainer:
         return self.out_dir / "checkpoint"
 
     def _resume(self) -> None:
-        if find_checkpoint(self.ckpt_dir) is None:
-            raise FileNotFoundError(f"--resume: no checkpoint in {self.ckpt_dir}; run without --resume to start")
-        st = load_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt)
+        st = resume_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt)
+        extra = st.get("extra_tensors", {})
+        if self.ema is not None:
+            missing = [k for k in self.ema if f"ema.{k}" not in extra]
+            if missing:
+                raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} holds no EMA weights; "
+                                 "resume with the config it was started with")
+            self.ema = {k: extra[f"ema.{k}"].clone() for k in self.ema}
         if st.get("model_config") and st["model_config"] != self._config_key():
             raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with another model config; "
                              "use the same --config (and the same trained VAEs)")
@@ -337,15 +410,17 @@ class DiffusionTrainer:
         return d
 
     def save(self) -> None:
-        if self.rank == 0:
-            save_checkpoint(self.ckpt_dir, model=self.trainable, optimizer=self.opt,
-                            state={**self.state, "model_config": self._config_key()})
-        if self.world > 1:
-            dist.barrier()
+        save_on_rank0(self.ckpt_dir, rank=self.rank, world=self.world, model=self.trainable, optimizer=self.opt,
+                      state={**self.state, "model_config": self._config_key()},
+                      extra_tensors={f"ema.{k}": v for k, v in (self.ema or {}).items()})
 
     def epoch_batches(self, epoch: int) -> list[list[int]]:
         """This rank's share of each global batch (batch_size items per rank)."""
-        order = np.random.default_rng([self.tcfg.seed, epoch]).permutation(len(self.train_cache)).tolist()
+        rng = np.random.default_rng([self.tcfg.seed, epoch])
+        if self.weights is None:
+            order = rng.permutation(len(self.train_cache)).tolist()
+        else:   # class-balanced: an epoch is len(train) draws with replacement
+            order = rng.choice(len(self.train_cache), size=len(self.train_cache), p=self.weights).tolist()
         G = self.tcfg.batch_size * self.world
         chunks = [order[i: i + G] for i in range(0, len(order), G)]
         return [c[self.rank::self.world] or c[:1] for c in chunks]
@@ -357,14 +432,8 @@ class DiffusionTrainer:
             dist.all_reduce(p.grad)
             p.grad /= self.world
 
-    def _stop_everywhere(self, local: bool) -> bool:
-        if self.world == 1:
-            return local
-        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
-        dist.all_reduce(flag, op=dist.ReduceOp.MAX)  # clocks differ between ranks: stop together
-        return bool(flag.item() > 0)
-
     def train_step(self, idx, epoch: int, batch: int) -> dict:
+        """One optimizer step (the loop has set this step's lr)."""
         rng = np.random.default_rng([self.tcfg.seed, epoch, batch, 1] + ([self.rank] if self.world > 1 else []))
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         lat, gb = make_batch(self.train_cache, idx, rng, self.device)
@@ -377,9 +446,35 @@ class DiffusionTrainer:
         if self.world > 1:
             self._sync_grads()
         if self.tcfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), self.tcfg.grad_clip)
+            gnorm = torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), self.tcfg.grad_clip)
+            losses["grad_norm"] = gnorm
         self.opt.step()
+        if self.ema is not None:
+            with torch.no_grad():
+                d = self.tcfg.ema
+                for k, v in self.trainable.state_dict().items():
+                    if v.is_floating_point():
+                        self.ema[k].mul_(d).add_(v.detach(), alpha=1 - d)
+                    else:
+                        self.ema[k].copy_(v)
         return {k: float(v.detach()) for k, v in losses.items()}
+
+    def _swap_ema(self):
+        """Context: the EMA weights in the model (validation, export), the raw ones back after."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def swap():
+            if self.ema is None:
+                yield
+                return
+            raw = {k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
+            self.trainable.load_state_dict(self.ema)
+            try:
+                yield
+            finally:
+                self.trainable.load_state_dict(raw)
+        return swap()
 
     @torch.no_grad()
     def validate(self) -> dict:
@@ -390,6 +485,11 @@ class DiffusionTrainer:
         self.model.eval()
         sums, n = {}, 0
         B = self.tcfg.batch_size
+        with self._swap_ema():
+            return self._validate(cache, B)
+
+    def _validate(self, cache, B) -> dict:
+        sums, n = {}, 0
         for b in range(min(self.tcfg.val_batches, (len(cache) + B - 1) // B)):
             idx = list(range(b * B, min((b + 1) * B, len(cache))))
             rng = np.random.default_rng([self.tcfg.seed, 10**6, b])
@@ -401,55 +501,23 @@ class DiffusionTrainer:
         return {k: v / n for k, v in sums.items()}
 
     def train(self, epochs: int | None = None, max_minutes: float | None = None, max_steps: int | None = None) -> dict:
+        """Train until `epochs` (absolute), `max_steps` (absolute), `max_minutes` of this call or an
+        early stop (core.train.loop.TrainLoop); returns the final metrics."""
         epochs = self.tcfg.epochs if epochs is None else epochs
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        t_start = last_ckpt = time.monotonic()
-        t0_seconds = self.state["train_seconds"]
         n_params = sum(p.numel() for p in self.trainable.parameters())
         self.log(f"[diffusion] {n_params / 1e6:.2f} M trainable params, {len(self.train_cache)} train items, "
                  f"batch {self.tcfg.batch_size}, epochs {epochs}")
-        stopped = False
-        while self.state["epoch"] < epochs and not stopped:
-            epoch = self.state["epoch"]
-            batches = self.epoch_batches(epoch)
-            sums = self.state["epoch_sums"]
-            while self.state["batch"] < len(batches):
-                b = self.state["batch"]
-                terms = self.train_step(batches[b], epoch, b)
-                for k, v in terms.items():
-                    sums[k] = sums.get(k, 0.0) + v
-                sums["n"] = sums.get("n", 0) + 1
-                self.state["batch"] += 1
-                self.state["step"] += 1
-                now = time.monotonic()
-                self.state["train_seconds"] = t0_seconds + now - t_start
-                if self._stop_everywhere((max_minutes is not None and now - t_start >= max_minutes * 60)
-                                         or (max_steps is not None and self.state["step"] >= max_steps)):
-                    stopped = True
-                    break
-                if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
-                    self.save()
-                    last_ckpt = now
-            if not stopped:
-                n = max(sums.pop("n", 1), 1)
-                rec = {"epoch": epoch + 1, "step": self.state["step"], "seconds": round(self.state["train_seconds"], 1),
-                       "train": {k: v / n for k, v in sums.items()}, "val": self.validate()}
-                self.state["history"].append(rec)
-                self.state.update(epoch=epoch + 1, batch=0, epoch_sums={})
-                tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
-                va = " ".join(f"{k}={v:.4f}" for k, v in rec["val"].items())
-                self.log(f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s | {tr} | val {va}")
-                self.save()
-                last_ckpt = time.monotonic()
-                self.export()
-        if stopped:
-            self.log(f"[diffusion] stopped at epoch {self.state['epoch']} batch {self.state['batch']} "
-                     f"step {self.state['step']} ({'time' if max_minutes is not None else 'step'} limit)")
-            self.save()
-        return self.export()
+        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps)
 
-    def export(self) -> dict:
-        """final/: config.json (whole model), model.safetensors (GAT + denoisers), metrics, manifest."""
+    def format_epoch(self, rec: dict, lr: float) -> str:
+        tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
+        va = " ".join(f"{k}={v:.4f}" for k, v in rec["val"].items())
+        return f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s lr={lr:.2e} | {tr} | val {va}"
+
+    def export(self, final: bool = True) -> dict:
+        """final/: config.json (whole model), model.safetensors (GAT + denoisers), metrics, manifest
+        (the same at an epoch end and at the end of the run, `final`)."""
         if self.rank != 0:
             return {"epoch": self.state["epoch"], "step": self.state["step"], "val": {}}
         final = self.out_dir / "final"
@@ -459,7 +527,10 @@ class DiffusionTrainer:
                    "train_seconds": round(self.state["train_seconds"], 1),
                    "train_last_epoch": hist[-1]["train"] if hist else {}, "val": hist[-1]["val"] if hist else {},
                    "history": hist}
-        save_weights(final / "model.safetensors", self.trainable, metadata={"format": "guidedmotion-diffusion/1"})
+        with self._swap_ema():
+            save_weights(final / "model.safetensors", self.trainable, metadata={"format": "guidedmotion-diffusion/1"})
+        if getattr(self, "vocabulary", None):
+            atomic_write_json(final / "vocabulary.json", self.vocabulary)
         atomic_write_json(final / "config.json", self.cfg.to_dict())
         atomic_write_json(final / "metrics.json", metrics)
         write_manifest(final / "manifest.json", data_dir=self.data_dir, command=self.command,
@@ -508,15 +579,7 @@ def main(argv=None) -> int:
             torch.cuda.set_device(device)
     out_dir = run / "diffusion"
     out_dir.mkdir(parents=True, exist_ok=True)
-    log_file = open(out_dir / "train.log", "a") if rank == 0 else None
-
-    def log(msg: str) -> None:
-        if log_file is None:
-            return
-        print(msg, flush=True)
-        log_file.write(msg + "\n")
-        log_file.flush()
-
+    log = RunLog(out_dir / "train.log", rank)
     vaes = load_vaes(run)
     cfg, tcfg = load_recipe(args.config, {l: v.cfg for l, v in vaes.items()})
     if args.seed is not None:
@@ -530,17 +593,22 @@ def main(argv=None) -> int:
     val = build_cache(run, data, "val", vaes, cfg.text_encoder, log=log) if (data / "val.txt").is_file() else None
     cfg.length = fit_length_rule(train, cfg.length)
     log(f"[diffusion] length rule: {cfg.length.to_dict()}")
+    if tcfg.vocab_min_count > 0:
+        from ..models.words import build_vocabulary
+        cfg.words = build_vocabulary([cache_caption(train, c) for c in range(len(train.graphs))], tcfg.vocab_min_count)
+        log(f"[diffusion] word bag: {len(cfg.words)} words, e.g. {cfg.words[:12]}")
     torch.manual_seed(tcfg.seed)
     model = GuidedMotion(cfg)
     for lvl in LEVELS:
         model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
+    # Centre and scale the frozen text features per node kind (training captions' statistics).
+    model.gat.set_input_statistics(train.feats, [g.node_kinds for g in train.graphs])
     trainer = DiffusionTrainer(cfg, tcfg, model, train, val, out_dir, data_dir=data, resume=args.resume,
                                device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
+    trainer.vocabulary = vocabulary_summary(train)
     metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
     log(f"[diffusion] done: epoch {metrics['epoch']} step {metrics['step']} val {metrics['val']} -> {out_dir / 'final'}")
-    if log_file is not None:
-        log_file.close()
     if world > 1:
         dist.destroy_process_group()
     return 0

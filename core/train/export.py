@@ -69,6 +69,11 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None) -> di
         "random": False,
     }
     save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16)
+    # What the model was trained on (verbs and content labels with counts): the add-on and the
+    # batch warn about actions outside it.
+    vocab = run / "diffusion" / "final" / "vocabulary.json"
+    if vocab.is_file():
+        (out / "vocabulary.json").write_text(vocab.read_text())
     info = _read_json(out / "manifest.json")
     size_mb = info["size_bytes"] / 2**20
     info["size_mb"] = round(size_mb, 2)

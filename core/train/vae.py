@@ -11,7 +11,6 @@ import json
 import math
 import os
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -24,10 +23,8 @@ from torch.utils.data import DistributedSampler
 
 from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
-from core.train.common import (
-    add_run_arguments, atomic_write_json, find_checkpoint, load_checkpoint, save_checkpoint, save_weights, seed_everything,
-    write_manifest,
-)
+from core.train.common import add_run_arguments, atomic_write_json, save_weights, seed_everything, write_manifest
+from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
 RIC_CHANNELS = slice(4, 67)      # 21 x 3 root-invariant joint positions
@@ -40,6 +37,10 @@ class VAETrainConfig:
     crop_max: int = 196
     lr: float = 2e-4
     warmup_steps: int = 100
+    lr_schedule: str = "constant"  # "constant" | "cosine" (to lr_min over schedule_steps, then flat)
+    schedule_steps: int = 0        # length of the cosine; 0 = the run's --max-steps
+    lr_min: float = 1e-5
+    patience: int = 0              # stop after this many epochs without a better val global error (0 = off)
     weight_decay: float = 0.0
     epochs: int = 20
     kl_weight: float = 1e-4
@@ -58,6 +59,8 @@ class VAETrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "VAETrainConfig":
         cfg = from_dict(cls, d, "train config")
+        if cfg.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"train config: lr_schedule must be 'constant' or 'cosine', got {cfg.lr_schedule!r}")
         if not 1 <= cfg.crop_min <= cfg.crop_max:
             raise ValueError(f"train config: need 1 <= crop_min ({cfg.crop_min}) <= crop_max ({cfg.crop_max})")
         return cfg
@@ -239,13 +242,9 @@ def latent_std(model: MotionVAE, clips: Sequence[np.ndarray], batch_size: int = 
 
 # --------------------------------------------------------------------------- trainer
 
-def _dist_info() -> tuple[int, int, int]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
-
-
 class VAETrainer:
-    """One level's training run in `out_dir` (e.g. runs/default/vae_motion)."""
+    """One level's training run in `out_dir` (e.g. runs/default/vae_motion). The outer loop
+    (limits, checkpoints, epoch records, early stop, export of final/) is core.train.loop.TrainLoop."""
 
     def __init__(self, model_cfg: VAEConfig, train_cfg: VAETrainConfig, train_clips: Sequence[np.ndarray],
                  val_clips: Sequence[np.ndarray], mean: np.ndarray, std: np.ndarray, out_dir: str | os.PathLike,
@@ -253,7 +252,7 @@ class VAETrainer:
                  device: str = "auto", log: Callable[[str], None] | None = None, command: list[str] | None = None):
         if len(train_clips) == 0:
             raise ValueError("no training clips: check the data folder's train.txt")
-        self.world, self.rank, local_rank = _dist_info()
+        self.rank, self.world, local_rank = dist_info()
         if self.world > 1 and not dist.is_initialized():
             dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
         if device == "auto":
@@ -265,7 +264,7 @@ class VAETrainer:
         self.train_clips, self.val_clips = train_clips, val_clips
         self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         self.out_dir, self.data_dir, self.command = Path(out_dir), data_dir, command
-        self._log = log or (lambda s: print(s, flush=True))
+        self.log = RunLog(self.out_dir / "train.log", self.rank, log)
         if train_cfg.threads > 0:
             torch.set_num_threads(train_cfg.threads)
 
@@ -279,7 +278,11 @@ class VAETrainer:
                                           shuffle=True, seed=train_cfg.seed, drop_last=False)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [],
                       "level": level, "model_config": model_cfg.to_dict(), "train_config": asdict(train_cfg)}
-        self.step_losses: list[dict] = []   # this call's per-step loss terms (not checkpointed)
+        # Early stop on the val feature loss: the global joint error swings with the
+        # integrated root while the lr is high (13.6 -> 18.5 -> 17.8 cm while the pose kept improving).
+        self.loop = TrainLoop(self, name=f"vae/{level}", early_stop=EarlyStop(
+            train_cfg.patience, "feat", "best_val_feat", "val feature loss", count_key="bad_feat_epochs"))
+        self.step_losses = self.loop.step_losses   # every step's loss terms (not checkpointed)
         if resume:
             self._resume()
 
@@ -288,30 +291,17 @@ class VAETrainer:
     def ckpt_dir(self) -> Path:
         return self.out_dir / "checkpoint"
 
-    def log(self, msg: str) -> None:
-        if self.rank == 0:
-            self._log(msg)
-            with open(self.out_dir / "train.log", "a") as f:
-                f.write(msg + "\n")
-
     def _resume(self) -> None:
-        if find_checkpoint(self.ckpt_dir) is None:
-            raise FileNotFoundError(f"--resume: no checkpoint in {self.ckpt_dir}; run without --resume to start")
-        st = load_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, map_location=self.device)
+        st = resume_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, map_location=self.device)
         if st.get("model_config") != self.mcfg.to_dict():
             raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with model config "
                              f"{st.get('model_config')}, not {self.mcfg.to_dict()}; use the same --config")
-        self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history", "epoch_sums") if k in st})
+        self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history", "epoch_sums",
+                                              "schedule_steps", "best_val_feat", "bad_feat_epochs") if k in st})
 
     def save(self) -> None:
-        if self.rank == 0:
-            save_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, state=self.state)
-        if self.world > 1:
-            dist.barrier()
-
-    def lr_at(self, step: int) -> float:
-        w = self.tcfg.warmup_steps
-        return self.tcfg.lr * min(1.0, (step + 1) / w) if w > 0 else self.tcfg.lr
+        save_on_rank0(self.ckpt_dir, rank=self.rank, world=self.world, model=self.model, optimizer=self.opt,
+                      state=self.state)
 
     def epoch_batches(self, epoch: int) -> list[list[int]]:
         self.sampler.set_epoch(epoch)
@@ -321,12 +311,11 @@ class VAETrainer:
 
     # ----------------------------------------------------------------- steps
     def train_step(self, idx: list[int], epoch: int, batch: int) -> dict:
+        """One optimizer step (the loop has set this step's lr)."""
         rng = np.random.default_rng([self.tcfg.seed, epoch, batch, self.rank])
         crop = int(rng.integers(self.tcfg.crop_min, min(self.tcfg.crop_max, self.mcfg.max_frames) + 1))
         x, mask = make_batch([self.train_clips[i] for i in idx], crop, rng)
         x, mask = x.to(self.device), mask.to(self.device)
-        for g in self.opt.param_groups:
-            g["lr"] = self.lr_at(self.state["step"])
         recon, mu, logvar = self.ddp(x, mask)
         total, terms = self.loss(recon, x, mask, mu, logvar)
         self.opt.zero_grad(set_to_none=True)
@@ -336,80 +325,24 @@ class VAETrainer:
         self.opt.step()
         return {k: float(v.detach()) for k, v in terms.items()}
 
-    def _stop_requested(self, local: bool) -> bool:
-        if self.world == 1:
-            return local
-        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
-        dist.all_reduce(flag, op=dist.ReduceOp.MAX)   # rank clocks differ: stop together
-        return bool(flag.item() > 0)
+    def validate(self) -> dict:
+        return reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
 
     def train(self, epochs: int | None = None, max_minutes: float | None = None,
               max_steps: int | None = None) -> dict:
         """Train until `epochs` (absolute count) or `max_steps` (absolute) or `max_minutes` of this
-        call; checkpoint every epoch and every `checkpoint_minutes`; export final/ each epoch and at the end."""
-        epochs = self.tcfg.epochs if epochs is None else epochs
+        call; checkpoint every epoch and every `checkpoint_minutes`; export final/ at epoch ends
+        (at most every `export_minutes`) and at the end. Returns the final metrics."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        t_start = last_ckpt = last_export = time.monotonic()
-        t_seconds0 = self.state["train_seconds"]
         if self.state["step"] == 0:
             self.log(f"[vae/{self.level}] {count_parameters(self.model) / 1e6:.2f} M params, "
                      f"{len(self.train_clips)} train / {len(self.val_clips)} val clips, {self.world} process(es) on {self.device}, "
                      f"config {self.mcfg.to_dict()}")
         else:
             self.log(f"[vae/{self.level}] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
-        stopped = False
-        while self.state["epoch"] < epochs and not stopped:
-            epoch = self.state["epoch"]
-            batches = self.epoch_batches(epoch)
-            sums: dict[str, float] = self.state.setdefault("epoch_sums", {})
-            while self.state["batch"] < len(batches):
-                b = self.state["batch"]
-                terms = self.train_step(batches[b], epoch, b)
-                self.step_losses.append(terms)
-                for k, v in terms.items():
-                    sums[k] = sums.get(k, 0.0) + v
-                sums["n"] = sums.get("n", 0) + 1
-                self.state["batch"] += 1
-                self.state["step"] += 1
-                now = time.monotonic()
-                self.state["train_seconds"] = t_seconds0 + now - t_start
-                if self.tcfg.log_every and self.state["step"] % self.tcfg.log_every == 0:
-                    recent = self.step_losses[-self.tcfg.log_every:]
-                    avg = {k: sum(r[k] for r in recent) / len(recent) for k in recent[0]}
-                    self.log(f"  step {self.state['step']} epoch {epoch} batch {b + 1}/{len(batches)} "
-                             f"{self.state['train_seconds']:.0f}s lr={self.lr_at(self.state['step']):.2e} | "
-                             + " ".join(f"{k}={v:.4f}" for k, v in avg.items()))
-                out_of_time = max_minutes is not None and now - t_start >= max_minutes * 60
-                out_of_steps = max_steps is not None and self.state["step"] >= max_steps
-                if self._stop_requested(out_of_time or out_of_steps):
-                    stopped = True
-                    if self.state["batch"] < len(batches):
-                        break   # mid-epoch: the checkpoint below records the position
-                if now - last_ckpt >= self.tcfg.checkpoint_minutes * 60:
-                    self.save()
-                    last_ckpt = now
-            if self.state["batch"] >= len(batches):
-                n = max(sums.pop("n", 1), 1)
-                means = {k: v / n for k, v in sums.items()}
-                val = reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
-                rec = {"epoch": epoch + 1, "step": self.state["step"], "seconds": round(self.state["train_seconds"], 1),
-                       "train": means, "val": val}
-                self.state["history"].append(rec)
-                self.state.update(epoch=epoch + 1, batch=0, epoch_sums={})
-                self.log(self._format_epoch(rec))
-                self.save()
-                last_ckpt = time.monotonic()
-                if not stopped and time.monotonic() - last_export >= self.tcfg.export_minutes * 60:
-                    self.export(latent_clips=min(256, self.tcfg.latent_scale_clips))
-                    last_export = time.monotonic()
-        if stopped:
-            self.log(f"[vae/{self.level}] stopped at epoch {self.state['epoch']} batch {self.state['batch']} "
-                     f"step {self.state['step']} ({'time' if max_minutes else 'step'} limit)")
-            self.save()
-        return self.export(latent_clips=self.tcfg.latent_scale_clips)
+        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps)
 
-    @staticmethod
-    def _format_epoch(rec: dict) -> str:
+    def format_epoch(self, rec: dict, lr: float) -> str:
         tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
         v = rec["val"]
         val = (f" | val feat={v['feat']:.4f} rel={v['rel_cm']:.2f}cm global={v['global_cm']:.2f}cm "
@@ -417,30 +350,31 @@ class VAETrainer:
         return f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s | {tr}{val}"
 
     # ----------------------------------------------------------------- export
-    def export(self, latent_clips: int | None = None) -> dict:
+    def export(self, final: bool = True) -> dict:
         """Write final/: config.json (with latent_scale), model.safetensors, normalization.safetensors,
-        metrics.json, manifest.json. Returns the metrics."""
+        metrics.json, manifest.json. Returns the metrics. The refresh at an epoch end (`final`
+        False) measures the latent scale on at most 256 train clips, to stay quick."""
         if self.rank != 0:
             if self.world > 1:
                 dist.barrier()
             return {}
-        n = self.tcfg.latent_scale_clips if latent_clips is None else latent_clips
+        n = self.tcfg.latent_scale_clips if final else min(256, self.tcfg.latent_scale_clips)
         scale_clips = [self.train_clips[i] for i in range(min(n, len(self.train_clips)))]
         scale = latent_std(self.model, scale_clips, device=self.device)
         cfg = VAEConfig.from_dict({**self.mcfg.to_dict(), "latent_scale": scale})
-        final = self.out_dir / "final"
-        final.mkdir(parents=True, exist_ok=True)
-        val = reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
+        folder = self.out_dir / "final"
+        folder.mkdir(parents=True, exist_ok=True)
+        val = self.validate()
         last_train = self.state["history"][-1]["train"] if self.state["history"] else {}
         metrics = {"level": self.level, "epoch": self.state["epoch"], "step": self.state["step"],
                    "train_seconds": round(self.state["train_seconds"], 1), "latent_scale": scale,
                    "latent_scale_clips": len(scale_clips), "val": val, "train_last_epoch": last_train}
-        save_weights(final / "model.safetensors", self.model, metadata={"format": "guidedmotion-vae/1", "level": self.level})
-        save_weights(final / "normalization.safetensors",
+        save_weights(folder / "model.safetensors", self.model, metadata={"format": "guidedmotion-vae/1", "level": self.level})
+        save_weights(folder / "normalization.safetensors",
                      {"mean": torch.from_numpy(self.mean), "std": torch.from_numpy(self.std)})
-        atomic_write_json(final / "config.json", cfg.to_dict())
-        atomic_write_json(final / "metrics.json", metrics)
-        write_manifest(final / "manifest.json", data_dir=self.data_dir, command=self.command,
+        atomic_write_json(folder / "config.json", cfg.to_dict())
+        atomic_write_json(folder / "metrics.json", metrics)
+        write_manifest(folder / "manifest.json", data_dir=self.data_dir, command=self.command,
                        epochs=self.state["epoch"], losses={"train": last_train, "val": val},
                        extra={"stage": f"vae_{self.level}", "step": self.state["step"],
                               "train_config": asdict(self.tcfg),

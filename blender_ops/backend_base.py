@@ -1,0 +1,146 @@
+"""The backend interface both backends implement, and what they return.
+
+Kept apart from the implementations (blender_ops.backend: in-process and get_backend;
+blender_ops.worker_client: the worker process) so that each imports this and neither imports the
+other. Imports nothing heavy: no torch, no bpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BackendError, GenerationCancelled
+
+__all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput", "ROOT", "cancel_check",
+           "default_model_dir", "resolve_model_dir", "used_variants", "variant_request"]
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class GenerationOutput:
+    joints: np.ndarray  # (T, 22, 3) float32, metres, Y up, 20 fps
+    lambdas: list[float]  # the per-action weights used
+    actions: list[dict] = field(default_factory=list)  # {verb, text, local_description, weight, span, known}
+    timings: dict = field(default_factory=dict)  # seconds per stage
+    # per action, its frames [start, end) in `joints` (20 fps, end exclusive); empty when unknown
+    action_ranges: list[tuple[int, int]] = field(default_factory=list)
+    # per action, the joints (T_k, 22, 3) of the local action that guided it (None: not computed)
+    local_actions: list = field(default_factory=list)
+    variants: dict[int, int] = field(default_factory=dict)  # {action index: variant} used (absent: the mean)
+    seed: int = 0
+    fps: int = 20
+
+
+def default_model_dir() -> Path:
+    return ROOT / "models" / "default"
+
+
+def resolve_model_dir(model_dir) -> Path:
+    """The model folder to load, checked before anything heavy starts."""
+    path = Path(model_dir).expanduser() if model_dir else default_model_dir()
+    if not path.is_dir():
+        hint = "choose a model folder" if model_dir else "no default model yet: train one or choose a model folder"
+        raise BackendError(f"model folder {path} not found ({hint}; it holds config.json and *.safetensors)")
+    if not (path / "config.json").is_file():
+        raise BackendError(f"{path} is not a model folder: config.json is missing")
+    return path
+
+
+def cancel_check(cancel):
+    """`cancel` (None, a threading.Event or a callable -> bool) as a callable -> bool, or None."""
+    if cancel is None:
+        return None
+    if hasattr(cancel, "is_set"):
+        return cancel.is_set
+    if callable(cancel):
+        return cancel
+    raise TypeError(f"cancel must be a threading.Event or a callable returning bool, not {type(cancel).__name__}")
+
+
+def _action_key(key):
+    """An action index (int, or a digit string from JSON) or a verb (str)."""
+    if isinstance(key, str) and not key.strip().lstrip("-").isdigit():
+        return key
+    try:
+        return int(key)
+    except (TypeError, ValueError):
+        raise ValueError(f"variants: {key!r} is neither an action index nor a verb") from None
+
+
+def variant_request(variants, n_variants) -> tuple[dict | None, int]:
+    """({action index or verb: variant} or None, n_variants) from what a caller passed.
+
+    `variants`: None, {action index or verb: variant} or a list aligned with the actions (None
+    entries: that action's mean over its variants).
+    `n_variants` None means as many as the highest variant asked for needs. Which actions exist
+    and how many variants are allowed is checked by the core, whose errors name the action and
+    the allowed values."""
+    if variants is None:
+        picked = None
+    elif isinstance(variants, dict):
+        picked = {}
+        for k, v in variants.items():
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"variants: action {k!r} needs a whole variant number, got {v!r}")
+            picked[_action_key(k)] = int(v)
+    elif isinstance(variants, (str, bytes)) or not hasattr(variants, "__len__"):
+        raise ValueError(f"variants must be a dict {{action index or verb: variant}} or a list, got {variants!r}")
+    else:
+        picked = {i: int(v) for i, v in enumerate(variants) if v is not None}  # None: the mean
+    if n_variants is None:
+        n_variants = max([1] + [v + 1 for v in (picked or {}).values()])
+    return picked, int(n_variants)
+
+
+def used_variants(per_action) -> dict[int, int]:
+    """{action index: variant} from a per-action list (None: that action used the mean of all)."""
+    return {i: int(v) for i, v in enumerate(per_action or []) if v is not None}
+
+
+class Backend:
+    """The interface: check, parse, generate, encode_sentences, render_preview, close.
+
+    generate(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variants, progress,
+    cancel) -> GenerationOutput, the same arguments on every backend:
+      lambdas: None (the GAT weights) | list aligned with the actions | {verb or index: weight};
+      local_actions: {action index: joints (T, 22, 3)} user clips;
+      n_variants: local-action samples per action (None: as many as `variants` needs);
+      variants: {action index: variant} (an action left out: the mean over its variants);
+      progress(level, step, total) is called from the calling thread;
+      cancel: a threading.Event or callable -> bool; a cancelled call raises GenerationCancelled.
+    """
+
+    kind = "abstract"
+
+    def check(self) -> dict:
+        raise NotImplementedError
+
+    def parse(self, text: str) -> dict:
+        """{"actions": [{verb, text, local_description, weight, span, known}], "graph": {...}}."""
+        raise NotImplementedError
+
+    def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),
+                 local_actions=None, n_variants=None, variants=None, progress=None,
+                 cancel=None) -> GenerationOutput:
+        raise NotImplementedError
+
+    def encode_sentences(self, texts: list[str]) -> np.ndarray:
+        raise NotImplementedError
+
+    def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
+        """A PNG strip of stick figures (core.render_preview, matplotlib) of joints (T, 22, 3)."""
+        from core.render_preview import render_rows
+
+        return Path(render_rows([np.asarray(joints)], path, labels=[label], fps=fps))
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The extension side (tests/test_blender_ops_*.py, tests/test_addon_*.py, other bpy tests) under another
+# Blender version's bpy wheel, each in its own environment (scripts/bpy_env.sh), against the model that the
+# add-on's worker backend serves from .venv's Python (no torch in those environments, as in a user's
+# Blender). bpy 5.0 runs in .venv itself (scripts/test.sh); CI runs 5.3 through
+# tests/test_bpy_versions.py; 4.2 and 4.5 are run by hand and recorded in docs/BLENDER_VERSIONS.md.
+#
+#   scripts/test_bpy.sh VERSION... [-- PYTEST ARGS]      e.g.  scripts/test_bpy.sh 4.2 4.5
+#   scripts/test_bpy.sh 5.3 -- tests/test_addon_panel.py  (test paths replace the default set)
+#
+# Ends with one line per version: "test_bpy: bpy 4.5.17 (Python 3.11.7): 97 passed, 3 deselected in 301 s".
+# Exit status: 1 when a run failed, 3 when an environment cannot be made here (no such Python), else 0.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+versions=()
+while [[ $# -gt 0 && "$1" != "--" ]]; do versions+=("$1"); shift; done
+[[ "${1:-}" == "--" ]] && shift
+[[ ${#versions[@]} -gt 0 ]] || { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 2; }
+
+bash scripts/bootstrap.sh  # .venv: the worker's Python (torch + core)
+# The extension side: tests/test_blender_ops_*.py, tests/test_addon_*.py and any other test module that
+# needs bpy as a whole; not the real-binary ones (they drive the chroot's Blender from .venv).
+files=()
+for f in tests/test_*.py; do
+  grep -q 'mark\.blender_binary' "$f" && continue
+  case "$f" in
+    tests/test_blender_ops_*|tests/test_addon_*) files+=("$f") ;;
+    *) grep -qE '^(bpy = )?pytest\.importorskip\("bpy"\)' "$f" && files+=("$f") ;;  # bpy module-wide
+  esac
+done
+for a in "$@"; do [[ "$a" == tests/* ]] && files=(); done  # test paths after -- replace the default set
+export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 PYTHONHASHSEED=0
+export GM_WORKER_PYTHON="${GM_WORKER_PYTHON:-${GM_VENV:-$ROOT/.venv}/bin/python}"
+
+rc=0 summary=()
+for v in "${versions[@]}"; do
+  t0=$SECONDS
+  set +e; bash scripts/bpy_env.sh "$v"; code=$?; set -e
+  if [[ $code -ne 0 ]]; then
+    summary+=("test_bpy: bpy $v: environment not made (scripts/bpy_env.sh $v: exit $code)")
+    if [[ $code -ne 3 ]]; then rc=1; elif [[ $rc -eq 0 ]]; then rc=3; fi
+    continue
+  fi
+  py="$(bash scripts/bpy_env.sh "$v" --python)"
+  what="$("$py" -c 'import sys; from importlib.metadata import version; print("bpy", version("bpy"), "(Python", sys.version.split()[0] + ")")')"
+  setup=$((SECONDS - t0)); t0=$SECONDS
+  echo "test_bpy: running $what, the worker's Python: $GM_WORKER_PYTHON" >&2
+  log="$(mktemp)"
+  set +e
+  PYTHONPATH="$ROOT" "$py" -m pytest -q -p no:cacheprovider "${files[@]}" "$@" 2>&1 | tee "$log"
+  code=${PIPESTATUS[0]}
+  set -e
+  last="$(grep -E '^=*[ ]*[0-9]+ (passed|failed|error|skipped|deselected)' "$log" | tail -1 | sed -E 's/^=+ //; s/ =+$//; s/ in [0-9.]+s.*//')"
+  rm -f "$log"
+  summary+=("test_bpy: $what: ${last:-no summary (exit $code)} in $((SECONDS - t0)) s (set-up $setup s)")
+  [[ $code -eq 0 ]] || rc=1
+done
+printf '%s\n' "${summary[@]}"
+exit $rc

@@ -1,0 +1,132 @@
+"""core.alignment on real motions: Bandai clips joined as the data builder joins them, and the
+builder's own test-split compositions (whose actions/<name>.json hold the true boundaries), each
+aligned against *other takes* of its clips (as a model's local actions are other instances of
+the action, never the very frames)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.alignment import align_actions, boundary_errors, frame_costs, pose_features, segment
+from core.data.compose import join
+from core.data.trajectory import rotate_y
+
+DATA = Path(__file__).resolve().parents[1] / ".cache" / "datasets" / "bandai"
+
+
+@pytest.fixture(scope="module")
+def data() -> Path:
+    if not (DATA / "test.txt").is_file():
+        pytest.fail(f"built Bandai dataset not found at {DATA}: run python -m core.data build-bandai "
+                    f"--src ../shared/data/bandai-namco --out {DATA}")
+    return DATA
+
+
+def _load(data, name):
+    return np.load(data / "new_joints" / f"{name}.npy", allow_pickle=False).astype(np.float32)
+
+
+def _names(data, split):
+    return (data / f"{split}.txt").read_text().split()
+
+
+def _key(name):  # (mirror+dataset, content, style) of e.g. "Mdataset-2_walk_masculine_014_w1"
+    return tuple(name.split("_")[:3])
+
+
+@pytest.fixture(scope="module")
+def other_take(data):
+    """source clip name -> a train-split take of the same content and style (another recording)."""
+    by_key = {}
+    for n in sorted(_names(data, "train")):
+        if not n.startswith("comp"):
+            by_key.setdefault(_key(n), []).append(n)
+
+    def find(src):
+        take = src.split("_")[3]
+        cands = [n for n in by_key.get(_key(src), []) if n.split("_")[3] != take]
+        return cands[0] if cands else None
+    return find
+
+
+def test_pose_features_ignore_place_and_heading(data):
+    j = _load(data, "dataset-2_walk-turn-left_masculine_001")
+    moved = rotate_y(j, 1.3) + np.array([2.0, 0.0, -5.0])
+    np.testing.assert_allclose(pose_features(moved), pose_features(j), atol=1e-4)
+    assert pose_features(j).shape == (len(j), 132)
+
+
+def test_two_joined_clips_split_where_they_meet(data, other_take):
+    a, b = "dataset-2_walk_masculine_014", "dataset-2_raise-up-both-hands_exhausted_037"
+    ja, jb = _load(data, a), _load(data, b)
+    joined, s = join(ja, jb, overlap=10)
+    true = s + (len(ja) + len(jb) - len(joined)) // 2  # the builder puts the cut mid-fade
+    refs = [_load(data, other_take(a)), _load(data, other_take(b))]
+    ranges = align_actions(joined, refs)
+    assert ranges[0][0] == 0 and ranges[-1][1] == len(joined) and ranges[0][1] == ranges[1][0]
+    assert abs(ranges[1][0] - true) <= 3, (ranges, true)
+    # the same take reversed in order: walk after the raise
+    joined2, s2 = join(jb, ja, overlap=10)
+    true2 = s2 + (len(ja) + len(jb) - len(joined2)) // 2
+    assert abs(align_actions(joined2, refs[::-1])[1][0] - true2) <= 3
+
+
+def test_test_split_compositions(data, other_take):
+    """Mean |boundary error| over test compositions whose every action has its own source clip,
+    against a length-only split (the prior alone): the poses must do the work."""
+    errs, prior_errs, n = [], [], 0
+    for name in _names(data, "test"):
+        if not name.startswith("comp"):
+            continue
+        meta = json.loads((data / "actions" / f"{name}.json").read_text())
+        if len(meta["sources"]) != len(meta["actions"]):
+            continue  # a walk that turns gives two actions from one clip
+        refs = [other_take(s) for s in meta["sources"]]
+        if None in refs:
+            continue
+        refs = [_load(data, r) for r in refs]
+        joints = _load(data, name)
+        true = [(a["start"], a["end"]) for a in meta["actions"]]
+        errs += boundary_errors(align_actions(joints, refs), true)
+        prior_errs += boundary_errors(align_actions(joints, [None] * len(refs), lengths=[len(r) for r in refs]), true)
+        n += 1
+        if n == 40:
+            break
+    assert n == 40
+    assert np.mean(errs) <= 4.0, np.mean(errs)
+    assert np.mean(errs) < 0.5 * np.mean(prior_errs), (np.mean(errs), np.mean(prior_errs))
+
+
+def test_segment_follows_costs_and_lengths():
+    T = 30
+    costs = np.zeros((T, 2))
+    costs[:12, 1] = costs[12:, 0] = 1.0  # frames 0..11 fit action 0, the rest action 1
+    assert segment(costs, [1, 1]) == [(0, 12), (12, 30)]
+    # flat costs: the lengths decide (1:2 of 30 frames)
+    assert segment(np.zeros((T, 2)), [10, 20]) == [(0, 10), (10, 30)]
+    assert segment(np.zeros((T, 3)), [1, 1, 1]) == [(0, 10), (10, 20), (20, 30)]
+    # more actions than frames: one frame each while they last, then empty ranges
+    assert segment(np.zeros((2, 3)), [1, 1, 1]) == [(0, 1), (1, 2), (2, 2)]
+    assert segment(np.zeros((5, 0)), []) == []
+    with pytest.raises(ValueError, match="positive lengths"):
+        segment(np.zeros((T, 2)), [1, 0])
+
+
+def test_frame_costs_without_references_are_flat(data):
+    j = _load(data, "dataset-2_walk_masculine_014")
+    c = frame_costs(j, [None, None])
+    assert c.shape == (len(j), 2) and not c.any()
+
+
+def test_bad_input(data):
+    j = _load(data, "dataset-2_walk_masculine_014")
+    with pytest.raises(ValueError, match=r"\(T, 22, 3\)"):
+        align_actions(j[:, :21], [j])
+    with pytest.raises(ValueError, match="local action 1"):
+        align_actions(j, [j, np.full((5, 22, 3), np.nan)])
+    with pytest.raises(ValueError, match="2 local actions but 1 lengths"):
+        align_actions(j, [j, j], lengths=[10])
+    with pytest.raises(ValueError, match="2 predicted vs 3"):
+        boundary_errors([(0, 1), (1, 2)], [(0, 1), (1, 2), (2, 3)])
+    assert align_actions(j, []) == []

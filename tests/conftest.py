@@ -180,3 +180,15 @@ def blender_chroot() -> Path:
     if probe.returncode != 0 or not probe.stdout.startswith("Blender "):
         cannot_run(f"the chroot's blender does not start: {(probe.stderr.strip() or probe.stdout.strip())[-300:]}")
     return CHROOT_SCRIPT
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """torch on one thread for a module: on 2 shared cores two OpenMP threads fighting other jobs
+    run ~20x slower than one."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -16,11 +16,8 @@ from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_chec
 
 
 @pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
+def one_thread(one_torch_thread):
     yield
-    torch.set_num_threads(n)
 
 
 @dataclass

@@ -18,7 +18,7 @@ from torch import nn
 
 # Words that name nobody's motion: subjects, articles, pronouns, fillers.
 STOPWORDS = frozenset("""
-a an the and then while after before as of to in on at with by from for into onto up down over
+a an the and then after before as of to in on at with by from for into onto up down over
 person someone somebody man woman human character figure people guy girl boy he she they it his her
 their its them him this that is are was be being been who which while also again same way
 """.split())

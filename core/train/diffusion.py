@@ -22,6 +22,7 @@ all_reduce, rank 0 builds the cache and writes checkpoints, logs and final/.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import sys
@@ -287,10 +288,6 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
                         overlap=overlap if table else 0.0)
 
 
-def cache_caption(cache: TrainingCache, c: int) -> str:
-    return cache.graphs[c].text
-
-
 def content_class(name: str) -> str:
     """Sampling class of a dataset item: the Bandai content label (mirrored copies, "M..." names,
     take the mirrored label), "composition" for the builder's multi-action sequences, else the name."""
@@ -459,31 +456,27 @@ class DiffusionTrainer:
                         self.ema[k].copy_(v)
         return {k: float(v.detach()) for k, v in losses.items()}
 
+    @contextlib.contextmanager
     def _swap_ema(self):
-        """Context: the EMA weights in the model (validation, export), the raw ones back after."""
-        import contextlib
-
-        @contextlib.contextmanager
-        def swap():
-            if self.ema is None:
-                yield
-                return
-            raw = {k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
-            self.trainable.load_state_dict(self.ema)
-            try:
-                yield
-            finally:
-                self.trainable.load_state_dict(raw)
-        return swap()
+        """The EMA weights in the model (validation, export), the raw ones back after."""
+        if self.ema is None:
+            yield
+            return
+        raw = {k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
+        self.trainable.load_state_dict(self.ema)
+        try:
+            yield
+        finally:
+            self.trainable.load_state_dict(raw)
 
     @torch.no_grad()
     def validate(self) -> dict:
-        """Mean epsilon losses on fixed val batches, timesteps and noise (comparable across epochs)."""
+        """Mean losses (the model's prediction target) of the EMA weights on fixed val batches,
+        timesteps and noise (comparable across epochs)."""
         cache = self.val_cache
         if cache is None or len(cache) == 0:
             return {}
         self.model.eval()
-        sums, n = {}, 0
         B = self.tcfg.batch_size
         with self._swap_ema():
             return self._validate(cache, B)
@@ -595,7 +588,7 @@ def main(argv=None) -> int:
     log(f"[diffusion] length rule: {cfg.length.to_dict()}")
     if tcfg.vocab_min_count > 0:
         from ..models.words import build_vocabulary
-        cfg.words = build_vocabulary([cache_caption(train, c) for c in range(len(train.graphs))], tcfg.vocab_min_count)
+        cfg.words = build_vocabulary([g.text for g in train.graphs], tcfg.vocab_min_count)
         log(f"[diffusion] word bag: {len(cfg.words)} words, e.g. {cfg.words[:12]}")
     torch.manual_seed(tcfg.seed)
     model = GuidedMotion(cfg)

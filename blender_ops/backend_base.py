@@ -103,12 +103,13 @@ def used_variants(per_action) -> dict[int, int]:
 class Backend:
     """The interface: check, parse, generate, encode_sentences, render_preview, close.
 
-    generate(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variants, progress,
-    cancel) -> GenerationOutput, the same arguments on every backend:
+    generate(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variants, foot_lock,
+    progress, cancel) -> GenerationOutput, the same arguments on every backend:
       lambdas: None (the GAT weights) | list aligned with the actions | {verb or index: weight};
       local_actions: {action index: joints (T, 22, 3)} user clips;
       n_variants: local-action samples per action (None: as many as `variants` needs);
       variants: {action index: variant} (an action left out: the mean over its variants);
+      foot_lock: hold planted feet in place (core.motion.foot_lock); False (default) gives the decoder's own output;
       progress(level, step, total) is called from the calling thread;
       cancel: a threading.Event or callable -> bool; a cancelled call raises GenerationCancelled.
     """
@@ -123,7 +124,7 @@ class Backend:
         raise NotImplementedError
 
     def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),
-                 local_actions=None, n_variants=None, variants=None, progress=None,
+                 local_actions=None, n_variants=None, variants=None, foot_lock=False, progress=None,
                  cancel=None) -> GenerationOutput:
         raise NotImplementedError
 

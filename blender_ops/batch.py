@@ -94,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reference", default="auto", choices=["auto", "rest", "pose"])
     ap.add_argument("--png-renderer", default="auto", choices=["auto", "workbench", "sticks"])
     ap.add_argument("--fps", type=int, default=None, help="scene frame rate")
+    ap.add_argument("--foot-lock", action="store_true",
+                    help="hold planted feet in place (moves the root; a walk whose feet glide then travels less)")
     ap.add_argument("--out", type=Path, required=True)
     for flag in ("blend", "bvh", "fbx", "glb", "png"):
         ap.add_argument(f"--{flag}", action="store_true")
@@ -280,7 +282,7 @@ def run(argv: list[str]) -> int:
                       f"--clip {a['verb'].replace(' ', '_')}=FILE.bvh", flush=True)
             result = backend.generate(prompt, lambdas=_lambdas_for(actions, lambdas), seed=args.seed,
                                       n_frames=args.frames, steps=steps, local_actions=guided or None,
-                                      progress=_progress_printer(i, len(prompts)))
+                                      foot_lock=args.foot_lock, progress=_progress_printer(i, len(prompts)))
             if len(result.joints) == 0:
                 raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
             rig, created = target, None
@@ -299,7 +301,7 @@ def run(argv: list[str]) -> int:
                 raise
             framed.append(solved.heads_world)
             ranges = getattr(result, "action_ranges", None) or []
-            entry = {"prompt": prompt, "seed": args.seed, "action": take.action.name, "object": rig.name,
+            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock, "action": take.action.name, "object": rig.name,
                      "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
                      "action_ranges": [[int(s), int(e)] for s, e in ranges],

@@ -5,12 +5,15 @@ Three steps, so that only the cheap one needs Blender's main thread:
                                  pose matrices, hierarchy, rotation modes, placement, scene fps);
 - solve_take(snapshot, joints)   anywhere (blender_ops.take_solver, numpy only): mapping, reference
                                  pose, scaling, rotations, resampling, per-mode channels;
-- write_take(target, solved, name)  main thread: the Action and its foreach_set writes.
+- write_take(target, solved, name)  main thread: the Action and its foreach_set writes; TakeWriter
+                                 does the same in time-boxed slices (the add-on's modal ticks), the
+                                 Action assigned only in the last one.
 apply_motion is the three in a row. The user's Actions are never edited; a take that fails leaves
 the scene as it was.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import bpy
@@ -23,8 +26,8 @@ from .pose_solver import euler_to_matrix, quat_to_matrix
 from .take_solver import REFERENCES, RigSnapshot, SolvedTake, leg_length, resolve_bones, solve_take
 from .skeleton import FPS
 
-__all__ = ["TakeResult", "apply_motion", "capture_rig", "check_target", "leg_length", "solve_take", "write_take",
-           "REFERENCE_TAG"]
+__all__ = ["TakeResult", "TakeWriter", "apply_motion", "capture_rig", "check_target", "leg_length", "solve_take",
+           "write_take", "REFERENCE_TAG"]
 
 # custom property on the Actions written here: the Action their reference pose came from ("" = rest)
 REFERENCE_TAG = "guidedmotion_reference"
@@ -137,15 +140,8 @@ def check_target(target, mapping="auto"):
     return target, snapshot.rest, joint_to_bone, preset
 
 
-def write_take(target, solved: SolvedTake, action_name: str = "GuidedMotion", *, scene=None,
-               frame_start: int | None = None, set_frame_range: bool = True) -> TakeResult:
-    """Main thread: a new Action named `action_name` (Blender adds .001 on a clash) holding
-    `solved`'s keys becomes the target's active Action; the previous one is kept (fake user) and
-    never edited. Keys land on the scene's frames from `frame_start` (default scene.frame_start).
-    Raises TargetError when the armature changed since capture_rig (a bone gone, a rotation mode
-    switched, the scene's frame rate changed): solve again."""
-    obj = _armature_of(target)
-    scene = scene or bpy.context.scene
+def _check_unchanged(obj, scene, solved: SolvedTake) -> None:
+    """TargetError when the armature or the scene changed since capture_rig: the keys would be wrong."""
     for bone, prop, _ in solved.channels:
         pb = obj.pose.bones.get(bone)
         if pb is None:
@@ -154,43 +150,125 @@ def write_take(target, solved: SolvedTake, action_name: str = "GuidedMotion", *,
             raise TargetError(f"the rotation mode of {bone!r} changed since the take was solved; generate again")
     if abs(scene.render.fps / scene.render.fps_base - solved.scene_fps) > 1e-6:
         raise TargetError("the scene's frame rate changed since the take was solved; generate again")
-    start = scene.frame_start if frame_start is None else int(frame_start)
-    frames = start + np.arange(solved.n_frames, dtype=np.float64)
-    channels = [keyframes.Channel(f"{_path(bone)}.{prop}", i, bone, values[:, i])
-                for bone, prop, values in solved.channels for i in range(values.shape[1])]
 
-    ad_existed = obj.animation_data is not None
-    previous = obj.animation_data.action if ad_existed else None
-    previous_slot = getattr(obj.animation_data, "action_slot", None) if ad_existed else None
-    previous_range = (scene.frame_start, scene.frame_end)
-    action, faked, slot = None, False, None
-    try:
-        action, slot = keyframes.new_action(obj, action_name)
-        keyframes.write_channels(action, slot, frames, channels)
-        action[REFERENCE_TAG] = solved.reference_action
-        if previous is not None and previous.users <= 1 and not previous.use_fake_user:
-            previous.use_fake_user = faked = True  # switching away would leave it userless: keep it
-        keyframes.assign(obj, action, slot)
-        if set_frame_range:
-            scene.frame_start, scene.frame_end = start, int(frames[-1])
-    except BaseException:
-        if action is not None:
-            bpy.data.actions.remove(action)
-        if faked:
-            previous.use_fake_user = False
-        if ad_existed:
-            obj.animation_data.action = previous
-            if previous_slot is not None and keyframes.LAYERED:
-                obj.animation_data.action_slot = previous_slot
-        elif obj.animation_data is not None:
-            obj.animation_data_clear()
-        scene.frame_start, scene.frame_end = previous_range
-        raise
-    return TakeResult(
-        action=action, unmapped_bones=list(solved.unmapped_bones), mapping=dict(solved.mapping),
-        preset=solved.preset, slot=slot, frame_start=start, frame_end=int(frames[-1]), scale=solved.scale,
-        missing_joints=list(solved.missing_joints), previous_action=previous,
-        held_bones=list(solved.held_bones), reference=solved.reference)
+
+class TakeWriter:
+    """write_take in main-thread slices, for a caller that gives Blender back between them (the add-on's
+    modal timer). Each `step(budget)` writes whole bone channels (foreach_set per F-curve) into a new
+    Action that nothing uses yet, until `budget` seconds have passed; the slice after the last curve
+    tags and assigns it (slot on 4.4+, fake user on the previous Action, frame range). Until then the
+    scene shows nothing of the take, and `discard()` removes the partial Action, leaving no orphan.
+    `result` is the TakeResult once `done`."""
+
+    def __init__(self, target, solved: SolvedTake, action_name: str = "GuidedMotion", *, scene=None,
+                 frame_start: int | None = None, set_frame_range: bool = True):
+        self.obj = _armature_of(target)
+        self.obj_name = self.obj.name  # for the message when the armature is deleted between slices
+        self.scene = scene or bpy.context.scene
+        _check_unchanged(self.obj, self.scene, solved)
+        self.solved, self.action_name, self.set_frame_range = solved, action_name, set_frame_range
+        self.start = self.scene.frame_start if frame_start is None else int(frame_start)
+        self.frames = self.start + np.arange(solved.n_frames, dtype=np.float64)
+        # one batch per (bone, property): its 3-4 curves share a group and are the unit of a slice
+        self._batches = [[keyframes.Channel(f"{_path(bone)}.{prop}", i, bone, values[:, i])
+                          for i in range(values.shape[1])] for bone, prop, values in solved.channels]
+        self._written = 0
+        self.action = self.slot = None
+        self.result: TakeResult | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None
+
+    @property
+    def progress(self) -> float:
+        return self._written / max(len(self._batches), 1)
+
+    def step(self, budget: float | None = None) -> bool:
+        """One slice of about `budget` seconds (at least one bone channel; None: all that is left);
+        True once the take is assigned. A failure (TargetError when the rig changed meanwhile)
+        removes the partial Action before it propagates."""
+        if self.done:
+            return True
+        t0 = time.perf_counter()
+        try:
+            if self.action is None:
+                self.action, self.slot = keyframes.new_action(self.obj, self.action_name)
+            while self._written < len(self._batches):
+                keyframes.write_channels(self.action, self.slot, self.frames, self._batches[self._written])
+                self._written += 1
+                if budget is not None and time.perf_counter() - t0 >= budget:
+                    return False
+            self._assign()
+        except ReferenceError as exc:  # the armature or the partial Action was deleted between slices
+            self.discard()
+            raise TargetError(f"{self.obj_name!r} or its new Action was deleted while the take was being "
+                              "written; generate again") from exc
+        except BaseException:
+            self.discard()
+            raise
+        return True
+
+    def run(self) -> TakeResult:
+        """Every slice at once."""
+        self.step()
+        return self.result
+
+    def discard(self) -> None:
+        """Remove the partly written Action (before the last slice nothing else was touched)."""
+        if self.action is not None and not self.done:
+            try:
+                bpy.data.actions.remove(self.action)
+            except ReferenceError:  # already gone
+                pass
+        if not self.done:
+            self.action = self.slot = None
+            self._written = 0  # a later step starts the Action afresh
+
+    def _assign(self) -> None:
+        """The last slice: the only one the user sees; undone in full when it fails."""
+        obj, scene, solved, action = self.obj, self.scene, self.solved, self.action
+        _check_unchanged(obj, scene, solved)  # the UI was live between the slices
+        ad_existed = obj.animation_data is not None
+        previous = obj.animation_data.action if ad_existed else None
+        previous_slot = getattr(obj.animation_data, "action_slot", None) if ad_existed else None
+        previous_range = (scene.frame_start, scene.frame_end)
+        end = int(self.frames[-1])
+        faked = False
+        try:
+            action[REFERENCE_TAG] = solved.reference_action
+            if previous is not None and previous.users <= 1 and not previous.use_fake_user:
+                previous.use_fake_user = faked = True  # switching away would leave it userless: keep it
+            keyframes.assign(obj, action, self.slot)
+            if self.set_frame_range:
+                scene.frame_start, scene.frame_end = self.start, end
+        except BaseException:
+            if faked:
+                previous.use_fake_user = False
+            if ad_existed:
+                obj.animation_data.action = previous
+                if previous_slot is not None and keyframes.LAYERED:
+                    obj.animation_data.action_slot = previous_slot
+            elif obj.animation_data is not None:
+                obj.animation_data_clear()
+            scene.frame_start, scene.frame_end = previous_range
+            raise
+        self.result = TakeResult(
+            action=action, unmapped_bones=list(solved.unmapped_bones), mapping=dict(solved.mapping),
+            preset=solved.preset, slot=self.slot, frame_start=self.start, frame_end=end, scale=solved.scale,
+            missing_joints=list(solved.missing_joints), previous_action=previous,
+            held_bones=list(solved.held_bones), reference=solved.reference)
+
+
+def write_take(target, solved: SolvedTake, action_name: str = "GuidedMotion", *, scene=None,
+               frame_start: int | None = None, set_frame_range: bool = True) -> TakeResult:
+    """Main thread: a new Action named `action_name` (Blender adds .001 on a clash) holding
+    `solved`'s keys becomes the target's active Action; the previous one is kept (fake user) and
+    never edited. Keys land on the scene's frames from `frame_start` (default scene.frame_start).
+    Raises TargetError when the armature changed since capture_rig (a bone gone, a rotation mode
+    switched, the scene's frame rate changed): solve again. All of a TakeWriter's slices at once."""
+    return TakeWriter(target, solved, action_name, scene=scene, frame_start=frame_start,
+                      set_frame_range=set_frame_range).run()
 
 
 def apply_motion(target, joints, *, fps: float = FPS, action_name: str = "GuidedMotion", mapping="auto",

@@ -176,6 +176,10 @@ class WorkerBackend(Backend):
             raise self._died("before it took the request") from None
 
     def _request(self, header: dict, arrays=None, progress=None, cancel=None):
+        should_stop = cancel_check(cancel)
+        if should_stop is not None and should_stop():
+            # Cancelled before it was sent: a short request could otherwise finish before the cancel lands.
+            raise GenerationCancelled("generation cancelled before it started")
         with self._lock:
             self._ensure()
             rid = next(self._ids)
@@ -243,11 +247,12 @@ class WorkerBackend(Backend):
         return {"actions": reply["actions"], "graph": reply["graph"]}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 n_variants=None, variants=None, progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, foot_lock=False, progress=None, cancel=None) -> GenerationOutput:
         picked, n_variants = variant_request(variants, n_variants)
         arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
         header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],
-                  "n_frames": None if n_frames is None else int(n_frames), "n_variants": n_variants}
+                  "n_frames": None if n_frames is None else int(n_frames), "n_variants": n_variants,
+                  "foot_lock": bool(foot_lock)}
         if picked is not None:
             header["variants"] = {str(k): v for k, v in picked.items()}
         if lambdas is not None:

@@ -77,6 +77,7 @@ class MotionResult:
     action_ranges: list | None = None
     variants: list = field(default_factory=list)  # per action: its variant, or None = mean of all
     n_variants: int = 1
+    decoded_features: np.ndarray | None = None  # the decoder's own output, before foot locking
 
 
 @dataclass
@@ -372,7 +373,7 @@ class GuidedMotionPipeline:
                     name=None, callback=None, cancel=None):
         cond, uncond = self.model.cfg_conditions(level, prompt_V, kinds, prev)
         return sample_level(self.model.denoisers[level], cond, uncond, z_T, scheduler=scheduler, steps=steps,
-                            cfg_scale=self.cfg.cfg_scale, eta=self.cfg.scheduler.eta, guide=guide,
+                            cfg_scale=self.cfg.guidance_scale(level), eta=self.cfg.scheduler.eta, guide=guide,
                             level=name or level, callback=callback, cancel=cancel,
                             prediction_type=self.cfg.prediction_type)
 
@@ -493,14 +494,17 @@ class GuidedMotionPipeline:
     # ------------------------------------------------------------------ generation
     def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
                  steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
-                 variant: int | None = None, variants=None, ranges: bool = True,
+                 variant: int | None = None, variants=None, ranges: bool = True, foot_lock: bool = False,
                  callback: Callable | None = None, cancel=None) -> MotionResult:
         """One take. `variants` {verb or index: i} (or a list, one per action) picks variant i of
         that action's local action; actions not listed use `variant` (None: the mean of the
         n_variants). `ranges=False` skips the action ranges (and, with every lambda 0, the local
-        actions they need)."""
+        actions they need). `foot_lock` holds planted feet in place (core.motion.foot_lock; off by
+        default: it also takes away the travel of a walk whose feet glide); the decoder's own
+        features stay in `decoded_features`."""
         from .alignment import align_actions
         from .motion.features import features_to_joints
+        from .motion.foot_lock import lock_feet
 
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
@@ -561,7 +565,10 @@ class GuidedMotionPipeline:
             _check_finite(z_s, "specific level", weights)
             timings["specific"] = time.perf_counter() - t
             t = time.perf_counter()
-            feats = self._decode("specific", z_s, [T])[0]
+            decoded = self._decode("specific", z_s, [T])[0]
+            if not np.isfinite(decoded).all():
+                raise RuntimeError(_diverged("decoded motion", weights))
+            feats = lock_feet(decoded) if foot_lock else decoded
             joints = features_to_joints(feats)
             if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
                 raise RuntimeError(_diverged("decoded motion", weights))
@@ -579,7 +586,8 @@ class GuidedMotionPipeline:
         timings["total"] = time.perf_counter() - t0
         return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,
                             local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps,
-                            action_ranges=action_ranges, variants=chosen, n_variants=n_variants)
+                            action_ranges=action_ranges, variants=chosen, n_variants=n_variants,
+                            decoded_features=decoded)
 
     def generate_many(self, texts, **kw) -> list[MotionResult]:
         """One result per text, each identical to `generate(text, **kw)`."""

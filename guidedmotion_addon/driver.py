@@ -8,7 +8,8 @@ from .jobs import RUNNING, SLOT
 class JobDriver:
     """What the modal operator does on each timer tick, callable without a window (background mode
     runs no modal handlers, so tests drive this directly): poll the job while it runs, then apply
-    its result one main-thread slice per tick."""
+    its result one main-thread slice per tick (a generation's keys: generation.FINISH_SLICE_SECONDS
+    of F-curve writes per slice)."""
 
     def __init__(self, job, finish_steps):
         self.job = job
@@ -29,7 +30,9 @@ class JobDriver:
         return None
 
     def escape(self):
-        self.job.cancel()  # ignored once the result is in: finishing is a few short slices
+        # While finishing, a generation drops its unassigned take at the next slice (scene as it was);
+        # the other jobs finish in one slice, so it is ignored there.
+        self.job.cancel()
 
     def run_out(self, context):
         """Finish whatever is left now (Blender is ending the modal)."""

@@ -4,8 +4,9 @@ The operators only drive these (through driver.JobDriver): a modal operator tick
 `execute` waits, and tests call them directly (background mode runs no modal handlers or timers).
 Everything that touches bpy happens here on the main thread: the rig is captured as plain data
 when a job starts (retarget.capture_rig), the job thread runs the backend and the pose solve
-(take_solver.solve_take, numpy), and the finishing slices only write keys (retarget.write_take),
-markers and the history. A new SMPL-22 armature is solved on a helper thread between slices.
+(take_solver.solve_take, numpy), and the finishing slices only write keys (retarget.TakeWriter, a
+time-boxed batch of F-curves per modal tick), markers and the history. A new SMPL-22 armature is
+solved on a helper thread between slices.
 """
 from __future__ import annotations
 
@@ -20,10 +21,13 @@ from . import clips
 from .checks import precheck
 from .errors import UserError, report_failure
 from .history import TAKE_TAG
-from .jobs import CANCELLED, DONE, FAILED, SLOT, Job
+from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
 from .properties import MAX_VARIANTS, MODEL_FPS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 
+# Main-thread seconds of key writing per finishing tick (issue #12: no tick over 100 ms); tests set 0
+# (one bone channel per tick) to see the slices.
+FINISH_SLICE_SECONDS = 0.03
 
 
 def settings_of(context):
@@ -159,6 +163,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
     config = backend_config(context)
     references = clips.collect_references(settings) if lambdas is not None else {}
     variants = _variants(settings) if lambdas is not None else None
+    foot_lock = bool(settings.foot_lock)
     snapshot = None
     if target is not None:  # main thread: the rig as plain data; a wrong target is refused before the model runs
         from blender_ops.retarget import capture_rig
@@ -175,7 +180,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
         local_actions = clips.load_references(references)
         output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
                                   local_actions=local_actions or None, variants=variants,
-                                  progress=progress, cancel=cancel)
+                                  foot_lock=foot_lock, progress=progress, cancel=cancel)
         solved = None
         if snapshot is not None:  # the pose solve (numpy) here, off the main thread; only the key writes wait
             from blender_ops.take_solver import solve_take
@@ -245,8 +250,10 @@ def take_name(prompt: str, number: int) -> str:
 
 def finish_generate_steps(context, job: Job):
     """Apply a finished job in main-thread slices (armature, keys, history), yielding between them
-    so the modal timer can let Blender redraw; returns (state, take). Nothing is left on failure:
-    no armature, no Action, the timeline markers as they were."""
+    so the modal timer can let Blender redraw; returns (state, take). The keys go into a new Action
+    a few bones per slice (retarget.TakeWriter, FINISH_SLICE_SECONDS each) and it is assigned in
+    the last one. Esc before then, or a failure, leaves nothing: no armature, no Action, the
+    timeline markers as they were."""
     settings = settings_of(context)
     state, ctx = job.state, SLOT.context
     SLOT.clear()
@@ -260,14 +267,15 @@ def finish_generate_steps(context, job: Job):
             SESSION.close()  # a crashed or confused backend: start afresh next time
         _fail(context, job.error, job.traceback)
         return state, None
-    created = None
+    created = writer = None
     output = job.result["output"]
     scene = context.scene
     try:
+        _check_cancel(job)  # Esc after the model finished, before the first slice
         target = bpy.data.objects.get(ctx["target"]) if ctx["target"] else None
         if ctx["target"] and target is None:
             raise UserError(f"The armature '{ctx['target']}' was deleted during the generation: pick another one")
-        # Worked out before the scene changes: write_take keys from scene.frame_start at the scene's rate.
+        # Worked out before the scene changes: the keys land from scene.frame_start at the scene's rate.
         plan, marker_note = _marker_plan(scene, output, job.result["parsed"], settings) if settings.add_markers \
             else (None, "")
         solved = job.result["solved"]
@@ -277,26 +285,49 @@ def finish_generate_steps(context, job: Job):
 
             # Rest pose fitted to this take's bone lengths, so the keyed armature replays it exactly.
             target = created = create_smpl_armature(name="SMPL22", collection=scene.collection, joints=output.joints)
-            yield
+            yield from _tick(job)
             solved = yield from _solve_off_thread(capture_rig(created, scene=scene), output.joints,
-                                                  output.fps or MODEL_FPS)
-        from blender_ops.retarget import write_take
+                                                  output.fps or MODEL_FPS, job)
+        from blender_ops.retarget import TakeWriter
 
         number = settings.take_counter + 1
-        result = write_take(target, solved, take_name(ctx["prompt"], number), scene=scene)  # foreach_set only
-        yield
-    except Exception as exc:
+        writer = TakeWriter(target, solved, take_name(ctx["prompt"], number), scene=scene)
+        while not writer.step(FINISH_SLICE_SECONDS):  # foreach_set only; the Action is assigned last
+            settings.status, settings.progress = "Writing keys", writer.progress
+            yield from _tick(job)
+        result = writer.result
+    except BaseException as exc:
+        if writer is not None:
+            writer.discard()
         if created is not None:  # leave the scene as it was
             data = created.data
             bpy.data.objects.remove(created, do_unlink=True)
             if data is not None and data.users == 0:
                 bpy.data.armatures.remove(data)
         _undo_resample(settings, ctx)
+        if not isinstance(exc, Exception):  # the generator closed (GeneratorExit), KeyboardInterrupt
+            raise
+        if is_cancellation(exc):
+            _show_done(settings, "Generation cancelled: nothing was changed")
+            return CANCELLED, None
         _fail(context, exc, traceback.format_exc())
         return FAILED, None
     take = _record_take(context, settings, ctx, job, target, result, number, plan, marker_note)
     _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
     return DONE, take
+
+
+def _check_cancel(job: Job):
+    if job.cancel_event.is_set():
+        from blender_ops.errors import GenerationCancelled
+
+        raise GenerationCancelled("generation cancelled before the take was applied")
+
+
+def _tick(job: Job):
+    """Give the main thread back for one modal tick; an Esc meanwhile cancels the unapplied take."""
+    yield
+    _check_cancel(job)
 
 
 def _backend_suspect(exc) -> bool:
@@ -306,7 +337,7 @@ def _backend_suspect(exc) -> bool:
     return not isinstance(exc, (UserError, TargetError, MotionError))
 
 
-def _solve_off_thread(snapshot, joints, fps):
+def _solve_off_thread(snapshot, joints, fps, job: Job):
     """solve_take on a helper thread, yielding (one modal tick each) until it is done."""
     from blender_ops.take_solver import solve_take
 
@@ -321,7 +352,7 @@ def _solve_off_thread(snapshot, joints, fps):
     thread = threading.Thread(target=run, name="guidedmotion-solve", daemon=True)
     thread.start()
     while thread.is_alive():
-        yield
+        yield from _tick(job)  # on Esc the thread's result is dropped
         thread.join(0.005)
     if "error" in box:
         raise box["error"]
@@ -346,7 +377,7 @@ def _verbs(output, parsed, settings) -> list[str]:
 
 
 def _marker_plan(scene, output, parsed, settings) -> tuple[list[tuple[str, int]] | None, str]:
-    """(our markers for this take: one per action range, on the frames write_take keys; a note).
+    """(our markers for this take: one per action range, on the frames TakeWriter keys; a note).
 
     Ranges a backend got wrong cost the markers, not the take: (None, why), traceback on the console."""
     from blender_ops.markers import marker_plan, scene_fps
@@ -380,7 +411,7 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     take.variants = json.dumps({str(k): int(v) for k, v in (ctx.get("variants") or {}).items()})
     take.action_ranges = json.dumps([[int(s), int(e)] for s, e in (output.action_ranges or [])])
     take.seconds = time.perf_counter() - job.started  # click to keyframes
-    settings["active_take"] = len(settings.takes) - 1  # raw: write_take already assigned it
+    settings["active_take"] = len(settings.takes) - 1  # raw: the TakeWriter already assigned it
     if plan is not None:
         take.markers = json.dumps(plan)
         from blender_ops.markers import place_markers

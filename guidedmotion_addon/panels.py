@@ -30,6 +30,7 @@ def draw_generate(layout, context):
     sub = col.row()
     sub.active = settings.target is None
     sub.prop(settings, "create_armature")
+    col.prop(settings, "foot_lock")
 
     busy = SLOT.busy
     row = col.row(align=True)

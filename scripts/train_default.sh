@@ -12,13 +12,23 @@ PY=.venv/bin/python
 SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion export}"
+# diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
+# the shipped model and not kept (docs/MODEL_NOTES.md).
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are a safety cap.
 # The specific level decodes every generated take, so it gets the most steps.
 declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
 VAE_MINUTES="${GM_VAE_MINUTES:-25}"
 DIFF_STEPS="${GM_DIFF_STEPS:-5000}"
 DIFF_MINUTES="${GM_DIFF_MINUTES:-35}"
+# Then VAE_s's decoder alone (a warm restart from DEC_LR; the encoder, so the latent space the
+# diffusion learnt, stays bit-identical) to DEC_STEPS: its val loss was still falling at the end of
+# the first cosine. The diffusion stage never reads the decoder. diffusion_restart: the same for the
+# denoisers, to DIFF_RESTART_STEPS (docs/MODEL_NOTES.md).
+DIFF_RESTART_STEPS="${GM_DIFF_RESTART_STEPS:-9000}"
+DIFF_RESTART_LR="${GM_DIFF_RESTART_LR:-4e-4}"
+DEC_STEPS="${GM_DEC_STEPS:-7000}"
+DEC_LR="${GM_DEC_LR:-3e-4}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
 MODEL_OUT="${GM_MODEL_OUT:-models/default}"
@@ -36,6 +46,11 @@ for stage in $STAGES; do
              "${TRAIN_ARGS[@]}" ;;
     diffusion) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume diffusion) --max-steps "$DIFF_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
+    diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \
+             --restart-lr "$DIFF_RESTART_LR" --max-steps "$DIFF_RESTART_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
+    vae_specific_decoder) $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
+             --resume --decoder-only --restart-lr "$DEC_LR" --max-steps "$DEC_STEPS" --max-minutes "$VAE_MINUTES" \
+             "${TRAIN_ARGS[@]}" ;;
     export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac

@@ -211,7 +211,9 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
     while results[-1] is None and len(results) < 2000:  # the pose solve runs off the main thread meanwhile
         results.append(driver.tick(bpy.context))
         time.sleep(0.002)
-    assert results[-1] == "DONE" and len(results) >= 3  # armature, (solve,) keys, history: one slice per tick
+    # armature, then (solve ticks,) keys and history: at least two ticks (how many the solve and the
+    # 30 ms key slices take depends on the machine; test_keys_go_in_over_several_ticks counts them)
+    assert results[-1] == "DONE" and len(results) >= 2
     assert len(settings.takes) == 1 and len(bpy.data.objects) == len(before[0]) + 1
 
     job = addon.generation.start_generate(bpy.context, regenerate=True)  # an armature to go on: solved in the job
@@ -219,8 +221,10 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
     job.wait(300)
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
     assert job.result["solved"] is not None and job.result["solved"].n_frames == round(39 * fps / 20) + 1
-    assert [driver.tick(bpy.context) for _ in range(2)] == [None, "DONE"]  # keys, history
-    assert len(settings.takes) == 2
+    results = [driver.tick(bpy.context)]
+    while results[-1] is None and len(results) < 2000:  # keys (time-boxed slices), then the history
+        results.append(driver.tick(bpy.context))
+    assert results[-1] == "DONE" and len(settings.takes) == 2
 
     job = addon.generation.start_generate(bpy.context)
     driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
@@ -230,6 +234,56 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
         state = driver.tick(bpy.context)
         job.wait(0.05)
     assert state == "CANCELLED" and len(settings.takes) == 2 and not addon.jobs.SLOT.busy
+
+
+def _tick_to_end(driver, limit=5000):
+    ticks = [driver.tick(bpy.context)]
+    while ticks[-1] is None and len(ticks) < limit:
+        ticks.append(driver.tick(bpy.context))
+        time.sleep(0.001)
+    return ticks
+
+
+def test_keys_go_in_over_several_ticks_and_esc_between_them_changes_nothing(gm, monkeypatch):
+    """Issue #12 "no stall": the finishing ticks write the keys a slice at a time (a budget of 0 s:
+    one bone channel per tick), into an Action assigned only in the last one; Esc before then
+    leaves the file as it was."""
+    addon, settings = gm
+    monkeypatch.setattr(addon.generation, "FINISH_SLICE_SECONDS", 0.0)
+    parse(addon, settings)
+    before = snapshot()
+    job = addon.generation.start_generate(bpy.context)  # onto a new SMPL-22 armature
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    job.wait(300)
+    ticks = [driver.tick(bpy.context)]
+    while not bpy.data.actions and len(ticks) < 2000:  # armature, its solve, then the first slice of keys
+        ticks.append(driver.tick(bpy.context))
+        time.sleep(0.002)
+    assert set(ticks) == {None} and [a.users for a in bpy.data.actions] == [0]  # built, not assigned
+    driver.escape()  # Esc between slices
+    assert driver.tick(bpy.context) == "CANCELLED"
+    assert snapshot() == before and not bpy.data.armatures and not settings.takes and not settings.busy
+    assert settings.status == "Generation cancelled: nothing was changed"
+
+    assert generate(addon) == "DONE", settings.error  # a take to regenerate onto
+    rig, first = settings.takes[0].target, settings.takes[0].action
+    before = (snapshot(), first.users)
+    job = addon.generation.start_generate(bpy.context, regenerate=True)
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    job.wait(300)
+    assert [driver.tick(bpy.context) for _ in range(3)] == [None] * 3
+    assert rig.animation_data.action == first and len(bpy.data.actions) == 2  # the new one is not assigned
+    driver.escape()
+    assert driver.tick(bpy.context) == "CANCELLED"
+    assert (snapshot(), first.users) == before and rig.animation_data.action == first
+    assert len(settings.takes) == 1
+
+    job = addon.generation.start_generate(bpy.context, regenerate=True)  # the same, to the end
+    driver = addon.driver.JobDriver(job, addon.driver.generate_steps)
+    job.wait(300)
+    ticks = _tick_to_end(driver)
+    assert ticks[-1] == "DONE" and len(ticks) == len(job.result["solved"].channels) + 1  # a tick per channel
+    assert len(settings.takes) == 2 and rig.animation_data.action == settings.takes[1].action
 
 
 def test_library_search_by_meaning_and_a_clip_as_reference(gm, bandai_src, tmp_path):

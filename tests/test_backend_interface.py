@@ -39,7 +39,7 @@ def inprocess(model_dir):
 def test_both_backends_take_the_interfaces_arguments():
     want = list(inspect.signature(Backend.generate).parameters)
     assert want == ["self", "text", "lambdas", "seed", "n_frames", "steps", "local_actions", "n_variants",
-                    "variants", "progress", "cancel"]
+                    "variants", "foot_lock", "progress", "cancel"]
     for impl in (InProcessBackend, WorkerBackend):
         assert list(inspect.signature(impl.generate).parameters) == want, impl.__name__
 
@@ -98,7 +98,8 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
     worker = WorkerBackend(python=sys.executable, model_dir=model_dir, device="cpu")
     try:
         assert [a["known"] for a in worker.parse(PROMPT)["actions"]] == [True, False]
-        for request in ({}, {"variants": {1: 1}}, {"variants": {"jump": 2}, "lambdas": [0.3, 1.5]}):
+        for request in ({}, {"variants": {1: 1}}, {"variants": {"jump": 2}, "lambdas": [0.3, 1.5]},
+                        {"foot_lock": True}):
             mine, theirs = inprocess.generate(PROMPT, **request, **KW), worker.generate(PROMPT, **request, **KW)
             np.testing.assert_allclose(theirs.joints, mine.joints, atol=1e-5)
             assert theirs.action_ranges == mine.action_ranges and theirs.variants == mine.variants

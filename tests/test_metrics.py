@@ -244,15 +244,18 @@ def test_fid_with_fewer_samples_than_dimensions_stays_finite():
 def test_lambda_sweep_and_spearman():
     from core.eval import controllability as ctl
 
-    assert ctl.lambda_sweep(0.5) == [0.0, 0.25, 0.5, 0.75, 1.0]
-    lams = ctl.lambda_sweep(1.0)
+    assert ctl.lambda_sweep() == [0.0, 0.5, 1.0, 1.5, 2.0]  # absolute: the slider's 0..2
+    assert ctl.lambda_sweep(3, max_value=1.0) == [0.0, 0.5, 1.0]
+    lams = ctl.lambda_sweep()
     assert ctl.spearman(lams, [5.0, 4.0, 3.5, 1.0, 0.2]) == pytest.approx(-1.0)
     assert ctl.spearman(lams, [5.0, 4.0, 4.5, 1.0, 0.2]) == pytest.approx(-0.9)
     assert np.isnan(ctl.spearman(lams, [1.0] * 5))  # guidance with no effect: no ranking at all
     with pytest.raises(ValueError, match="same length"):
         ctl.spearman([0, 1], [1, 2, 3])
     with pytest.raises(ValueError, match="at least 2"):
-        ctl.lambda_sweep(1.0, n_values=1)
+        ctl.lambda_sweep(n_values=1)
+    with pytest.raises(ValueError, match="positive"):
+        ctl.lambda_sweep(max_value=0.0)
 
 
 def test_controllability_summary():

@@ -385,3 +385,19 @@ def test_device_auto_resolves(monkeypatch):
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="no CUDA"):
             resolve_device("cuda")
+
+
+def test_per_level_cfg_scale(model_dir):
+    from core.models.config import GuidedMotionConfig
+
+    pipe = GuidedMotionPipeline.from_pretrained(model_dir, device="cpu")
+    one = pipe.generate(TEXT, seed=4, n_frames=40, steps=FAST, ranges=False).joints
+    s = pipe.cfg.cfg_scale
+    pipe.cfg.cfg_scale = {"motion": s, "action": s, "specific": s}
+    np.testing.assert_array_equal(pipe.generate(TEXT, seed=4, n_frames=40, steps=FAST, ranges=False).joints, one)
+    pipe.cfg.cfg_scale = {"motion": s, "action": s, "specific": 1.0}   # only the last level changes
+    assert np.abs(pipe.generate(TEXT, seed=4, n_frames=40, steps=FAST, ranges=False).joints - one).max() > 1e-4
+    d = pipe.cfg.to_dict()
+    assert GuidedMotionConfig.from_dict(json.loads(json.dumps(d))).guidance_scale("specific") == 1.0
+    with pytest.raises(ValueError, match="one per level"):
+        GuidedMotionConfig.from_dict({**d, "cfg_scale": {"motion": 2.0}})

@@ -126,6 +126,36 @@ def test_schedule_length_is_fixed_at_the_first_start(tmp_path):
     assert [x["lr"] for x in s2.loop.step_losses] == [s.tcfg.lr_min] * 3
 
 
+def test_warm_restart_continues_a_finished_schedule_and_resumes_identically(tmp_path):
+    s = ToyStage(tmp_path / "w", epochs=20, patience=3)
+    s.loop.run(max_steps=9)                      # the first schedule ends at step 9
+    with pytest.raises(ValueError, match="beyond the checkpoint's step 9"):
+        ToyStage(tmp_path / "w", resume=True, epochs=20).loop.run(max_steps=9, restart_lr=5e-3)
+    whole = ToyStage(tmp_path / "w", resume=True, epochs=20, patience=3)
+    whole.loop.run(max_steps=19, restart_lr=5e-3)
+    assert whole.state["restart"] == {"start": 9, "end": 19, "lr": 5e-3}
+    peak = ToyConfig(lr=5e-3)
+    assert [x["lr"] for x in whole.loop.step_losses] == [lr_at(peak, i, 10) for i in range(10)]
+    assert any("warm restart at step 9" in line for line in whole.lines)
+    # interrupted inside the restart (a time limit) and resumed with the same arguments: the same steps
+    s2 = ToyStage(tmp_path / "w2", epochs=20, patience=3)
+    s2.loop.run(max_steps=9)
+    a = ToyStage(tmp_path / "w2", resume=True, epochs=20, patience=3)
+    a.loop.run(max_steps=19, restart_lr=5e-3, max_minutes=0)
+    assert a.state["step"] == 10
+    b = ToyStage(tmp_path / "w2", resume=True, epochs=20, patience=3)
+    b.loop.run(max_steps=19, restart_lr=5e-3)
+    assert b.state["restart"] == {"start": 9, "end": 19, "lr": 5e-3}
+    assert a.loop.step_losses + b.loop.step_losses == whole.loop.step_losses
+    # the recipe run again: a finished stage trains no extra step, with or without its restart
+    for kw in (dict(max_steps=19, restart_lr=5e-3), dict(max_steps=9)):
+        again = ToyStage(tmp_path / "w2", resume=True, epochs=20, patience=3)
+        again.loop.run(**kw)
+        assert again.loop.step_losses == [] and again.state["step"] == 19
+        assert "already at step 19" in again.lines[-1]
+    assert all(torch.equal(p, q) for p, q in zip(_params(whole), _params(b)))
+
+
 def test_stop_at_an_epoch_end_closes_the_epoch(tmp_path):
     s = ToyStage(tmp_path / "e")
     s.loop.run(max_steps=3)

@@ -78,6 +78,28 @@ def test_resume_continues_identically(tmp_path, ref_clips):
     assert ep3 == pytest.approx((full[4] + full[5]) / 2, rel=1e-9)
 
 
+def test_decoder_only_fine_tune_keeps_the_latent_space(tmp_path, ref_clips):
+    clips, mean, std = ref_clips
+    a = _trainer(tmp_path / "d", clips, mean, std, lr_schedule="cosine")
+    a.train(max_steps=4)
+    before = {n: p.detach().clone() for n, p in a.model.named_parameters()}
+    scale = json.loads((tmp_path / "d" / "final" / "config.json").read_text())["latent_scale"]
+    b = _trainer(tmp_path / "d", clips, mean, std, resume=True, lr_schedule="cosine")
+    b.freeze_encoder()
+    b.train(max_steps=8, restart_lr=1e-3)
+    enc = {id(p) for p in b.model.encoder_parameters()}
+    changed = {n for n, p in b.model.named_parameters() if not torch.equal(p, before[n])}
+    assert changed and not any(id(p) in enc for n, p in b.model.named_parameters() if n in changed)
+    assert {n.split(".")[0] for n in changed} >= {"decoder", "head"}
+    # the exported latent scale (std of the encoder's mu) is the same, so a diffusion stage stays valid
+    assert json.loads((tmp_path / "d" / "final" / "config.json").read_text())["latent_scale"] == pytest.approx(
+        scale, rel=1e-9)  # threads may sum in another order
+    # a later resume keeps the encoder frozen without being told again
+    c = _trainer(tmp_path / "d", clips, mean, std, resume=True, lr_schedule="cosine")
+    assert c.state["decoder_only"] and not any(p.requires_grad for p in c.model.encoder_parameters())
+    assert c.state["restart"] == {"start": 4, "end": 8, "lr": 1e-3}
+
+
 def test_resume_without_checkpoint_says_what_to_do(tmp_path, ref_clips):
     clips, mean, std = ref_clips
     with pytest.raises(FileNotFoundError, match="run without --resume"):

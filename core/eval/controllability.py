@@ -1,7 +1,9 @@
 """Controllability: does raising λ_k pull the generated motion toward local action k?
 
 For a prompt with K local actions and one action k, λ_k takes `n_values` values from 0 to
-`max_factor` x its default (the GAT weight), the others stay at their defaults. For each
+`max_value` (0, 0.5, 1, 1.5, 2: the slider's range up to its soft maximum), the others stay at
+their defaults (the GAT weights). Absolute values, not multiples of the default: a GAT weight near
+0 (a first "walk" often gets ~0.001) would otherwise sweep nothing. For each
 setting we encode the generated motion with VAE_a and measure the ℓ2 distance of its action-level
 latent to c_k, the VAE_a latent of local action k (the same encoder on both sides). A working
 guidance gives a distance that falls as λ_k grows: Spearman(λ, distance) near -1 (target <= -0.9).
@@ -19,11 +21,13 @@ from core.eval.metrics import mean_ci
 TARGET_SPEARMAN = -0.9
 
 
-def lambda_sweep(default: float, n_values: int = 5, max_factor: float = 2.0) -> list[float]:
-    """[0, ..., max_factor * default], evenly spaced."""
+def lambda_sweep(n_values: int = 5, max_value: float = 2.0) -> list[float]:
+    """[0, ..., max_value], evenly spaced."""
     if n_values < 2:
         raise ValueError(f"a sweep needs at least 2 values, got {n_values}")
-    return [float(v) for v in np.linspace(0.0, max_factor * float(default), n_values)]
+    if not max_value > 0:
+        raise ValueError(f"the sweep's largest λ must be positive, got {max_value}")
+    return [float(v) for v in np.linspace(0.0, float(max_value), n_values)]
 
 
 def spearman(x, y) -> float:
@@ -65,20 +69,17 @@ class Curve:
 
 
 def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=(50, 50, 50),
-                          n_frames: int | None = None, n_values: int = 5, max_factor: float = 2.0) -> Curve:
+                          n_frames: int | None = None, n_values: int = 5, max_value: float = 2.0) -> Curve:
     parsed = pipe.parse(text)
     k = len(parsed.graph.actions)
     if not 0 <= action < k:
         raise ValueError(f"action {action} out of range: {text!r} has {k} local action(s)")
-    default = parsed.weights[action]
-    if default == 0.0:
-        default = 1.0  # a zero GAT weight would make every setting the same; sweep 0..2 instead
     # c_k from a run with default weights (the local action set does not depend on the lambdas)
     ref = pipe.generate(text, seed=seed, steps=steps, n_frames=n_frames)
     if ref.local_actions[action] is None:
         raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
     c_k = joints_latent(pipe, ref.local_actions[action])
-    lams = lambda_sweep(default, n_values, max_factor)
+    lams = lambda_sweep(n_values, max_value)
     dists = []
     for lam in lams:
         res = pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames)
@@ -104,13 +105,13 @@ class ControllabilitySummary:
         return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
 
     def mean_distance_by_step(self) -> list[float]:
-        """Mean distance at each sweep position (0, 0.5x, 1x, 1.5x, 2x default), relative to λ=0."""
+        """Mean distance at each sweep position (λ_k = 0, 0.5, 1, 1.5, 2), relative to λ=0."""
         d = np.array([c.distances for c in self.curves])
         return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
 
 
 def controllability(pipe, prompts, *, seed: int = 0, steps=(50, 50, 50), n_frames=None,
-                    max_actions: int = 2, n_values: int = 5, max_factor: float = 2.0) -> ControllabilitySummary:
+                    max_actions: int = 2, n_values: int = 5, max_value: float = 2.0) -> ControllabilitySummary:
     """Curves for the first `max_actions` local actions of each (text, n_frames) prompt."""
     curves = []
     for item in prompts:
@@ -118,7 +119,7 @@ def controllability(pipe, prompts, *, seed: int = 0, steps=(50, 50, 50), n_frame
         k = len(pipe.parse(text).graph.actions)
         for a in range(min(k, max_actions)):
             curves.append(controllability_curve(pipe, text, a, seed=seed, steps=steps, n_frames=frames,
-                                                n_values=n_values, max_factor=max_factor))
+                                                n_values=n_values, max_value=max_value))
     if not curves:
         raise ValueError("no prompt with a local action to sweep; give prompts with at least one action verb")
     return ControllabilitySummary(curves)

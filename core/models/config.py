@@ -168,7 +168,7 @@ class GuidedMotionConfig:
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     length: LengthConfig = field(default_factory=LengthConfig)
-    cfg_scale: float = 7.5
+    cfg_scale: float | dict = 7.5   # one scale, or {level: scale} for motion / action / specific
     cond_drop: float = 0.1
     nfeats: int = 263
     fps: int = 20
@@ -204,6 +204,10 @@ class GuidedMotionConfig:
             raise ValueError(f"GuidedMotionConfig: gat in_dim {self.gat.get('in_dim')} != text_dim {self.text_dim}")
         if not 0.0 <= self.cond_drop < 1.0:
             raise ValueError("GuidedMotionConfig: cond_drop must be in [0, 1)")
+        scales = self.cfg_scale if isinstance(self.cfg_scale, dict) else {lvl: self.cfg_scale for lvl in LEVELS}
+        if set(scales) != set(LEVELS) or not all(isinstance(v, (int, float)) and v > 0 for v in scales.values()):
+            raise ValueError(f"GuidedMotionConfig: cfg_scale must be a positive number or one per level "
+                             f"{{{', '.join(repr(lvl) + ': ...' for lvl in LEVELS)}}}, got {self.cfg_scale!r}")
         if self.prediction_type not in PREDICTION_TYPES:
             raise ValueError(f"GuidedMotionConfig: prediction_type must be one of {PREDICTION_TYPES}, "
                              f"got {self.prediction_type!r}")
@@ -212,6 +216,10 @@ class GuidedMotionConfig:
 
     def vae(self, level: str) -> VAEConfig:
         return getattr(self, f"vae_{level}")
+
+    def guidance_scale(self, level: str) -> float:
+        """The classifier-free guidance scale of `level`."""
+        return float(self.cfg_scale[level] if isinstance(self.cfg_scale, dict) else self.cfg_scale)
 
     def denoiser(self, level: str) -> DenoiserConfig:
         return getattr(self, f"denoiser_{level}")

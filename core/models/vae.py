@@ -201,6 +201,14 @@ class MotionVAE(nn.Module):
         self.head = nn.Conv1d(w, c.nfeats, kernel_size=3, padding=1)
 
     # ----------------------------------------------------------------- helpers
+    ENCODER_PARTS = ("enc_pre", "enc_blocks", "enc_in", "dist_queries", "enc_pos", "encoder", "to_mu", "to_logvar")
+
+    def encoder_parameters(self):
+        """The parameters that map features to the posterior (mu, logvar): they define the latent space."""
+        for name, p in self.named_parameters():
+            if name.split(".", 1)[0] in self.ENCODER_PARTS:
+                yield p
+
     def _check_length(self, T: int) -> None:
         if T > self.cfg.max_frames:
             raise ValueError(f"sequence of {T} frames exceeds max_frames={self.cfg.max_frames}; "

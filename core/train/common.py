@@ -265,6 +265,9 @@ def add_run_arguments(p, stage_dir: str, example_config: str) -> None:
     p.add_argument("--epochs", type=int, default=None, help="total epochs (overrides the config)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint + final/) after M minutes")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimizer steps in total")
+    p.add_argument("--restart-lr", type=float, default=None,
+                   help="with --resume: a warm restart, a new warm-up + cosine from the checkpoint's step to "
+                        "--max-steps peaking at this lr (continues a run whose schedule has ended)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")

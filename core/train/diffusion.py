@@ -398,7 +398,7 @@ class DiffusionTrainer:
         if st.get("model_config") and st["model_config"] != self._config_key():
             raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with another model config; "
                              "use the same --config (and the same trained VAEs)")
-        self.state.update({k: st[k] for k in self.state if k in st})
+        self.state.update({k: st[k] for k in (*self.state, "restart") if k in st})
         self.log(f"[diffusion] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
 
     def _config_key(self) -> dict:
@@ -493,7 +493,8 @@ class DiffusionTrainer:
             n += 1
         return {k: v / n for k, v in sums.items()}
 
-    def train(self, epochs: int | None = None, max_minutes: float | None = None, max_steps: int | None = None) -> dict:
+    def train(self, epochs: int | None = None, max_minutes: float | None = None, max_steps: int | None = None,
+              restart_lr: float | None = None) -> dict:
         """Train until `epochs` (absolute), `max_steps` (absolute), `max_minutes` of this call or an
         early stop (core.train.loop.TrainLoop); returns the final metrics."""
         epochs = self.tcfg.epochs if epochs is None else epochs
@@ -501,7 +502,7 @@ class DiffusionTrainer:
         n_params = sum(p.numel() for p in self.trainable.parameters())
         self.log(f"[diffusion] {n_params / 1e6:.2f} M trainable params, {len(self.train_cache)} train items, "
                  f"batch {self.tcfg.batch_size}, epochs {epochs}")
-        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps)
+        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps, restart_lr=restart_lr)
 
     def format_epoch(self, rec: dict, lr: float) -> str:
         tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
@@ -600,7 +601,10 @@ def main(argv=None) -> int:
                                device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
     trainer.vocabulary = vocabulary_summary(train)
-    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
+    if args.restart_lr is not None and not args.resume:
+        raise SystemExit("--restart-lr continues a finished run: give --resume too")
+    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps,
+                            restart_lr=args.restart_lr)
     log(f"[diffusion] done: epoch {metrics['epoch']} step {metrics['step']} val {metrics['val']} -> {out_dir / 'final'}")
     if world > 1:
         dist.destroy_process_group()

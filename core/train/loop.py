@@ -18,6 +18,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Callable, Protocol
 
 import torch
@@ -121,16 +122,28 @@ class TrainLoop:
         self.step_losses: list[dict[str, float]] = []   # every step's terms in this process (not checkpointed)
 
     def lr(self, step: int) -> float:
-        return lr_at(self.task.tcfg, step, self.task.state.get("schedule_steps", 0))
+        cfg, restart = self.task.tcfg, self.task.state.get("restart")
+        if restart and step >= restart["start"]:
+            peak = SimpleNamespace(lr=restart["lr"], warmup_steps=cfg.warmup_steps, lr_schedule=cfg.lr_schedule,
+                                   lr_min=cfg.lr_min)
+            return lr_at(peak, step - restart["start"], restart["end"] - restart["start"])
+        return lr_at(cfg, step, self.task.state.get("schedule_steps", 0))
 
     def run(self, epochs: int | None = None, max_minutes: float | None = None,
-            max_steps: int | None = None) -> dict:
+            max_steps: int | None = None, restart_lr: float | None = None) -> dict:
         """Train until `epochs` (absolute count), `max_steps` (absolute) or `max_minutes` of this
-        call, or an early stop; then checkpoint and return `task.export(final=True)`."""
+        call, or an early stop; then checkpoint and return `task.export(final=True)`.
+        `restart_lr`: continue a finished schedule with a warm restart (see `_restart`)."""
         task, st, cfg = self.task, self.task.state, self.task.tcfg
         epochs = cfg.epochs if epochs is None else epochs
         if not st.get("schedule_steps"):   # fixed once known, so a resume replays the same cosine
             st["schedule_steps"] = int(cfg.schedule_steps or max_steps or 0)
+        if restart_lr is not None:
+            self._restart(float(restart_lr), max_steps)
+        if max_steps is not None and st["step"] >= max_steps:
+            # a finished stage run again (the recipe re-run): no extra step, final/ rewritten as it is
+            task.log(f"[{self.name}] already at step {st['step']} (limit {max_steps}): nothing to train")
+            return task.export(final=True)
         log_every = getattr(cfg, "log_every", 0)
         export_minutes = getattr(cfg, "export_minutes", 0.0)
         t_start = last_ckpt = last_export = time.monotonic()
@@ -177,6 +190,24 @@ class TrainLoop:
             task.log(f"[{self.name}] stopped at epoch {st['epoch']} batch {st['batch']} step {st['step']} ({reason})")
             task.save()
         return task.export(final=True)
+
+    def _restart(self, lr: float, max_steps: int | None) -> None:
+        """A new warm-up + cosine from the current step to `max_steps`, peaking at `lr`. Kept in the
+        state, so resuming again with the same arguments replays it; the early stop starts afresh,
+        because the val loss rises for a while after the lr does."""
+        st = self.task.state
+        old = st.get("restart")
+        if old and old["lr"] == lr and old["end"] == max_steps and old["start"] <= st["step"]:
+            return  # the same restart, resumed (or already finished)
+        if max_steps is None or max_steps <= st["step"]:
+            raise ValueError(f"a warm restart (--restart-lr) needs --max-steps beyond the checkpoint's step {st['step']}")
+        if not lr > 0:
+            raise ValueError(f"--restart-lr must be a positive learning rate, got {lr}")
+        st["restart"] = {"start": st["step"], "end": int(max_steps), "lr": lr}
+        if self.early_stop is not None:
+            st.pop(self.early_stop.best_key, None)
+            st[self.early_stop.count_key] = 0
+        self.task.log(f"[{self.name}] warm restart at step {st['step']}: lr up to {lr:.2e}, cosine to step {max_steps}")
 
     def _log_progress(self, epoch: int, b: int, n_batches: int, log_every: int) -> None:
         st = self.task.state

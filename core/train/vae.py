@@ -297,7 +297,20 @@ class VAETrainer:
             raise ValueError(f"--resume: the checkpoint in {self.ckpt_dir} was made with model config "
                              f"{st.get('model_config')}, not {self.mcfg.to_dict()}; use the same --config")
         self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history", "epoch_sums",
-                                              "schedule_steps", "best_val_feat", "bad_feat_epochs") if k in st})
+                                              "schedule_steps", "best_val_feat", "bad_feat_epochs", "restart",
+                                              "decoder_only") if k in st})
+        if self.state.get("decoder_only"):
+            self.freeze_encoder()
+
+    def freeze_encoder(self) -> None:
+        """Train the decoder only from here on: the encoder, hence the latent space (and the latent
+        scale) that the diffusion stage was trained in, stays bit-identical, so a longer-trained
+        decoder drops into a finished model. AdamW skips parameters without gradients."""
+        for p in self.model.encoder_parameters():
+            p.requires_grad_(False)
+        if not self.state.get("decoder_only"):
+            self.state["decoder_only"] = True
+            self.log(f"[vae/{self.level}] decoder only from step {self.state['step']}: the encoder is frozen")
 
     def save(self) -> None:
         save_on_rank0(self.ckpt_dir, rank=self.rank, world=self.world, model=self.model, optimizer=self.opt,
@@ -329,7 +342,7 @@ class VAETrainer:
         return reconstruction_metrics(self.model, self.loss, self.val_clips, device=self.device) if self.val_clips else {}
 
     def train(self, epochs: int | None = None, max_minutes: float | None = None,
-              max_steps: int | None = None) -> dict:
+              max_steps: int | None = None, restart_lr: float | None = None) -> dict:
         """Train until `epochs` (absolute count) or `max_steps` (absolute) or `max_minutes` of this
         call; checkpoint every epoch and every `checkpoint_minutes`; export final/ at epoch ends
         (at most every `export_minutes`) and at the end. Returns the final metrics."""
@@ -340,7 +353,7 @@ class VAETrainer:
                      f"config {self.mcfg.to_dict()}")
         else:
             self.log(f"[vae/{self.level}] resumed at epoch {self.state['epoch']} batch {self.state['batch']} step {self.state['step']}")
-        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps)
+        return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps, restart_lr=restart_lr)
 
     def format_epoch(self, rec: dict, lr: float) -> str:
         tr = " ".join(f"{k}={v:.4f}" for k, v in rec["train"].items())
@@ -401,6 +414,9 @@ def load_trained_vae(final_dir: str | os.PathLike, device: str = "cpu") -> Motio
 
 def add_arguments(p) -> None:
     p.add_argument("--level", required=True, choices=sorted(LEVEL_TOKENS))
+    p.add_argument("--decoder-only", action="store_true",
+                   help="with --resume: train only the decoder from here on (the latent space stays as it is, so "
+                        "a finished diffusion stage keeps working with the new decoder)")
     add_run_arguments(p, "vae_<level>", "configs/vae_small.json")
 
 
@@ -424,7 +440,14 @@ def main(args) -> int:
     trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",
                          level=args.level, data_dir=data, resume=args.resume, device=args.device,
                          command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
-    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps)
+    if args.restart_lr is not None and not args.resume:
+        raise SystemExit("--restart-lr continues a finished run: give --resume too")
+    if args.decoder_only:
+        if not args.resume:
+            raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume too")
+        trainer.freeze_encoder()
+    metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps,
+                            restart_lr=args.restart_lr)
     if trainer.rank == 0:
         v = metrics.get("val", {})
         print(f"[vae/{args.level}] done: epoch {metrics['epoch']} step {metrics['step']} latent_scale "

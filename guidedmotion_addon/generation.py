@@ -257,6 +257,15 @@ def finish_generate_steps(context, job: Job):
     settings = settings_of(context)
     state, ctx = job.state, SLOT.context
     SLOT.clear()
+    SLOT.finishing = job  # the panel's Cancel (and a second Generate) see the key-writing ticks too
+    try:
+        return (yield from _apply_generation(context, job, settings, state, ctx))
+    finally:
+        if SLOT.finishing is job:
+            SLOT.finishing = None
+
+
+def _apply_generation(context, job: Job, settings, state, ctx):
     if state == CANCELLED:
         _undo_resample(settings, ctx)
         _show_done(settings, "Generation cancelled: nothing was changed")
@@ -456,8 +465,7 @@ def poll_job(context) -> str:
 
 
 def cancel_job():
-    if SLOT.job is not None:
-        SLOT.job.cancel()
+    SLOT.cancel()
 
 
 def _show_running(settings, job):

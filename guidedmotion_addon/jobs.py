@@ -116,10 +116,12 @@ class JobSlot:
         self.job: Job | None = None
         self.kind = ""  # "parse" | "generate" | "regenerate" | "check"
         self.context: dict = {}  # what the finishing step needs, captured at start
+        # a generation whose keys are still going in over several ticks (the slot is cleared by then)
+        self.finishing: Job | None = None
 
     @property
     def busy(self) -> bool:
-        return self.job is not None and not self.job.done
+        return (self.job is not None and not self.job.done) or self.finishing is not None
 
     def start(self, kind: str, fn, context: dict | None = None) -> Job:
         if self.busy:
@@ -129,9 +131,11 @@ class JobSlot:
         return self.job
 
     def clear(self):
-        self.job, self.kind, self.context = None, "", {}
+        self.job, self.kind, self.context, self.finishing = None, "", {}, None
 
     def cancel(self, wait: float = 0.0):
+        if self.finishing is not None:  # its next slice drops the unassigned take
+            self.finishing.cancel()
         if self.job is not None:
             self.job.cancel()
             if wait:

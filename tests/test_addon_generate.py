@@ -273,8 +273,10 @@ def test_keys_go_in_over_several_ticks_and_esc_between_them_changes_nothing(gm, 
     job.wait(300)
     assert [driver.tick(bpy.context) for _ in range(3)] == [None] * 3
     assert rig.animation_data.action == first and len(bpy.data.actions) == 2  # the new one is not assigned
-    driver.escape()
-    assert driver.tick(bpy.context) == "CANCELLED"
+    # the panel's Cancel reaches the key-writing ticks too, and nothing else may start meanwhile
+    assert addon.jobs.SLOT.busy and bpy.ops.guidedmotion.cancel.poll()
+    addon.generation.cancel_job()
+    assert driver.tick(bpy.context) == "CANCELLED" and not addon.jobs.SLOT.busy
     assert (snapshot(), first.users) == before and rig.animation_data.action == first
     assert len(settings.takes) == 1
 

@@ -41,6 +41,10 @@ for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
     data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" "${BUILD_ARGS[@]}" && $PY -m core.data stats "$DATA" ;;
+    # (before vae_*, which would match it too)
+    vae_specific_decoder) $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
+             --resume --decoder-only --restart-lr "$DEC_LR" --max-steps "$DEC_STEPS" --max-minutes "$VAE_MINUTES" \
+             "${TRAIN_ARGS[@]}" ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
@@ -48,9 +52,6 @@ for stage in $STAGES; do
              --run "$RUN" $(resume diffusion) --max-steps "$DIFF_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \
              --restart-lr "$DIFF_RESTART_LR" --max-steps "$DIFF_RESTART_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
-    vae_specific_decoder) $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
-             --resume --decoder-only --restart-lr "$DEC_LR" --max-steps "$DEC_STEPS" --max-minutes "$VAE_MINUTES" \
-             "${TRAIN_ARGS[@]}" ;;
     export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac

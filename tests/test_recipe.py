@@ -24,7 +24,7 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            "GM_MODEL_OUT": str(model), "GM_VAE_CONFIG": "configs/vae_tiny.json",
            "GM_DIFF_CONFIG": "configs/diffusion_tiny.json",
            "GM_BUILD_ARGS": f"--clips {','.join(CLIPS)} --compositions 4 --workers 1",
-           "GM_TRAIN_ARGS": "--threads 1", "HF_HUB_OFFLINE": "1",
+           "GM_TRAIN_ARGS": "--threads 1 --epochs 100", "HF_HUB_OFFLINE": "1",
            # every stage trains a few steps: the warm restart and the decoder-only stage continue them
            "GM_VAE_STEPS_MOTION": "2", "GM_VAE_STEPS_ACTION": "2", "GM_VAE_STEPS_SPECIFIC": "2",
            "GM_DIFF_STEPS": "2", "GM_DIFF_RESTART_STEPS": "4", "GM_DEC_STEPS": "4",

@@ -301,8 +301,8 @@ def run(argv: list[str]) -> int:
                 raise
             framed.append(solved.heads_world)
             ranges = getattr(result, "action_ranges", None) or []
-            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock, "action": take.action.name, "object": rig.name,
-                     "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
+            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock, "action": take.action.name,
+                     "object": rig.name, "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
                      "action_ranges": [[int(s), int(e)] for s, e in ranges],
                      "action_frames": _scene_frames(ranges, take.frame_start, result.fps, solved.scene_fps),

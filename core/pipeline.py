@@ -566,9 +566,7 @@ class GuidedMotionPipeline:
             timings["specific"] = time.perf_counter() - t
             t = time.perf_counter()
             decoded = self._decode("specific", z_s, [T])[0]
-            if not np.isfinite(decoded).all():
-                raise RuntimeError(_diverged("decoded motion", weights))
-            feats = lock_feet(decoded) if foot_lock else decoded
+            feats = lock_feet(decoded) if foot_lock else decoded  # NaN passes through: checked below
             joints = features_to_joints(feats)
             if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
                 raise RuntimeError(_diverged("decoded motion", weights))

@@ -63,17 +63,24 @@ def test_resampling_keeps_endpoints_and_midpoints():
     assert linear_resample(v[:1], 20, 30).shape == (1, 1)
 
 
+def _spine_chain(T):
+    """(T, 22, 3) random pelvis paths with spine1 0.1 and spine2 0.2 above in random directions."""
+    joints = np.zeros((T, 22, 3))
+    joints[:, 0] = rng.normal(size=(T, 3))
+    d1, d2 = rng.normal(size=(T, 3)), rng.normal(size=(T, 3))
+    joints[:, JOINT_INDEX["spine1"]] = joints[:, 0] + 0.1 * d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
+    joints[:, JOINT_INDEX["spine2"]] = joints[:, JOINT_INDEX["spine1"]] + 0.2 * d2 / np.linalg.norm(d2, axis=-1,
+                                                                                                   keepdims=True)
+    return joints
+
+
 def test_solver_fk_on_a_chain_with_rolls_and_an_unmapped_bone():
     """pelvis -> spine1 -> (unmapped 'extra') -> spine2 bones, random rest rolls, random poses."""
     heads = np.array([[0, 0, 1.0], [0, 0, 1.1], [0, 0, 1.2], [0, 0, 1.3]])
     rest = RigRest(["pelvis", "spine1", "extra", "spine2"], [-1, 0, 1, 2], _random_rotations(4), heads)
     bone_of = {JOINT_INDEX["pelvis"]: 0, JOINT_INDEX["spine1"]: 1, JOINT_INDEX["spine2"]: 3}
     T = 6
-    joints = np.zeros((T, 22, 3))
-    joints[:, 0] = rng.normal(size=(T, 3))
-    d1, d2 = rng.normal(size=(T, 3)), rng.normal(size=(T, 3))
-    joints[:, JOINT_INDEX["spine1"]] = joints[:, 0] + 0.1 * d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
-    joints[:, JOINT_INDEX["spine2"]] = joints[:, JOINT_INDEX["spine1"]] + 0.2 * d2 / np.linalg.norm(d2, axis=-1, keepdims=True)
+    joints = _spine_chain(T)
     sol = solve_pose(rest, bone_of, joints)
     assert sol.keyed == [0, 1, 3] and sol.root_bone == 0
     for j, b in bone_of.items():
@@ -116,12 +123,7 @@ def test_reference_pose_connected_root_and_held_bones():
     np.testing.assert_allclose(ref[4], up @ rest_heads[4], atol=1e-12)
     bone_of = {JOINT_INDEX["pelvis"]: 1, JOINT_INDEX["spine1"]: 2, JOINT_INDEX["spine2"]: 4}
     T = 5
-    joints = np.zeros((T, 22, 3))
-    joints[:, 0] = rng.normal(size=(T, 3))
-    d1, d2 = rng.normal(size=(T, 3)), rng.normal(size=(T, 3))
-    joints[:, JOINT_INDEX["spine1"]] = joints[:, 0] + 0.1 * d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
-    joints[:, JOINT_INDEX["spine2"]] = joints[:, JOINT_INDEX["spine1"]] + 0.2 * d2 / np.linalg.norm(d2, axis=-1,
-                                                                                                   keepdims=True)
+    joints = _spine_chain(T)
     sol = solve_pose(rest, bone_of, joints)
     assert sol.root_bone == 0 and sol.held == [0, 3] and sol.keyed == [1, 2, 4]
     heads = _fk_blender(rest, sol.quats, sol.root_bone, sol.root_location)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from core.eval.footskate import contacts_from_features, foot_skating_ratio, skating_frames
-from core.motion.features import CONTACT, RIC, ROT, VEL, _yaw_rotate, features_to_joints
+from core.motion.features import CONTACT, RIC, ROT, VEL, _yaw_rotate, facing_angles, features_to_joints
 from core.motion.foot_lock import FOOT_JOINTS, LOCK_HEIGHT_M, drift_correction, lock_feet, planted
 
 
@@ -18,14 +18,21 @@ def _skate(f):
     return foot_skating_ratio(features_to_joints(f), contacts_from_features(f))
 
 
-def _vel_consistent(f):
-    """The joint-velocity channels agree with the joints' own steps (in the facing frame of t)."""
+def _restep(f):
+    """Joint-velocity channels (T-1, 66) recomputed from f's own joints, in the facing frame of t (so a
+    hand-made drift is consistent)."""
     j = features_to_joints(f).astype(np.float64)
-    ang = np.concatenate([[0.0], np.cumsum(f[:-1, 0])])
+    ang = facing_angles(f)
     d = j[1:] - j[:-1]
     vx, vz = _yaw_rotate(-ang[:-1, None], d[..., 0], d[..., 2], np.cos, np.sin)
-    vel = f[:-1, VEL].reshape(-1, 22, 3)
-    return max(np.abs(vel[..., 0] - vx).max(), np.abs(vel[..., 2] - vz).max())
+    vel = np.stack([vx, d[..., 1], vz], axis=-1)
+    return vel.reshape(len(f) - 1, -1)
+
+
+def _vel_consistent(f):
+    """How far the joint-velocity channels are from the joints' own steps (X and Z)."""
+    err = np.abs(f[:-1, VEL] - _restep(f)).reshape(len(f) - 1, -1, 3)
+    return max(err[..., 0].max(), err[..., 2].max())
 
 
 def test_a_drifting_take_is_held_and_the_pose_is_kept(real):
@@ -49,16 +56,6 @@ def test_a_drifting_take_is_held_and_the_pose_is_kept(real):
             if hold[t, foot].all() and not hold[t, 1 - foot].any():
                 step = j[t + 1, FOOT_JOINTS[foot], :][:, [0, 2]] - j[t, FOOT_JOINTS[foot], :][:, [0, 2]]
                 assert np.abs(step.mean(0)).max() < 1e-4
-
-
-def _restep(f):
-    """Joint-velocity channels recomputed from f's own joints (so a hand-made drift is consistent)."""
-    j = features_to_joints(f).astype(np.float64)
-    ang = np.concatenate([[0.0], np.cumsum(f[:-1, 0])])
-    d = j[1:] - j[:-1]
-    vx, vz = _yaw_rotate(-ang[:-1, None], d[..., 0], d[..., 2], np.cos, np.sin)
-    vel = np.stack([vx, d[..., 1], vz], axis=-1)
-    return vel.reshape(len(f) - 1, -1)
 
 
 def test_the_real_clip_is_barely_moved(real):

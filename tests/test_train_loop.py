@@ -134,8 +134,7 @@ def test_warm_restart_continues_a_finished_schedule_and_resumes_identically(tmp_
     whole = ToyStage(tmp_path / "w", resume=True, epochs=20, patience=3)
     whole.loop.run(max_steps=19, restart_lr=5e-3)
     assert whole.state["restart"] == {"start": 9, "end": 19, "lr": 5e-3}
-    peak = ToyConfig(lr=5e-3)
-    assert [x["lr"] for x in whole.loop.step_losses] == [lr_at(peak, i, 10) for i in range(10)]
+    assert [x["lr"] for x in whole.loop.step_losses] == [lr_at(whole.tcfg, i, 10, peak=5e-3) for i in range(10)]
     assert any("warm restart at step 9" in line for line in whole.lines)
     # interrupted inside the restart (a time limit) and resumed with the same arguments: the same steps
     s2 = ToyStage(tmp_path / "w2", epochs=20, patience=3)

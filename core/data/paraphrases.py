@@ -258,6 +258,9 @@ GESTURES: dict[str, list[tuple[str, str]]] = {
         _fill(_WAVE, _hands("right"))),
 }
 
+_MASCULINE = ["in a masculine way", "in a manly way", "with masculine confidence", "in a macho way",
+              "like a tough man"]
+
 # style label -> manners; "" = no manner (normal clips are mostly captioned plainly)
 STYLES: dict[str, list[str]] = {
     "normal": ["", "", "normally", "", "in a normal way"],
@@ -271,10 +274,8 @@ STYLES: dict[str, list[str]] = {
     "giant": ["like a giant", "heavily like a giant", "in a big, lumbering way", "ponderously",
               "like a huge, heavy giant"],
     "happy": ["happily", "cheerfully", "in a happy way", "joyfully", "in a cheerful mood", "gleefully"],
-    "masculinity": ["in a masculine way", "in a manly way", "with masculine confidence", "in a macho way",
-                    "like a tough man"],
-    "masculine": ["in a masculine way", "in a manly way", "with masculine confidence", "in a macho way",
-                  "like a tough man"],
+    "masculinity": _MASCULINE,  # the two datasets' names for one style
+    "masculine": _MASCULINE,
     "musical": ["theatrically, like in a musical", "in a musical, showy way", "with theatrical flair",
                 "dramatically like a stage performer", "like an actor in a musical"],
     "not-confident": ["timidly", "without confidence", "hesitantly", "shyly", "nervously", "insecurely"],

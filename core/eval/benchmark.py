@@ -49,7 +49,6 @@ class Row:
     skate: float
     note: str = ""
     reference: bool = False   # the real clips themselves: FID 0 by definition
-    skate_raw: float | None = None  # generated rows: foot skating of the decoder's output, before foot locking
 
 
 @dataclass
@@ -238,12 +237,8 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
     def gen_row(name, idx, guided, with_mm):
         feats = [gens[(i, guided)].features for i in idx]
         joints = [gens[(i, guided)].joints for i in idx]
-        row = sc.score(name, idx, evaluator.encode_motions(feats), texts=[caps[i] for i in idx],
-                       skate=_skate(feats, joints), mm_z=mm_z[guided] if with_mm else None)
-        raw = [gens[(i, guided)].decoded_features for i in idx]
-        if all(r is not None for r in raw):
-            row.skate_raw = _skate(raw, [features_to_joints(r) for r in raw])
-        return row
+        return sc.score(name, idx, evaluator.encode_motions(feats), texts=[caps[i] for i in idx],
+                        skate=_skate(feats, joints), mm_z=mm_z[guided] if with_mm else None)
 
     rows.append(gen_row("Generated, no guidance (λ = 0)", gen_idx, False, True))
     rows.append(gen_row("Generated, local-action guidance", gen_idx, True, True))

@@ -21,19 +21,12 @@ def _pm(v, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" if ci == 0 else f"{mean:.{digits}f} ± {ci:.{digits}f}"
 
 
-def _skate(r) -> str:
-    # generated rows: after foot locking, and the decoder's own output in brackets
-    if r.skate_raw is None or abs(r.skate_raw - r.skate) < 5e-4:
-        return f"{r.skate:.3f}"
-    return f"{r.skate:.3f} ({r.skate_raw:.3f} unlocked)"
-
-
 def metrics_table(report: Report) -> str:
     lines = [HEADER, "|" + "---|" * 10]
     for r in report.rows:
         fid = "0 (ref.)" if r.reference else _pm(r.fid)
         lines.append(f"| {r.name} | {r.n} | {_pm(r.top[0])} | {_pm(r.top[1])} | {_pm(r.top[2])} | {fid} | "
-                     f"{_pm(r.mm_dist)} | {_pm(r.diversity)} | {_pm(r.mmodality)} | {_skate(r)} |")
+                     f"{_pm(r.mm_dist)} | {_pm(r.diversity)} | {_pm(r.mmodality)} | {r.skate:.3f} |")
     return "\n".join(lines)
 
 
@@ -53,7 +46,8 @@ def controllability_lines(report: Report) -> str:
     mean, ci = c.mean_ci()
     rel = ", ".join(f"{d:.3f}" for d in c.mean_distance_by_step())
     out = [f"Controllability: Spearman(λ_k, ‖VAE_a(generated) − c_k‖) = {mean:.3f} ± {ci:.3f} over "
-           f"{len(c.curves)} sweeps (λ_k = 0, 0.5, 1, 1.5, 2, the others at their GAT weights); {100 * c.share_on_target:.0f}% of sweeps "
+           f"{len(c.curves)} sweeps (λ_k = 0, 0.5, 1, 1.5, 2, the others at their GAT weights); "
+           f"{100 * c.share_on_target:.0f}% of sweeps "
            f"<= -0.9 (target); mean distance relative to λ_k = 0: [{rel}]."]
     for cv in c.curves:
         d = ", ".join(f"{x:.3f}" for x in cv.distances)

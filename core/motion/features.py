@@ -115,6 +115,15 @@ def _yaw_rotate(angle, x, z, cos, sin):
     return c * x - s * z, s * x + c * z
 
 
+def facing_angles(features) -> np.ndarray:
+    """The root's facing (half-angle) at every frame, (..., T): frame 0 faces +Z and frame t adds
+    the angular velocities of frames 0..t-1, as features_to_joints integrates it."""
+    f = np.asarray(features, dtype=np.float64)
+    ang = np.zeros(f.shape[:-1])
+    ang[..., 1:] = f[..., :-1, 0]
+    return np.cumsum(ang, axis=-1)
+
+
 def features_to_joints(features) -> np.ndarray:
     """Joint positions (T, 22, 3) float32 from HumanML3D features (T, 263) (or (..., T, 263)).
 
@@ -123,9 +132,7 @@ def features_to_joints(features) -> np.ndarray:
     """
     f = np.asarray(features, dtype=np.float64)
     _check_features(f.shape)
-    ang = np.zeros(f.shape[:-1])
-    ang[..., 1:] = f[..., :-1, 0]
-    ang = np.cumsum(ang, axis=-1)
+    ang = facing_angles(f)
 
     dx = np.zeros_like(ang)
     dz = np.zeros_like(ang)

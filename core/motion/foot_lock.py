@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import CONTACT, N_FEATURES, VEL, _yaw_rotate, features_to_joints
+from .features import CONTACT, N_FEATURES, VEL, _yaw_rotate, facing_angles, features_to_joints
 
 # SMPL-22 joints of each foot, in the order of the 4 contact channels (left ankle, left toe, right ...)
 FOOT_JOINTS = ((7, 10), (8, 11))
@@ -49,8 +49,7 @@ def lock_feet(features, *, height: float = LOCK_HEIGHT_M) -> np.ndarray:
         return f.astype(np.float32)
     joints = features_to_joints(f).astype(np.float64)
     cx, cz = drift_correction(joints, f[:, CONTACT], height).T
-    # facing angle of each frame, as features_to_joints integrates it
-    ang = np.concatenate([[0.0], np.cumsum(f[:-1, 0])])
+    ang = facing_angles(f)
     # the root step t -> t+1 is stored in frame t in the facing of t+1; joint velocities in the facing of t
     lx, lz = _yaw_rotate(-ang[1:], cx, cz, np.cos, np.sin)
     f[:-1, 1] += lx

@@ -44,16 +44,18 @@ class CheckpointError(RuntimeError):
 
 # --------------------------------------------------------------------------- learning rate
 
-def lr_at(cfg, step: int, total: int) -> float:
-    """Linear warm-up to cfg.lr, then constant or a cosine down to cfg.lr_min over `total` steps.
+def lr_at(cfg, step: int, total: int, peak: float | None = None) -> float:
+    """Linear warm-up to the peak (cfg.lr unless `peak` is given, e.g. a warm restart's), then
+    constant or a cosine down to cfg.lr_min over `total` steps.
     `cfg` is either trainer's config (fields lr, warmup_steps, lr_schedule, lr_min)."""
+    top = cfg.lr if peak is None else peak
     w = cfg.warmup_steps
     if w > 0 and step < w:
-        return cfg.lr * (step + 1) / w
+        return top * (step + 1) / w
     if cfg.lr_schedule != "cosine" or total <= w:
-        return cfg.lr
+        return top
     frac = min(1.0, (step - w) / max(1, total - w))
-    return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + math.cos(math.pi * frac))
+    return cfg.lr_min + 0.5 * (top - cfg.lr_min) * (1.0 + math.cos(math.pi * frac))
 
 
 
@@ -253,6 +255,12 @@ def write_manifest(path: str | os.PathLike, *, data_dir: str | os.PathLike | Non
     manifest.update(dict(extra or {}))
     atomic_write_json(path, manifest)
     return manifest
+
+
+def check_run_arguments(args) -> None:
+    """The cross-option rules of add_run_arguments' options (SystemExit with what to give)."""
+    if args.restart_lr is not None and not args.resume:
+        raise SystemExit("--restart-lr continues a finished run: give --resume too")
 
 
 def add_run_arguments(p, stage_dir: str, example_config: str) -> None:

@@ -39,7 +39,8 @@ from torch import nn
 from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
-from .common import add_run_arguments, atomic_write_json, load_weights, save_weights, seed_everything, write_manifest
+from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, save_weights,
+                     seed_everything, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 CACHE_VERSION = 1
@@ -559,6 +560,7 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    check_run_arguments(args)  # before the caches are built
     if args.run and args.out and args.run != args.out:
         raise SystemExit("give --run or --out, not two different folders")
     run, data = Path(args.run or args.out or "runs/default"), Path(args.data)
@@ -601,8 +603,6 @@ def main(argv=None) -> int:
                                device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
     trainer.vocabulary = vocabulary_summary(train)
-    if args.restart_lr is not None and not args.resume:
-        raise SystemExit("--restart-lr continues a finished run: give --resume too")
     metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps,
                             restart_lr=args.restart_lr)
     log(f"[diffusion] done: epoch {metrics['epoch']} step {metrics['step']} val {metrics['val']} -> {out_dir / 'final'}")

@@ -18,7 +18,6 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any, Callable, Protocol
 
 import torch
@@ -124,9 +123,7 @@ class TrainLoop:
     def lr(self, step: int) -> float:
         cfg, restart = self.task.tcfg, self.task.state.get("restart")
         if restart and step >= restart["start"]:
-            peak = SimpleNamespace(lr=restart["lr"], warmup_steps=cfg.warmup_steps, lr_schedule=cfg.lr_schedule,
-                                   lr_min=cfg.lr_min)
-            return lr_at(peak, step - restart["start"], restart["end"] - restart["start"])
+            return lr_at(cfg, step - restart["start"], restart["end"] - restart["start"], peak=restart["lr"])
         return lr_at(cfg, step, self.task.state.get("schedule_steps", 0))
 
     def run(self, epochs: int | None = None, max_minutes: float | None = None,

@@ -23,7 +23,8 @@ from torch.utils.data import DistributedSampler
 
 from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
-from core.train.common import add_run_arguments, atomic_write_json, save_weights, seed_everything, write_manifest
+from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
+                               seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
@@ -421,6 +422,9 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
+    check_run_arguments(args)  # before the clips are read
+    if args.decoder_only and not args.resume:
+        raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume too")
     mcfg, tcfg = load_recipe(args.config, args.level)
     if args.threads is not None:
         tcfg.threads = args.threads
@@ -440,11 +444,7 @@ def main(args) -> int:
     trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",
                          level=args.level, data_dir=data, resume=args.resume, device=args.device,
                          command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
-    if args.restart_lr is not None and not args.resume:
-        raise SystemExit("--restart-lr continues a finished run: give --resume too")
     if args.decoder_only:
-        if not args.resume:
-            raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume too")
         trainer.freeze_encoder()
     metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps,
                             restart_lr=args.restart_lr)

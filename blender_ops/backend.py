@@ -73,7 +73,7 @@ class InProcessBackend(Backend):
                 "graph": parsed.graph.to_dict()}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 n_variants=None, variants=None, foot_lock=False, progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, foot_lock=True, progress=None, cancel=None) -> GenerationOutput:
         picked, n_variants = variant_request(variants, n_variants)
         pipe = self.pipeline
         r = pipe.generate(text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),

@@ -109,7 +109,7 @@ class Backend:
       local_actions: {action index: joints (T, 22, 3)} user clips;
       n_variants: local-action samples per action (None: as many as `variants` needs);
       variants: {action index: variant} (an action left out: the mean over its variants);
-      foot_lock: hold planted feet in place (core.motion.foot_lock); False (default) gives the decoder's own output;
+      foot_lock: True (default) holds each stance foot in place by bending its leg (core.motion.foot_lock); False gives the decoder's own output;
       progress(level, step, total) is called from the calling thread;
       cancel: a threading.Event or callable -> bool; a cancelled call raises GenerationCancelled.
     """
@@ -124,7 +124,7 @@ class Backend:
         raise NotImplementedError
 
     def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),
-                 local_actions=None, n_variants=None, variants=None, foot_lock=False, progress=None,
+                 local_actions=None, n_variants=None, variants=None, foot_lock=True, progress=None,
                  cancel=None) -> GenerationOutput:
         raise NotImplementedError
 

@@ -94,8 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reference", default="auto", choices=["auto", "rest", "pose"])
     ap.add_argument("--png-renderer", default="auto", choices=["auto", "workbench", "sticks"])
     ap.add_argument("--fps", type=int, default=None, help="scene frame rate")
-    ap.add_argument("--foot-lock", action="store_true",
-                    help="hold planted feet in place (moves the root; a walk whose feet glide then travels less)")
+    ap.add_argument("--foot-lock", action=argparse.BooleanOptionalAction, default=True,
+                    help="hold each stance foot in place by bending its leg (default on; --no-foot-lock keys the "
+                         "decoder's own output)")
     ap.add_argument("--out", type=Path, required=True)
     for flag in ("blend", "bvh", "fbx", "glb", "png"):
         ap.add_argument(f"--{flag}", action="store_true")

@@ -247,7 +247,7 @@ class WorkerBackend(Backend):
         return {"actions": reply["actions"], "graph": reply["graph"]}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 n_variants=None, variants=None, foot_lock=False, progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, foot_lock=True, progress=None, cancel=None) -> GenerationOutput:
         picked, n_variants = variant_request(variants, n_variants)
         arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
         header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],

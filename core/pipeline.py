@@ -494,14 +494,14 @@ class GuidedMotionPipeline:
     # ------------------------------------------------------------------ generation
     def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
                  steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
-                 variant: int | None = None, variants=None, ranges: bool = True, foot_lock: bool = False,
+                 variant: int | None = None, variants=None, ranges: bool = True, foot_lock: bool = True,
                  callback: Callable | None = None, cancel=None) -> MotionResult:
         """One take. `variants` {verb or index: i} (or a list, one per action) picks variant i of
         that action's local action; actions not listed use `variant` (None: the mean of the
         n_variants). `ranges=False` skips the action ranges (and, with every lambda 0, the local
-        actions they need). `foot_lock` holds planted feet in place (core.motion.foot_lock; off by
-        default: it also takes away the travel of a walk whose feet glide); the decoder's own
-        features stay in `decoded_features`."""
+        actions they need). `foot_lock` (on by default) holds each stance foot in place by bending its leg
+        (core.motion.foot_lock; the root path is kept); the decoder's own features stay in
+        `decoded_features`."""
         from .alignment import align_actions
         from .motion.features import features_to_joints
         from .motion.foot_lock import lock_feet

@@ -228,7 +228,7 @@ class Server:
                                steps=tuple(header.get("steps", (50, 50, 50))), local_actions=local or None,
                                n_variants=header.get("n_variants") or 1, variant=header.get("variant"),
                                variants=_action_keys(header.get("variants"), "variants"),
-                               ranges=bool(header.get("ranges", True)), foot_lock=bool(header.get("foot_lock", False)),
+                               ranges=bool(header.get("ranges", True)), foot_lock=bool(header.get("foot_lock", True)),
                                callback=progress, cancel=cancel.is_set)
         actions = _graph_actions(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
         ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]

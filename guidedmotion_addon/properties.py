@@ -107,9 +107,9 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
                                   default=True)
     add_markers: BoolProperty(name="Timeline Markers", default=True,
                               description="Mark where each local action falls on the timeline")
-    foot_lock: BoolProperty(name="Hold Planted Feet", default=False,
-                            description="Move the body so that a foot on the floor stays put (less foot sliding; "
-                                        "a walk whose feet glide then travels less)")
+    foot_lock: BoolProperty(name="Hold Planted Feet", default=True,
+                            description="Bend the legs so that a foot on the floor stays put (less foot sliding; "
+                                        "the body's path is kept)")
 
     actions: CollectionProperty(type=GUIDEDMOTION_PG_action)
     active_action: IntProperty()

@@ -99,7 +99,7 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
     try:
         assert [a["known"] for a in worker.parse(PROMPT)["actions"]] == [True, False]
         for request in ({}, {"variants": {1: 1}}, {"variants": {"jump": 2}, "lambdas": [0.3, 1.5]},
-                        {"foot_lock": True}):
+                        {"foot_lock": False}):
             mine, theirs = inprocess.generate(PROMPT, **request, **KW), worker.generate(PROMPT, **request, **KW)
             np.testing.assert_allclose(theirs.joints, mine.joints, atol=1e-5)
             assert theirs.action_ranges == mine.action_ranges and theirs.variants == mine.variants

@@ -254,7 +254,8 @@ def test_eval_cli_on_a_random_model(tmp_path, hml3d_ref, capsys):
     assert main(args) == 0
     out = capsys.readouterr().out
     for row in ["Real motion", "VAE reconstruction (motion)", "VAE reconstruction (action)",
-                "VAE reconstruction (specific)", "Generated, no guidance", "Generated, local-action guidance",
+                "VAE reconstruction (specific)", "Generated, λ = 0, decoder output (no foot hold)",
+                "Generated, no guidance", "Generated, local-action guidance",
                 "Complex subset: real", "Complex subset: guided", "Controllability: Spearman"]:
         assert row in out, row
     table = [ln for ln in out.splitlines() if ln.startswith("| Real motion")][0].split("|")

@@ -1,12 +1,15 @@
-"""core.motion.foot_lock on the real HumanML3D sample: planted feet stop drifting, the pose does not change."""
+"""core.motion.foot_lock on the real HumanML3D sample: stance feet stop gliding, the body keeps its path."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from core.eval.footskate import contacts_from_features, foot_skating_ratio, skating_frames
-from core.motion.features import CONTACT, RIC, ROT, VEL, _yaw_rotate, facing_angles, features_to_joints
-from core.motion.foot_lock import FOOT_JOINTS, LOCK_HEIGHT_M, drift_correction, lock_feet, planted
+from core.motion.features import CONTACT, RIC, ROOT, ROT, VEL, _yaw_rotate, facing_angles, features_to_joints
+from core.motion.foot_lock import LEGS, MAX_SHIFT_M, hold_offsets, lock_feet, stance, two_bone_ik
+
+LEG_JOINTS = sorted(j for leg in LEGS for j in leg[1:])      # knees, ankles, toes
+BODY_JOINTS = [j for j in range(22) if j not in LEG_JOINTS]
 
 
 @pytest.fixture(scope="module")
@@ -19,50 +22,78 @@ def _skate(f):
 
 
 def _restep(f):
-    """Joint-velocity channels (T-1, 66) recomputed from f's own joints, in the facing frame of t (so a
-    hand-made drift is consistent)."""
+    """Joint-velocity channels (T-1, 66) recomputed from f's own joints, in the facing frame of t."""
     j = features_to_joints(f).astype(np.float64)
     ang = facing_angles(f)
     d = j[1:] - j[:-1]
     vx, vz = _yaw_rotate(-ang[:-1, None], d[..., 0], d[..., 2], np.cos, np.sin)
-    vel = np.stack([vx, d[..., 1], vz], axis=-1)
-    return vel.reshape(len(f) - 1, -1)
+    return np.stack([vx, d[..., 1], vz], axis=-1).reshape(len(f) - 1, -1)
 
 
-def _vel_consistent(f):
-    """How far the joint-velocity channels are from the joints' own steps (X and Z)."""
-    err = np.abs(f[:-1, VEL] - _restep(f)).reshape(len(f) - 1, -1, 3)
-    return max(err[..., 0].max(), err[..., 2].max())
+def _drifted(real):
+    """The real clip with the root sliding 3 cm a frame more than the legs step: the feet glide."""
+    d = real.copy()
+    d[:, 1] += 0.03
+    d[:-1, VEL] = _restep(d)
+    return d
 
 
-def test_a_drifting_take_is_held_and_the_pose_is_kept(real):
-    drifted = real.copy()
-    drifted[:, 1] += 0.02            # 2 cm a frame of root slide, in the facing frame
-    drifted[:, 2] -= 0.01
-    drifted[:-1, VEL] = _restep(drifted)
-    assert _skate(drifted) > _skate(real) + 0.02
+def _bone(j, a, b):
+    return np.linalg.norm(j[:, a] - j[:, b], axis=-1)
+
+
+def test_gliding_feet_are_held_and_the_body_keeps_its_path(real):
+    drifted = _drifted(real)
+    assert _skate(drifted) > _skate(real) + 0.05
     locked = lock_feet(drifted)
     assert locked.dtype == np.float32 and locked.shape == real.shape
-    assert _skate(locked) <= _skate(real)
-    # only the root's XZ velocity and the joint velocities change
-    for ch in (0, 3, RIC, ROT, CONTACT):
-        np.testing.assert_array_equal(locked[:, ch], drifted[:, ch].astype(np.float32))
-    assert _vel_consistent(locked.astype(np.float64)) < 1e-4
-    # a foot that holds the floor for a whole transition no longer moves over it
-    j = features_to_joints(locked).astype(np.float64)
-    hold = planted(j, locked[:, CONTACT])
-    for t in range(len(j) - 1):
-        for foot in (0, 1):
-            if hold[t, foot].all() and not hold[t, 1 - foot].any():
-                step = j[t + 1, FOOT_JOINTS[foot], :][:, [0, 2]] - j[t, FOOT_JOINTS[foot], :][:, [0, 2]]
-                assert np.abs(step.mean(0)).max() < 1e-4
+    assert _skate(locked) < 0.5 * _skate(drifted)
+    before, after = features_to_joints(drifted), features_to_joints(locked)
+    # root path, upper body and arms untouched; the legs keep their bone lengths
+    np.testing.assert_array_equal(locked[:, ROOT], drifted[:, ROOT].astype(np.float32))
+    np.testing.assert_array_equal(locked[:, ROT], drifted[:, ROT].astype(np.float32))
+    np.testing.assert_allclose(after[:, BODY_JOINTS], before[:, BODY_JOINTS], atol=1e-5)
+    for hip, knee, ankle, toe in LEGS:
+        for a, b in ((hip, knee), (knee, ankle), (ankle, toe)):
+            np.testing.assert_allclose(_bone(after, a, b), _bone(before, a, b), atol=1e-4)
+    assert np.abs(after[:, LEG_JOINTS] - before[:, LEG_JOINTS]).max() <= MAX_SHIFT_M + 1e-4
+    # the velocity channels are the new joints' own steps
+    assert np.abs(locked[:-1, VEL] - _restep(locked.astype(np.float64))).max() < 1e-4
+
+
+def test_a_held_foot_stays_at_the_mean_of_its_glide():
+    xz = np.stack([np.arange(30) * 0.01, np.zeros(30)], axis=-1)   # 1 cm a frame along X
+    hold = np.zeros(30, bool)
+    hold[10:20] = True
+    off = hold_offsets(xz, hold, max_shift=1.0, blend=4)
+    held = xz + off
+    np.testing.assert_allclose(held[10:20], np.broadcast_to(xz[10:20].mean(0), (10, 2)), atol=1e-12)
+    assert np.all(off[:6] == 0) and np.all(off[24:] == 0)           # outside run + blend: as decoded
+    assert 0 < np.abs(off[20, 0]) < np.abs(off[19, 0])              # eases out
+    capped = hold_offsets(xz, hold, max_shift=0.02, blend=0)
+    assert np.hypot(*capped.T).max() == pytest.approx(0.02)
+
+
+def test_two_bone_ik_reaches_and_keeps_the_bones():
+    hip = np.array([[0.0, 0.8, 0.0]] * 3)
+    knee = np.array([[0.0, 0.45, 0.06]] * 3)
+    ankle = np.array([[0.0, 0.1, 0.0]] * 3)
+    target = np.array([[0.0, 0.15, 0.15], [0.0, 0.15, -0.1], [0.0, 0.1, 2.0]])   # ahead, behind, out of reach
+    k, a = two_bone_ik(hip, knee, ankle, target)
+    for i in range(3):
+        assert np.linalg.norm(k[i] - hip[i]) == pytest.approx(np.linalg.norm(knee[i] - hip[i]))
+        assert np.linalg.norm(a[i] - k[i]) == pytest.approx(np.linalg.norm(ankle[i] - knee[i]))
+    np.testing.assert_allclose(a[:2], target[:2], atol=1e-9)
+    direction = (target[2] - hip[2]) / np.linalg.norm(target[2] - hip[2])
+    np.testing.assert_allclose((a[2] - hip[2]) / np.linalg.norm(a[2] - hip[2]), direction, atol=1e-9)
+    assert k[0, 2] > a[0, 2] * 0.5 and k[1, 2] > a[1, 2]               # the knee still bends forward
 
 
 def test_the_real_clip_is_barely_moved(real):
     locked = lock_feet(real)
     assert _skate(locked) <= _skate(real)
-    shift = np.abs(features_to_joints(locked) - features_to_joints(real)).max()
-    assert shift < 0.25  # metres over the whole 8.5 s clip: mocap feet slide only a little
+    shift = np.linalg.norm(features_to_joints(locked) - features_to_joints(real), axis=-1)
+    assert shift.mean() < 0.01 and shift.max() <= MAX_SHIFT_M + 1e-4  # metres: mocap stance feet hardly glide
 
 
 def test_no_contact_or_a_lifted_foot_is_left_alone(real):
@@ -74,10 +105,18 @@ def test_no_contact_or_a_lifted_foot_is_left_alone(real):
     ric = high[:, RIC].reshape(len(high), -1, 3)
     ric[..., 1] += 1.0
     high[:, RIC] = ric.reshape(len(high), -1)
-    j = features_to_joints(high).astype(np.float64)
-    assert not planted(j, high[:, CONTACT]).any()
-    assert np.abs(drift_correction(j, high[:, CONTACT])).max() == 0.0
-    assert LOCK_HEIGHT_M < 0.1
+    assert not stance(features_to_joints(high).astype(np.float64), high[:, CONTACT]).any()
+    np.testing.assert_array_equal(lock_feet(high), high.astype(np.float32))
+
+
+def test_a_swinging_foot_is_not_held(real):
+    j = features_to_joints(real).astype(np.float64)
+    flags = np.ones((len(j), 4))                                   # the decoder says contact everywhere
+    held = stance(j, flags)
+    ankle = j[:, [7, 8]][..., [0, 2]]
+    fast = np.zeros_like(held)
+    fast[1:] = np.linalg.norm(np.diff(ankle, axis=0), axis=-1) > 0.05
+    assert not (held & fast).any()
 
 
 def test_bad_features_say_what_is_expected():
@@ -87,14 +126,14 @@ def test_bad_features_say_what_is_expected():
     np.testing.assert_array_equal(lock_feet(one), one)
 
 
-def test_the_pipeline_locks_on_request_and_keeps_the_decoders_output(tmp_path):
+def test_the_pipeline_locks_by_default_and_keeps_the_decoders_output(tmp_path):
     from core.models import save_random_model
     from core.pipeline import GuidedMotionPipeline
 
     pipe = GuidedMotionPipeline.from_pretrained(save_random_model(tmp_path / "m", preset="tiny", seed=0), device="cpu")
     kw = dict(seed=2, n_frames=40, steps=(2, 2, 2))
-    on = pipe.generate("a person walks forward", foot_lock=True, **kw)
-    off = pipe.generate("a person walks forward", **kw)
+    on = pipe.generate("a person walks forward", **kw)
+    off = pipe.generate("a person walks forward", foot_lock=False, **kw)
     np.testing.assert_array_equal(off.features, off.decoded_features)
     np.testing.assert_array_equal(on.decoded_features, off.features)
     np.testing.assert_array_equal(on.features, lock_feet(off.features))

@@ -303,3 +303,26 @@ def test_torchrun_ddp_two_cpu_processes(tmp_path, hml3d_ref):
     assert "2 process(es) on cpu" in log and "epoch 2 step 2" in log
     assert log.count("[vae/action]") == 1  # only rank 0 writes
     load_trained_vae(tmp_path / "runs" / "vae_action" / "final")
+
+
+def test_foot_term_counts_only_planted_feet(ref_clips):
+    clips, mean, std = ref_clips
+    x = torch.from_numpy(np.stack([clips[0][:64], clips[1][:64]]))
+    mask = torch.ones(2, 64, dtype=torch.bool)
+    mu, logvar = torch.zeros(2, 4, 16), torch.zeros(2, 4, 16)
+    loss = VAELoss(VAETrainConfig(joint_weight=1.0, foot_weight=1.0), mean, std)
+    _, same = loss(x, x, mask, mu, logvar)
+    assert float(same["foot"]) == 0.0
+    # a root that moves 2 cm/frame too fast along X carries every foot with it: ~2 cm of slide
+    slide = x.clone()
+    slide[..., 1] += 0.02 / torch.as_tensor(std[1])
+    _, moved = loss(slide, x, mask, mu, logvar)
+    assert float(moved["foot"]) > 0.005
+    # ... but only where the data has the foot planted
+    raw = x * torch.as_tensor(std) + torch.as_tensor(mean)
+    raw[..., 259:263] = 0.0
+    airborne = (raw - torch.as_tensor(mean)) / torch.as_tensor(std)
+    slide_air = airborne.clone()
+    slide_air[..., 1] += 0.02 / torch.as_tensor(std[1])
+    _, air = loss(slide_air, airborne, mask, mu, logvar)
+    assert float(air["foot"]) == 0.0 and float(air["j_global"]) > 0.0

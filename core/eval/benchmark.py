@@ -234,12 +234,18 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
         mm_z[guided] = np.stack(per_text)
     mm_seconds = time.perf_counter() - t
 
-    def gen_row(name, idx, guided, with_mm):
-        feats = [gens[(i, guided)].features for i in idx]
-        joints = [gens[(i, guided)].joints for i in idx]
+    def gen_row(name, idx, guided, with_mm, decoded=False):
+        # decoded: the decoder's own output, before the foot hold that generate() applies by default
+        if decoded:
+            feats = [gens[(i, guided)].decoded_features for i in idx]
+            joints = [features_to_joints(f) for f in feats]
+        else:
+            feats = [gens[(i, guided)].features for i in idx]
+            joints = [gens[(i, guided)].joints for i in idx]
         return sc.score(name, idx, evaluator.encode_motions(feats), texts=[caps[i] for i in idx],
                         skate=_skate(feats, joints), mm_z=mm_z[guided] if with_mm else None)
 
+    rows.append(gen_row("Generated, λ = 0, decoder output (no foot hold)", gen_idx, False, False, decoded=True))
     rows.append(gen_row("Generated, no guidance (λ = 0)", gen_idx, False, True))
     rows.append(gen_row("Generated, local-action guidance", gen_idx, True, True))
     if len(cx_idx) >= 2:

@@ -1,62 +1,146 @@
-"""Foot locking: a planted foot stays where it landed.
+"""Foot locking: a planted foot stays where it landed, and the body keeps its path.
 
-A decoded take's root velocity and its poses disagree a little, so a foot that the features flag
-as in contact drifts over the floor (foot skating). `lock_feet` moves the whole body, frame by
-frame, by the opposite of the planted foot's drift: only the root's XZ velocity (and the joint
-velocities, which include it) change; the pose, the height and the turning are untouched.
+A decoded take's root motion and its legs disagree a little: a stance foot glides over the floor
+with the body (foot skating). `lock_feet` holds each stance foot at one spot, the mean of where it
+glided, and bends that leg to reach it (two-bone IK, hip fixed, the knee kept in the leg's own
+bending plane). The root path, the upper body and the turning are untouched, so a walk travels as
+far as before; only knees, ankles and toes move. Each hold eases in and out over `BLEND_FRAMES`,
+and a target out of the leg's reach is brought back along the hip-to-foot line (the foot then
+slides that much, rather than the leg stretching).
 
-A foot is planted at frame t when one of its joints (ankle, toe) has its contact flag on and is
-near the floor; with both feet planted the body follows their mean drift.
+A foot is in stance at frame t when its contact flag is on, it is near the floor and its ankle
+moves less than `STANCE_STEP_M` per frame: the decoder flags contact on most frames, and a swing
+foot that brushes the floor must not be held. The contact flags of the result are recomputed from
+the held joints by the dataset's own rule (core.motion.features.FOOT_CONTACT_THRESHOLD).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .features import CONTACT, N_FEATURES, VEL, _yaw_rotate, facing_angles, features_to_joints
+from .features import CONTACT, FOOT_CONTACT_THRESHOLD, N_FEATURES, RIC, VEL, _yaw_rotate, facing_angles, features_to_joints
 
 # SMPL-22 joints of each foot, in the order of the 4 contact channels (left ankle, left toe, right ...)
 FOOT_JOINTS = ((7, 10), (8, 11))
-LOCK_HEIGHT_M = 0.07   # a flagged joint higher than this is lifting off: it is not held
+LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))   # hip, knee, ankle, toe: left, right
+LOCK_HEIGHT_M = 0.07    # a flagged joint higher than this is lifting off: it is not held
+STANCE_STEP_M = 0.05    # ankle step per frame (20 fps: 1 m/s) above which a foot is swinging
+MIN_STANCE_FRAMES = 3
+BLEND_FRAMES = 4
+MAX_SHIFT_M = 0.25     # how far a held foot may be kept from where the decoder put it
 
 
 def planted(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT_M) -> np.ndarray:
-    """Bool (T, 2, 2): joint j of foot f (left, right) holds the floor at frame t."""
+    """Bool (T, 2, 2): joint j of foot f (left, right) is flagged and near the floor at frame t."""
     heights = joints[:, [j for foot in FOOT_JOINTS for j in foot], 1].reshape(-1, 2, 2)
     return (np.asarray(contacts).reshape(-1, 2, 2) > 0.5) & (heights < height)
 
 
-def drift_correction(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT_M) -> np.ndarray:
-    """(T-1, 2) world XZ shift to add to the root's step t -> t+1 so the planted feet stay put."""
-    hold = planted(joints, contacts, height)[:-1]                       # (T-1, 2, 2)
-    idx = np.array(FOOT_JOINTS)
-    step = joints[1:, idx][..., [0, 2]] - joints[:-1, idx][..., [0, 2]]  # (T-1, 2, 2, 2)
-    n = hold.sum(-1)                                                     # (T-1, 2) held joints per foot
-    foot_drift = (step * hold[..., None]).sum(2) / np.maximum(n, 1)[..., None]
-    feet = n > 0
-    k = feet.sum(-1, keepdims=True)
-    drift = (foot_drift * feet[..., None]).sum(1) / np.maximum(k, 1)
-    return -drift
+def stance(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT_M,
+           step: float = STANCE_STEP_M) -> np.ndarray:
+    """Bool (T, 2): foot f (left, right) is in stance at frame t (runs shorter than
+    MIN_STANCE_FRAMES dropped)."""
+    low = planted(joints, contacts, height).any(-1)                       # (T, 2)
+    ankles = joints[:, [FOOT_JOINTS[0][0], FOOT_JOINTS[1][0]]][..., [0, 2]]
+    d = np.linalg.norm(np.diff(ankles, axis=0), axis=-1)                  # (T-1, 2)
+    speed = np.maximum(np.vstack([d[:1], d]), np.vstack([d, d[-1:]]))    # the faster of both sides
+    out = low & (speed < step)
+    for f in range(2):
+        for a, b in _runs(out[:, f]):
+            if b - a < MIN_STANCE_FRAMES:
+                out[a:b, f] = False
+    return out
 
 
-def lock_feet(features, *, height: float = LOCK_HEIGHT_M) -> np.ndarray:
-    """Features (T, 263), un-normalised, with the planted feet's drift taken out of the root motion.
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
-    Returns a float32 copy; `features_to_joints` of it gives the locked take."""
+
+def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_M,
+                 blend: int = BLEND_FRAMES) -> np.ndarray:
+    """(T, 2) floor-plane shift that holds `xz` (T, 2) at its mean over each True run of `hold`.
+    The shift is capped at `max_shift` (further and the leg would have to stretch: the foot then
+    slides, less than before) and eases to zero over `blend` frames on both sides of the run."""
+    T = len(xz)
+    off = np.zeros((T, 2))
+    runs = _runs(hold)
+    for a, b in runs:
+        d = xz[a:b].mean(0) - xz[a:b]
+        n = np.hypot(d[:, 0], d[:, 1])[:, None]
+        off[a:b] = d * np.minimum(1.0, max_shift / np.maximum(n, 1e-9))
+    for a, b in runs:
+        for k in range(1, blend + 1):
+            w = 1.0 - k / (blend + 1)
+            for t, edge in ((a - k, a), (b - 1 + k, b - 1)):
+                if 0 <= t < T and not hold[t] and np.hypot(*off[t]) < w * np.hypot(*off[edge]):
+                    off[t] = w * off[edge]
+    return off
+
+
+def two_bone_ik(hip, knee, ankle, target):
+    """Knee and ankle (..., 3) that put the ankle at `target` with the thigh and shin lengths
+    kept, the hip fixed and the knee bending in the plane it bent in. An unreachable target is
+    brought back along the hip-to-target line."""
+    l1 = np.linalg.norm(knee - hip, axis=-1, keepdims=True)
+    l2 = np.linalg.norm(ankle - knee, axis=-1, keepdims=True)
+    d_vec = target - hip
+    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
+    u = d_vec / np.maximum(d, 1e-9)
+    dc = np.clip(d, np.abs(l1 - l2) + 1e-4, (l1 + l2) * (1 - 1e-4))
+    a = (l1 ** 2 - l2 ** 2 + dc ** 2) / (2 * dc)
+    h = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
+    # the bend direction: the old knee off the old hip-ankle line, made square to the new line
+    u0 = (ankle - hip) / np.maximum(np.linalg.norm(ankle - hip, axis=-1, keepdims=True), 1e-9)
+    v = (knee - hip) - np.sum((knee - hip) * u0, axis=-1, keepdims=True) * u0
+    v = v - np.sum(v * u, axis=-1, keepdims=True) * u
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    # a straight leg has no bending plane: bend the knee toward the old knee's direction anyway
+    v = np.where(n > 1e-6, v / np.maximum(n, 1e-9), 0.0)
+    return hip + a * u + h * v, hip + dc * u
+
+
+def lock_feet(features, *, height: float = LOCK_HEIGHT_M, step: float = STANCE_STEP_M,
+              max_shift: float = MAX_SHIFT_M) -> np.ndarray:
+    """Features (T, 263), un-normalised, with each stance foot held in place by bending its leg.
+
+    Returns a float32 copy; `features_to_joints` of it gives the locked take. Only the held legs'
+    knee, ankle and toe positions and velocities and the contact flags change (the 6-D rotations
+    stay as decoded: the take is keyed from the joints)."""
     f = np.array(features, dtype=np.float64)
     if f.ndim != 2 or f.shape[1] != N_FEATURES:
         raise ValueError(f"features must be (T, 263), got {f.shape}")
     if len(f) < 2:
         return f.astype(np.float32)
     joints = features_to_joints(f).astype(np.float64)
-    cx, cz = drift_correction(joints, f[:, CONTACT], height).T
+    hold = stance(joints, f[:, CONTACT], height, step)
+    if not hold.any():
+        return f.astype(np.float32)
+    new = joints.copy()
+    changed = []
+    for side, (hip, knee, ankle, toe) in enumerate(LEGS):
+        if not hold[:, side].any():
+            continue
+        off = hold_offsets(joints[:, ankle, [0, 2]], hold[:, side], max_shift)
+        target = joints[:, ankle] + np.stack([off[:, 0], np.zeros(len(f)), off[:, 1]], axis=-1)
+        new[:, knee], new[:, ankle] = two_bone_ik(joints[:, hip], joints[:, knee], joints[:, ankle], target)
+        new[:, toe] = joints[:, toe] + (new[:, ankle] - joints[:, ankle])
+        changed += [knee, ankle, toe]
     ang = facing_angles(f)
-    # the root step t -> t+1 is stored in frame t in the facing of t+1; joint velocities in the facing of t
-    lx, lz = _yaw_rotate(-ang[1:], cx, cz, np.cos, np.sin)
-    f[:-1, 1] += lx
-    f[:-1, 2] += lz
-    vx, vz = _yaw_rotate(-ang[:-1], cx, cz, np.cos, np.sin)
-    vel = f[:-1, VEL].reshape(len(f) - 1, -1, 3)
-    vel[..., 0] += vx[:, None]
-    vel[..., 2] += vz[:, None]
-    f[:-1, VEL] = vel.reshape(len(f) - 1, -1)
+    root = joints[:, 0]
+    ric = f[:, RIC].reshape(len(f), -1, 3)
+    vel = f[:, VEL].reshape(len(f), -1, 3)
+    for j in changed:
+        # world -> the root's facing frame: the inverse of features_to_joints
+        x, z = _yaw_rotate(-ang, new[:, j, 0] - root[:, 0], new[:, j, 2] - root[:, 2], np.cos, np.sin)
+        ric[:, j - 1] = np.stack([x, new[:, j, 1], z], axis=-1)
+        d = new[1:, j] - new[:-1, j]
+        vx, vz = _yaw_rotate(-ang[:-1], d[:, 0], d[:, 2], np.cos, np.sin)
+        vel[:-1, j] = np.stack([vx, d[:, 1], vz], axis=-1)
+    f[:, RIC] = ric.reshape(len(f), -1)
+    f[:, VEL] = vel.reshape(len(f), -1)
+    feet = [j for foot in FOOT_JOINTS for j in foot]
+    disp2 = (np.diff(new[:, feet], axis=0) ** 2).sum(-1)                  # (T-1, 4)
+    contact = (disp2 < FOOT_CONTACT_THRESHOLD).astype(np.float64)
+    f[:, CONTACT] = np.vstack([contact, contact[-1:]])
     return f.astype(np.float32)

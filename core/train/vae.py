@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch.utils.data import DistributedSampler
 
 from core.dataclass_dict import from_dict
+from core.eval.footskate import CONTACT_SLICE, FOOT_JOINTS
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
                                seed_everything, write_manifest)
@@ -48,6 +49,7 @@ class VAETrainConfig:
     root_weight: float = 4.0       # SmoothL1 weight of feature channels 0:4 relative to the others
     joint_weight: float = 1.0      # L1 on recovered joints, metres (local pose + global trajectory)
     vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
+    foot_weight: float = 0.0       # L1 on the feet's floor-plane displacement where the data has them planted
     grad_clip: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 3.0
@@ -180,12 +182,24 @@ class VAELoss:
             j_global = ((pg - tg).abs() * mj).sum() / denom
             terms.update(j_local=j_local, j_global=j_global)
             total = total + self.cfg.joint_weight * (j_local + j_global)
+            mv = (mask[:, 1:] & mask[:, :-1])[..., None, None].to(recon.dtype)
             if self.cfg.vel_weight > 0:
-                mv = (mask[:, 1:] & mask[:, :-1])[..., None, None].to(recon.dtype)
                 dv = ((pg[:, 1:] - pg[:, :-1]) - (tg[:, 1:] - tg[:, :-1])).abs()
                 vel = (dv * mv).sum() / (mv.sum().clamp_min(1.0) * 66)
                 terms["vel"] = vel
                 total = total + self.cfg.vel_weight * vel
+            if self.cfg.foot_weight > 0:
+                # A planted foot must not slide: its floor-plane step, where the data's contact
+                # flag is on, matched to the data's (near zero). Damped legs under a correctly
+                # moving root are what makes a decoded walk skate.
+                feet = list(FOOT_JOINTS)
+                raw_t = target * self.std + self.mean
+                planted = (raw_t[:, :-1, CONTACT_SLICE] > 0.5).to(recon.dtype)[..., None] * mv
+                step_p = pg[:, 1:, feet][..., [0, 2]] - pg[:, :-1, feet][..., [0, 2]]
+                step_t = tg[:, 1:, feet][..., [0, 2]] - tg[:, :-1, feet][..., [0, 2]]
+                foot = ((step_p - step_t).abs() * planted).sum() / (planted.sum().clamp_min(1.0) * 2)
+                terms["foot"] = foot
+                total = total + self.cfg.foot_weight * foot
         terms["total"] = total
         return total, terms
 

@@ -74,6 +74,15 @@ def test_a_held_foot_stays_at_the_mean_of_its_glide():
     assert np.hypot(*capped.T).max() == pytest.approx(0.02)
 
 
+def test_holds_a_frame_apart_join_without_a_jump():
+    xz = np.stack([np.arange(40) * 0.01, np.zeros(40)], axis=-1)
+    hold = np.zeros(40, bool)
+    hold[5:15] = hold[16:26] = True                                 # one frame of swing between two holds
+    off = hold_offsets(xz, hold, max_shift=1.0, blend=4)
+    assert np.abs(np.diff(off[:, 0])).max() <= 0.05 + 1e-12         # the held foot's shift changes smoothly
+    np.testing.assert_allclose((xz + off)[16:26], np.broadcast_to(xz[16:26].mean(0), (10, 2)), atol=1e-12)
+
+
 def test_two_bone_ik_reaches_and_keeps_the_bones():
     hip = np.array([[0.0, 0.8, 0.0]] * 3)
     knee = np.array([[0.0, 0.45, 0.06]] * 3)

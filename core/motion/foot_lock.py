@@ -61,7 +61,8 @@ def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_
                  blend: int = BLEND_FRAMES) -> np.ndarray:
     """(T, 2) floor-plane shift that holds `xz` (T, 2) at its mean over each True run of `hold`.
     The shift is capped at `max_shift` (further and the leg would have to stretch: the foot then
-    slides, less than before) and eases to zero over `blend` frames on both sides of the run."""
+    slides, less than before). Outside the runs it eases to zero over `blend` frames, and across a
+    gap too short for that it goes straight from one hold's shift to the next (no jump)."""
     T = len(xz)
     off = np.zeros((T, 2))
     runs = _runs(hold)
@@ -69,12 +70,24 @@ def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_
         d = xz[a:b].mean(0) - xz[a:b]
         n = np.hypot(d[:, 0], d[:, 1])[:, None]
         off[a:b] = d * np.minimum(1.0, max_shift / np.maximum(n, 1e-9))
-    for a, b in runs:
+    ramp = lambda k: 1.0 - k / (blend + 1)  # noqa: E731  weight k frames away from a hold
+    for i, (a, b) in enumerate(runs):
+        nxt = runs[i + 1][0] if i + 1 < len(runs) else None
+        if nxt is not None and nxt - b <= 2 * blend:
+            g = nxt - b
+            for k in range(1, g + 1):
+                off[b - 1 + k] = off[b - 1] + (off[nxt] - off[b - 1]) * k / (g + 1)
+            continue
         for k in range(1, blend + 1):
-            w = 1.0 - k / (blend + 1)
-            for t, edge in ((a - k, a), (b - 1 + k, b - 1)):
-                if 0 <= t < T and not hold[t] and np.hypot(*off[t]) < w * np.hypot(*off[edge]):
-                    off[t] = w * off[edge]
+            if b - 1 + k < T:
+                off[b - 1 + k] = ramp(k) * off[b - 1]
+    for i, (a, b) in enumerate(runs):
+        prev = runs[i - 1][1] if i > 0 else None
+        if prev is not None and a - prev <= 2 * blend:
+            continue                                   # filled above
+        for k in range(1, blend + 1):
+            if a - k >= 0:
+                off[a - k] = off[a - k] + ramp(k) * off[a]   # the other hold's ease-out is zero here
     return off
 
 

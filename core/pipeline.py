@@ -28,7 +28,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from .diffusion.guidance import LocalActionGuide
+from .diffusion.guidance import LocalActionGuide, timed_references
 from .cancel import GenerationCancelled
 from .diffusion.sampler import derive_seed, initial_noise, sample_level
 from .diffusion.scheduler import make_scheduler
@@ -546,8 +546,12 @@ class GuidedMotionPipeline:
                         else:
                             ref_w[i, v] = w[i]
                     d = self.cfg.denoiser("action")
-                    guide = LocalActionGuide(local["refs"].reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
-                                             ref_w.reshape(1, k * n_variants), self.cfg.guidance)
+                    refs, token_w = local["refs"], None
+                    if self.cfg.guidance.placement == "timed":
+                        refs, token_w = timed_references(refs, local["lengths"])
+                        token_w = token_w[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
+                    guide = LocalActionGuide(refs.reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
+                                             ref_w.reshape(1, k * n_variants), self.cfg.guidance, token_w)
                 all_joints = self._local_joints(local)
                 local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t

@@ -4,7 +4,7 @@ import threading
 import pytest
 import torch
 
-from core.diffusion.guidance import LocalActionGuide, energy, rho_at
+from core.diffusion.guidance import LocalActionGuide, energy, rho_at, timed_references
 from core.diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
 from core.diffusion.scheduler import add_noise, make_scheduler, predict_x0
 from core.models.config import DenoiserConfig, GuidanceConfig, SchedulerConfig
@@ -88,6 +88,40 @@ def test_guided_step_lowers_energy(mode):
     assert e_after < e_before
 
 
+def test_timed_references_place_each_action_on_its_own_tokens():
+    refs = torch.arange(2 * 4, dtype=torch.float32).view(2, 1, 4, 1)      # token q of action k holds 4k + q
+    timed, w = timed_references(refs, [100, 100])
+    assert torch.equal(w, torch.tensor([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0]]))
+    # take token 0 is action 0 at relative time 1/4: between its tokens 0 and 1
+    assert timed[0, 0, :2, 0].tolist() == [0.5, 2.5] and timed[1, 0, 2:, 0].tolist() == [4.5, 6.5]
+    one, w1 = timed_references(refs[:1], [37])
+    assert torch.equal(one, refs[:1]) and torch.equal(w1, torch.ones(1, 4))
+    _, w3 = timed_references(torch.randn(3, 2, 4, D), [50, 100, 30])
+    assert torch.allclose(w3.sum(0), torch.ones(4)) and (w3 >= 0).all()     # every token shared out whole
+    with pytest.raises(ValueError, match="2 references but 3 lengths"):
+        timed_references(refs, [1, 2, 3])
+
+
+@pytest.mark.parametrize("mode", ["x0", "zt"])
+def test_token_weights_confine_the_pull(mode):
+    s = make_scheduler()
+    s.set_timesteps(50)
+    g = torch.Generator().manual_seed(3)
+    z_t, eps = torch.randn(1, 4, D, generator=g), torch.randn(1, 4, D, generator=g)
+    refs = torch.randn(1, 2, 4, D, generator=g)
+    w, tw = torch.tensor([[1.0, 0.5]]), torch.tensor([[[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]])
+    guide = LocalActionGuide(refs, w, GuidanceConfig(rho=0.05, energy=mode), tw)
+    ab = float(s.alphas_cumprod[int(s.timesteps[30])])
+    zz = z_t.clone().requires_grad_(True)
+    target = predict_x0(zz, eps, ab) if mode == "x0" else zz
+    ((target[:, None] - refs).pow(2).sum(-1) * tw * w[..., None]).sum().backward()
+    grad = guide.gradient(z_t, eps, ab)
+    assert torch.allclose(grad, zz.grad, atol=1e-4)
+    assert torch.equal(grad[:, 2], torch.zeros_like(grad[:, 2]))           # token 2: no action's
+    with pytest.raises(ValueError, match="token_weights must be"):
+        LocalActionGuide(refs, w, GuidanceConfig(), torch.ones(1, 2, 3))
+
+
 def test_rho_schedule_and_window():
     cfg = GuidanceConfig(rho=0.1, schedule="alpha_bar", start=0.2, end=0.6)
     assert rho_at(cfg, 0, 50, 0.5) == 0.0 and rho_at(cfg, 30, 50, 0.5) == 0.0
@@ -150,3 +184,14 @@ def test_callback_counts_and_cancel(den, conds):
 def test_guide_shape_errors():
     with pytest.raises(ValueError, match="refs must be"):
         LocalActionGuide(torch.zeros(1, 4, D), torch.zeros(1, 2), GuidanceConfig())
+
+
+def test_placement_is_checked_and_the_eval_can_override_it():
+    from core.eval.__main__ import _guidance
+
+    with pytest.raises(ValueError, match="placement must be 'timed' or 'whole'"):
+        GuidanceConfig(placement="everywhere")
+    g = _guidance(GuidanceConfig(), "placement=timed, rho=0.005")
+    assert g.placement == "timed" and g.rho == 0.005 and g.energy == GuidanceConfig().energy
+    with pytest.raises(ValueError, match="KEY one of"):
+        _guidance(GuidanceConfig(), "strength=2")

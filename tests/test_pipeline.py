@@ -102,6 +102,21 @@ def test_zero_lambda_is_exactly_unguided(pipe, model_dir):
     assert np.array_equal(r.joints, unguided.joints)
 
 
+def test_timed_placement_moves_each_action_on_its_own_tokens(pipe, model_dir):
+    loaded = load_model(model_dir)
+    loaded.config.guidance.placement = "timed"
+    timed = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    kw = dict(seed=3, n_frames=50, steps=FAST)
+    # two actions: each pulls only its own half of the take, so the take differs from "whole"
+    assert not np.array_equal(timed.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints,
+                              pipe.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+    # one action spans the take: the same motion bit for bit; lambda 0 stays exactly unguided
+    one = "a person walks forward"
+    assert np.array_equal(timed.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], **kw).joints)
+    assert np.array_equal(timed.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints,
+                          pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
+
+
 def test_zero_weight_switches_one_action_off(pipe, hml3d_ref):
     clip = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
     a = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0])

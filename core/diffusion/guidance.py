@@ -30,6 +30,38 @@ def energy(z: torch.Tensor, refs: torch.Tensor) -> torch.Tensor:
     return (z[:, None] - refs).pow(2).flatten(2).sum(-1)
 
 
+def timed_references(refs: torch.Tensor, lengths) -> tuple[torch.Tensor, torch.Tensor]:
+    """Place K sequential actions on the take's Q latent tokens.
+
+    refs (K, V, Q, D): each action's reference latents (V variants), which span that action alone;
+    lengths: K frame counts (the actions' shares of the take, in order). Returns the references
+    re-timed to the take's tokens (K, V, Q, D) and the token weights (K, Q): the share of token q's
+    time segment that falls inside action k. Token q of the take, inside action k, is compared
+    with action k's reference read at the same relative time (linear between its tokens: the
+    VAE's segment prior keeps token q about the q-th time segment). One action: refs unchanged,
+    weights 1."""
+    K, V, Q, D = refs.shape
+    n = torch.tensor([max(1.0, float(x)) for x in lengths], dtype=torch.float64)
+    if len(n) != K:
+        raise ValueError(f"timed_references: {K} references but {len(n)} lengths")
+    edges = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(n, 0) / n.sum()])     # (K+1,)
+    seg_lo = torch.arange(Q, dtype=torch.float64) / Q
+    seg_hi = seg_lo + 1.0 / Q
+    overlap = (torch.minimum(seg_hi[None], edges[1:, None]) - torch.maximum(seg_lo[None], edges[:-1, None]))
+    weights = (overlap.clamp_min(0.0) * Q)                                                      # (K, Q)
+    centre = (seg_lo + seg_hi) / 2
+    rel = ((centre[None] - edges[:-1, None]) / (edges[1:, None] - edges[:-1, None])).clamp(0, 1)
+    pos = (rel * Q - 0.5).clamp(0, Q - 1)                                                       # (K, Q) in ref tokens
+    lo = pos.floor().long()
+    hi = (lo + 1).clamp(max=Q - 1)
+    frac = (pos - lo.to(pos.dtype)).to(refs.dtype)[:, None, :, None]
+    idx = lambda i: i[:, None, :, None].expand(K, V, Q, D).to(refs.device)  # noqa: E731
+    timed = refs.gather(2, idx(lo)) * (1 - frac.to(refs.device)) + refs.gather(2, idx(hi)) * frac.to(refs.device)
+    if K == 1:
+        timed = refs
+    return timed, weights.to(refs.dtype).to(refs.device)
+
+
 REFERENCE_STEPS = 50
 MAX_PULL = 1.0  # most of the gap to the references' weighted mean one step may close (see above)
 
@@ -45,15 +77,27 @@ def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
 
 @dataclass
 class LocalActionGuide:
-    """References c_k (B, K, Q, D) and per-reference weights w_k (B, K) for one batch."""
+    """References c_k (B, K, Q, D), per-reference weights w_k (B, K) and, optionally, per-token
+    weights (B, K, Q) that confine reference k to its tokens (`timed_references`)."""
     refs: torch.Tensor
     weights: torch.Tensor
     cfg: GuidanceConfig
+    token_weights: torch.Tensor | None = None
 
     def __post_init__(self):
         if self.refs.dim() != 4 or self.weights.shape != self.refs.shape[:2]:
             raise ValueError(f"guide: refs must be (B, K, Q, D) and weights (B, K), got "
                              f"{tuple(self.refs.shape)} and {tuple(self.weights.shape)}")
+        if self.token_weights is not None and self.token_weights.shape != self.refs.shape[:3]:
+            raise ValueError(f"guide: token_weights must be (B, K, Q) = {tuple(self.refs.shape[:3])}, "
+                             f"got {tuple(self.token_weights.shape)}")
+
+    def _weights(self, dtype) -> torch.Tensor:
+        """(B, K, Q or 1, 1): w_k, times the token weights when given."""
+        w = self.weights.to(dtype)[..., None, None]
+        if self.token_weights is not None:
+            w = w * self.token_weights.to(dtype)[..., None]
+        return w
 
     def gradient(self, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float) -> torch.Tensor:
         """sum_k w_k grad_{z_t} E(c_k, z_t) (B, Q, D), rho not applied."""
@@ -63,13 +107,12 @@ class LocalActionGuide:
         else:
             diff = predict_x0(z_t, eps, a_bar)[:, None] - self.refs
             dz = 1.0 / a_bar ** 0.5
-        w = self.weights.to(z_t.dtype)[..., None, None]
-        return (2.0 * dz) * (w * diff).sum(1)
+        return (2.0 * dz) * (self._weights(z_t.dtype) * diff).sum(1)
 
     def step_fraction(self, rho: float, a_bar: float) -> torch.Tensor:
         """(B,) fraction of the way to the references' weighted mean that one step with rho_t = rho
         moves z0_hat ("x0", bounded above: the exact value has sqrt(a_bar_t a_bar_t-1)) or z_t ("zt")."""
-        total = self.weights.abs().sum(1).float()
+        total = self._weights(torch.float32).abs().sum(1).amax(dim=(1, 2))   # the most-pulled token
         return 2.0 * rho * total / (a_bar if self.cfg.energy == "x0" else 1.0)
 
     def apply(self, z_prev: torch.Tensor, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float,

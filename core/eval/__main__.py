@@ -54,6 +54,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mm-gens", type=int, default=20, help="generations per MModality text")
     ap.add_argument("--ctrl-prompts", type=int, default=4, help="prompts for the controllability sweep (0: skip)")
     ap.add_argument("--no-generate", action="store_true", help="only the real and VAE rows")
+    ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
+                    help="override the model's guidance settings for this run, e.g. placement=timed,rho=0.005 "
+                         "(keys of core.models.config.GuidanceConfig)")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: these small models run fastest so, even more so on a shared machine)")
@@ -73,6 +76,22 @@ def main(argv=None) -> int:
         torch.set_num_threads(before)  # leave a calling process (tests, notebooks) as it was
 
 
+def _guidance(current, spec: str):
+    """GuidanceConfig with `spec` ("key=value,...") over `current`; numbers stay numbers."""
+    from dataclasses import fields
+
+    from core.models.config import GuidanceConfig
+
+    d = current.to_dict()
+    kinds = {f.name: f.type for f in fields(GuidanceConfig)}
+    for item in filter(None, (s.strip() for s in spec.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or key not in kinds:
+            raise ValueError(f"--guidance: {item!r} is not KEY=VALUE with KEY one of {sorted(kinds)}")
+        d[key] = value if kinds[key] in ("str", str) else float(value)
+    return GuidanceConfig.from_dict(d)
+
+
 def _evaluate(args, argv) -> int:
     from core.eval.benchmark import Settings, run
     from core.eval.evaluator import Evaluator
@@ -86,6 +105,9 @@ def _evaluate(args, argv) -> int:
         evaluator = Evaluator.from_pretrained(args.evaluator)
         if getattr(pipe.text_encoder, "name", None) == evaluator.cfg.text_encoder:
             evaluator.use_sentence_encoder(pipe.text_encoder)  # one MiniLM in memory, loaded once
+        if args.guidance:
+            pipe.cfg.guidance = _guidance(pipe.cfg.guidance, args.guidance)
+            pipe.clear_cache()
         clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval: {e}", file=sys.stderr)

@@ -96,6 +96,10 @@ class GuidanceConfig:
     start: float = 0.0             # guided window, as fractions of the sampling steps [start, end)
     end: float = 1.0
     local_steps: float = 0.5       # action-level steps of the local-action samples, x the main steps
+    # "timed": action k pulls only the latent tokens of its own stretch of the take (the actions
+    # follow each other, each as long as its local action), toward its reference re-timed to that
+    # stretch; "whole": every token toward every reference (the paper's Eq. 4 read literally).
+    placement: str = "whole"
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -109,6 +113,8 @@ class GuidanceConfig:
             raise ValueError("GuidanceConfig: rho must be >= 0")
         if not 0.0 < self.local_steps <= 1.0:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
+        if self.placement not in ("timed", "whole"):
+            raise ValueError(f"GuidanceConfig: placement must be 'timed' or 'whole', got {self.placement!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

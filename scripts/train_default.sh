@@ -14,7 +14,7 @@ DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
 # the shipped model and not kept (docs/MODEL_NOTES.md).
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder export}"
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are a safety cap.
 # The specific level decodes every generated take, so it gets the most steps.
 declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
@@ -29,6 +29,11 @@ DIFF_RESTART_STEPS="${GM_DIFF_RESTART_STEPS:-9000}"
 DIFF_RESTART_LR="${GM_DIFF_RESTART_LR:-4e-4}"
 DEC_STEPS="${GM_DEC_STEPS:-7000}"
 DEC_LR="${GM_DEC_LR:-3e-4}"
+# Then the same decoder with the planted-foot loss (FEET_CONFIG: the same model, foot_weight and a
+# larger vel_weight), a warm restart from FEET_LR to FEET_STEPS: decoded stance feet glide less.
+FEET_STEPS="${GM_FEET_STEPS:-9000}"
+FEET_LR="${GM_FEET_LR:-3e-4}"
+FEET_CONFIG="${GM_FEET_CONFIG:-configs/vae_small_feet.json}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
 MODEL_OUT="${GM_MODEL_OUT:-models/default}"
@@ -41,9 +46,12 @@ for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
     data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" "${BUILD_ARGS[@]}" && $PY -m core.data stats "$DATA" ;;
-    # (before vae_*, which would match it too)
+    # (the two decoder stages before vae_*, which would match them too)
     vae_specific_decoder) $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
              --resume --decoder-only --restart-lr "$DEC_LR" --max-steps "$DEC_STEPS" --max-minutes "$VAE_MINUTES" \
+             "${TRAIN_ARGS[@]}" ;;
+    vae_specific_feet) $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
+             --resume --decoder-only --restart-lr "$FEET_LR" --max-steps "$FEET_STEPS" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \

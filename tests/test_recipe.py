@@ -27,20 +27,23 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            "GM_TRAIN_ARGS": "--threads 1 --epochs 100", "HF_HUB_OFFLINE": "1",
            # every stage trains a few steps: the warm restart and the decoder-only stage continue them
            "GM_VAE_STEPS_MOTION": "2", "GM_VAE_STEPS_ACTION": "2", "GM_VAE_STEPS_SPECIFIC": "2",
-           "GM_DIFF_STEPS": "2", "GM_DIFF_RESTART_STEPS": "4", "GM_DEC_STEPS": "4",
+           "GM_DIFF_STEPS": "2", "GM_DIFF_RESTART_STEPS": "4", "GM_DEC_STEPS": "4", "GM_FEET_STEPS": "6",
+           "GM_FEET_CONFIG": "configs/vae_tiny.json",
            # the default stages plus the optional warm restart of the diffusion
-           "GM_STAGES": "data vae_motion vae_action vae_specific diffusion diffusion_restart vae_specific_decoder export"}
+           "GM_STAGES": "data vae_motion vae_action vae_specific diffusion diffusion_restart vae_specific_decoder "
+                        "vae_specific_feet export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "diffusion_restart",
-                  "vae_specific_decoder", "export"):
+                  "vae_specific_decoder", "vae_specific_feet", "export"):
         assert f"== {stage}" in proc.stdout
 
-    for level, steps in (("motion", 2), ("action", 2), ("specific", 4)):
+    for level, steps in (("motion", 2), ("action", 2), ("specific", 6)):
         metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
         assert metrics["step"] == steps and np.isfinite(metrics["val"]["global_cm"])
-    assert "decoder only from step 2" in (run / "vae_specific" / "train.log").read_text()
+    log = (run / "vae_specific" / "train.log").read_text()
+    assert "decoder only from step 2" in log and "warm restart at step 4" in log
     assert "warm restart at step 2" in (run / "diffusion" / "train.log").read_text()
     manifest = json.loads((model / "manifest.json").read_text())
     assert manifest["random"] is False and "diffusion" in manifest["stages"]

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 import torch
 from safetensors import safe_open
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
 
 class WeightsError(ValueError):
@@ -44,6 +45,17 @@ def _cpu_tensors(tensors: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]
     return {k: v.detach().to("cpu").contiguous().clone() for k, v in tensors.items()}
 
 
+def _stable_safetensors(data: bytes) -> bytes:
+    """The same safetensors file with its JSON header in sorted key order: safetensors writes the
+    metadata in hash order, which changes from process to process, so the same weights gave
+    different bytes on every export. The tensor data (and so every offset) is left as it is."""
+    (n,) = struct.unpack("<Q", data[:8])
+    header = json.loads(data[8:8 + n])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode("utf-8")
+    text += b" " * (-len(text) % 8)  # the format pads the header to 8 bytes with spaces
+    return struct.pack("<Q", len(text)) + text + data[8 + n:]
+
+
 def save_weights(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor] | torch.nn.Module,
                  metadata: Mapping[str, str] | None = None, dtype: torch.dtype | None = None) -> None:
     """Atomically save a module's state_dict (or a dict of tensors) as safetensors.
@@ -53,17 +65,8 @@ def save_weights(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor] | 
     out = _cpu_tensors(tensors)
     if dtype is not None:
         out = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in out.items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(out, tmp, metadata={str(k): str(v) for k, v in (metadata or {}).items()})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    data = save(out, metadata={str(k): str(v) for k, v in (metadata or {}).items()})
+    atomic_write_bytes(path, _stable_safetensors(data))
 
 
 def load_weights(path: str | os.PathLike, module: torch.nn.Module, *, prefix: str = "",

@@ -65,17 +65,21 @@ def test_add_noise_inverts_predict_x0():
         assert torch.allclose(predict_x0(zt[i], n[i], float(s.alphas_cumprod[t[i]])), z0[i], atol=1e-4)
 
 
-@pytest.mark.parametrize("mode", ["x0", "zt"])
-def test_guided_step_lowers_energy(mode):
+def _guide_inputs(seed: int):
+    """z_t, eps (1, 4, D), two references (1, 2, 4, D) and a_bar of step 30 of 50."""
     s = make_scheduler()
     s.set_timesteps(50)
-    g = torch.Generator().manual_seed(2)
+    g = torch.Generator().manual_seed(seed)
     z_t, eps = torch.randn(1, 4, D, generator=g), torch.randn(1, 4, D, generator=g)
     refs = torch.randn(1, 2, 4, D, generator=g)
+    return z_t, eps, refs, float(s.alphas_cumprod[int(s.timesteps[30])])
+
+
+@pytest.mark.parametrize("mode", ["x0", "zt"])
+def test_guided_step_lowers_energy(mode):
+    z_t, eps, refs, ab = _guide_inputs(2)
     w = torch.tensor([[1.0, 0.5]])
     guide = LocalActionGuide(refs, w, GuidanceConfig(rho=0.05, energy=mode, schedule="alpha_bar"))
-    t = s.timesteps[30]
-    ab = float(s.alphas_cumprod[int(t)])
     # the analytic gradient equals autograd of the weighted energy (noise prediction held fixed)
     zz = z_t.clone().requires_grad_(True)
     target = predict_x0(zz, eps, ab) if mode == "x0" else zz
@@ -104,14 +108,9 @@ def test_timed_references_place_each_action_on_its_own_tokens():
 
 @pytest.mark.parametrize("mode", ["x0", "zt"])
 def test_token_weights_confine_the_pull(mode):
-    s = make_scheduler()
-    s.set_timesteps(50)
-    g = torch.Generator().manual_seed(3)
-    z_t, eps = torch.randn(1, 4, D, generator=g), torch.randn(1, 4, D, generator=g)
-    refs = torch.randn(1, 2, 4, D, generator=g)
+    z_t, eps, refs, ab = _guide_inputs(3)
     w, tw = torch.tensor([[1.0, 0.5]]), torch.tensor([[[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]])
     guide = LocalActionGuide(refs, w, GuidanceConfig(rho=0.05, energy=mode), tw)
-    ab = float(s.alphas_cumprod[int(s.timesteps[30])])
     zz = z_t.clone().requires_grad_(True)
     target = predict_x0(zz, eps, ab) if mode == "x0" else zz
     ((target[:, None] - refs).pow(2).sum(-1) * tw * w[..., None]).sum().backward()

@@ -44,6 +44,8 @@ def timed_references(refs: torch.Tensor, lengths) -> tuple[torch.Tensor, torch.T
     n = torch.tensor([max(1.0, float(x)) for x in lengths], dtype=torch.float64)
     if len(n) != K:
         raise ValueError(f"timed_references: {K} references but {len(n)} lengths")
+    if K == 1:
+        return refs, torch.ones(1, Q, dtype=refs.dtype, device=refs.device)
     edges = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(n, 0) / n.sum()])     # (K+1,)
     seg_lo = torch.arange(Q, dtype=torch.float64) / Q
     seg_hi = seg_lo + 1.0 / Q
@@ -57,8 +59,6 @@ def timed_references(refs: torch.Tensor, lengths) -> tuple[torch.Tensor, torch.T
     frac = (pos - lo.to(pos.dtype)).to(refs.dtype)[:, None, :, None]
     idx = lambda i: i[:, None, :, None].expand(K, V, Q, D).to(refs.device)  # noqa: E731
     timed = refs.gather(2, idx(lo)) * (1 - frac.to(refs.device)) + refs.gather(2, idx(hi)) * frac.to(refs.device)
-    if K == 1:
-        timed = refs
     return timed, weights.to(refs.dtype).to(refs.device)
 
 

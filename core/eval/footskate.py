@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.motion.features import CONTACT
+from core.motion.skeleton import FEET_LEFT, FEET_RIGHT
+
 # SMPL-22 indices, in the order of HumanML3D's 4 contact channels (features[..., 259:263])
-FOOT_JOINTS = (7, 10, 8, 11)  # left_ankle, left_foot, right_ankle, right_foot
-CONTACT_SLICE = slice(259, 263)
+FOOT_JOINTS = FEET_LEFT + FEET_RIGHT  # left_ankle, left_foot, right_ankle, right_foot
+CONTACT_SLICE = CONTACT
 HEIGHT_M = 0.05
 SLIDE_M = 0.025
 FPS = 20

@@ -43,6 +43,7 @@ import numpy as np
 from core.data.captions import mirror_label
 from core.data.trajectory import facing_headings, rotate_y, summarize_path
 from core.eval.probe_prompts import VERB_CLASSES, WORDINGS, side_of, verb_class
+from core.motion.masks import true_runs
 
 FAMILIES = list(WORDINGS)
 # family -> Bandai content labels of its real clips (after undoing the mirror's name)
@@ -98,13 +99,6 @@ class CheckResult:
     reason: str             # what failed (or what passed), in words
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, end) of the True runs of a 1-D mask."""
-    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
-    d = np.diff(m.astype(np.int8))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
-
-
 def reversals(x: np.ndarray, amplitude: float) -> int:
     """How often `x` changes direction, counting a reversal only after it has moved `amplitude`
     back from its last extreme (hysteresis: sub-amplitude jitter never counts)."""
@@ -146,9 +140,9 @@ def measure(joints) -> Measures:
     raised, revs = {}, {}
     for side, (w, s) in WRISTS.items():
         height = j[:, w, 1] - j[:, s, 1]
-        raised[side] = max((b - a for a, b in _runs(height >= -RAISE_SLACK)), default=0)
+        raised[side] = max((b - a for a, b in true_runs(height >= -RAISE_SLACK)), default=0)
         lateral = body[:, w, 0]
-        revs[side] = sum(reversals(lateral[a:b], WAVE_AMPLITUDE) for a, b in _runs(height >= -WAVE_SLACK))
+        revs[side] = sum(reversals(lateral[a:b], WAVE_AMPLITUDE) for a, b in true_runs(height >= -WAVE_SLACK))
     speed = travel / ((len(j) - 1) / FPS)
     return Measures(len(j), travel, speed, path.turn_deg, path.move_deg, head_drop, head_lean, raised, revs)
 

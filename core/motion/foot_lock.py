@@ -18,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 
 from .features import CONTACT, FOOT_CONTACT_THRESHOLD, N_FEATURES, RIC, VEL, _yaw_rotate, facing_angles, features_to_joints
+from .masks import true_runs
+from .skeleton import FEET_LEFT, FEET_RIGHT
 
 # SMPL-22 joints of each foot, in the order of the 4 contact channels (left ankle, left toe, right ...)
-FOOT_JOINTS = ((7, 10), (8, 11))
+FOOT_JOINTS = (FEET_LEFT, FEET_RIGHT)
 LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))   # hip, knee, ankle, toe: left, right
 LOCK_HEIGHT_M = 0.07    # a flagged joint higher than this is lifting off: it is not held
 STANCE_STEP_M = 0.05    # ankle step per frame (20 fps: 1 m/s) above which a foot is swinging
@@ -45,16 +47,10 @@ def stance(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT
     speed = np.maximum(np.vstack([d[:1], d]), np.vstack([d, d[-1:]]))    # the faster of both sides
     out = low & (speed < step)
     for f in range(2):
-        for a, b in _runs(out[:, f]):
+        for a, b in true_runs(out[:, f]):
             if b - a < MIN_STANCE_FRAMES:
                 out[a:b, f] = False
     return out
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.diff(m)
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
 def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_M,
@@ -65,7 +61,7 @@ def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_
     gap too short for that it goes straight from one hold's shift to the next (no jump)."""
     T = len(xz)
     off = np.zeros((T, 2))
-    runs = _runs(hold)
+    runs = true_runs(hold)
     for a, b in runs:
         d = xz[a:b].mean(0) - xz[a:b]
         n = np.hypot(d[:, 0], d[:, 1])[:, None]
@@ -87,7 +83,7 @@ def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_
             continue                                   # filled above
         for k in range(1, blend + 1):
             if a - k >= 0:
-                off[a - k] = off[a - k] + ramp(k) * off[a]   # the other hold's ease-out is zero here
+                off[a - k] = ramp(k) * off[a]   # the previous hold's ease-out ended before here
     return off
 
 

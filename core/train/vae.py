@@ -22,8 +22,9 @@ import torch.nn.functional as F
 from torch.utils.data import DistributedSampler
 
 from core.dataclass_dict import from_dict
-from core.eval.footskate import CONTACT_SLICE, FOOT_JOINTS
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
+from core.motion.features import CONTACT
+from core.motion.skeleton import FEET_LEFT, FEET_RIGHT
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
                                seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
@@ -192,9 +193,9 @@ class VAELoss:
                 # A planted foot must not slide: its floor-plane step, where the data's contact
                 # flag is on, matched to the data's (near zero). Damped legs under a correctly
                 # moving root are what makes a decoded walk skate.
-                feet = list(FOOT_JOINTS)
+                feet = list(FEET_LEFT + FEET_RIGHT)   # the contact channels' order
                 raw_t = target * self.std + self.mean
-                planted = (raw_t[:, :-1, CONTACT_SLICE] > 0.5).to(recon.dtype)[..., None] * mv
+                planted = (raw_t[:, :-1, CONTACT] > 0.5).to(recon.dtype)[..., None] * mv
                 step_p = pg[:, 1:, feet][..., [0, 2]] - pg[:, :-1, feet][..., [0, 2]]
                 step_t = tg[:, 1:, feet][..., [0, 2]] - tg[:, :-1, feet][..., [0, 2]]
                 foot = ((step_p - step_t).abs() * planted).sum() / (planted.sum().clamp_min(1.0) * 2)

@@ -6,7 +6,7 @@ import pytest
 
 from core.eval.footskate import contacts_from_features, foot_skating_ratio, skating_frames
 from core.motion.features import CONTACT, RIC, ROOT, ROT, VEL, _yaw_rotate, facing_angles, features_to_joints
-from core.motion.foot_lock import LEGS, MAX_SHIFT_M, hold_offsets, lock_feet, stance, two_bone_ik
+from core.motion.foot_lock import LEGS, MAX_GAP_SPEED_M, MAX_SHIFT_M, MAX_TOE_SHIFT_M, hold_offsets, lock_feet, stance, toe_stance, two_bone_ik
 
 LEG_JOINTS = sorted(j for leg in LEGS for j in leg[1:])      # knees, ankles, toes
 BODY_JOINTS = [j for j in range(22) if j not in LEG_JOINTS]
@@ -56,7 +56,10 @@ def test_gliding_feet_are_held_and_the_body_keeps_its_path(real):
     for hip, knee, ankle, toe in LEGS:
         for a, b in ((hip, knee), (knee, ankle), (ankle, toe)):
             np.testing.assert_allclose(_bone(after, a, b), _bone(before, a, b), atol=1e-4)
-    assert np.abs(after[:, LEG_JOINTS] - before[:, LEG_JOINTS]).max() <= MAX_SHIFT_M + 1e-4
+    toes = [leg[3] for leg in LEGS]
+    floor_shift = np.hypot(*(after[:, toes] - before[:, toes])[..., [0, 2]].transpose(2, 0, 1))
+    assert floor_shift.max() <= MAX_TOE_SHIFT_M + 1e-4
+    assert np.abs(after[:, LEG_JOINTS] - before[:, LEG_JOINTS]).max() <= MAX_TOE_SHIFT_M + 1e-4
     # the velocity channels are the new joints' own steps
     assert np.abs(locked[:-1, VEL] - _restep(locked.astype(np.float64))).max() < 1e-4
 
@@ -81,6 +84,44 @@ def test_holds_a_frame_apart_join_without_a_jump():
     off = hold_offsets(xz, hold, max_shift=1.0, blend=4)
     assert np.abs(np.diff(off[:, 0])).max() <= 0.05 + 1e-12         # the held foot's shift changes smoothly
     np.testing.assert_allclose((xz + off)[16:26], np.broadcast_to(xz[16:26].mean(0), (10, 2)), atol=1e-12)
+
+
+def test_a_long_glide_cut_into_holds_does_not_jump_between_them():
+    xz = np.stack([np.arange(40) * 0.03, np.zeros(40)], axis=-1)  # 3 cm a frame: a decoder's glide
+    hold = np.zeros(40, bool)
+    hold[5:15] = hold[17:27] = True                                 # two frames between two holds
+    plain = hold_offsets(xz, hold, max_shift=1.0, blend=4, max_speed=1.0)
+    assert np.abs(np.diff(plain[:, 0])).max() > 0.08                # shifts -13.5 cm, then +13.5 cm
+    off = hold_offsets(xz, hold, max_shift=1.0, blend=4)
+    assert np.abs(np.diff(off[:, 0])).max() <= MAX_GAP_SPEED_M + 1e-12
+    mean = lambda a, b: np.broadcast_to(xz[a:b].mean(0), (b - a, 2))  # noqa: E731
+    np.testing.assert_allclose((xz + off)[5:9], mean(5, 15)[:4], atol=1e-12)    # far from the gap: held
+    np.testing.assert_allclose((xz + off)[23:27], mean(17, 27)[6:], atol=1e-12)
+
+
+def test_a_toe_that_stops_is_held():
+    toe = np.zeros((20, 3))
+    toe[:, 2] = np.concatenate([np.arange(8) * 0.1, np.full(5, 0.8), 0.8 + np.arange(1, 8) * 0.1])
+    toe[:, 1] = 0.02
+    flags = np.ones(20)
+    held = toe_stance(toe, flags)
+    assert held[8:12].all() and not held[:8].any() and not held[12:].any()  # frame 12 steps on
+    assert not toe_stance(toe, np.zeros(20)).any()                  # not flagged
+    lifted = toe.copy()
+    lifted[:, 1] = 0.2
+    assert not toe_stance(lifted, flags).any()
+    once = toe.copy()
+    once[:, 2] = np.concatenate([np.arange(10) * 0.1, 0.91 + np.arange(10) * 0.1])  # frame 9 steps 1 cm
+    assert not toe_stance(once, flags).any()                        # one slow frame is no stance
+
+
+def test_the_toes_stop_gliding_too(real):
+    locked = lock_feet(_drifted(real))
+    j, c = features_to_joints(locked), locked[:, CONTACT]
+    for toe, flag in ((10, 1), (11, 3)):                            # left, right toe
+        step = np.linalg.norm(np.diff(j[:, toe][:, [0, 2]], axis=0), axis=-1)
+        sliding = (j[:-1, toe, 1] < 0.05) & (c[:-1, flag] > 0.5) & (step > 0.025)
+        assert sliding.mean() < 0.13                                # 0.16-0.17 when only the ankle was held
 
 
 def test_two_bone_ik_reaches_and_keeps_the_bones():

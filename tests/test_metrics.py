@@ -271,3 +271,20 @@ def test_controllability_summary():
     assert s.share_on_target == pytest.approx(1 / 3)  # ... and counts as a miss
     np.testing.assert_allclose(s.mean_distance_by_step()[0], 1.0)
     np.testing.assert_allclose(s.mean_distance_by_step()[-1], (0.5 / 4 + 1.4 + 1.0) / 3)
+
+
+def test_slider_sweep_on_a_random_model(tmp_path):
+    from core.eval import slider
+    from core.models import save_random_model
+    from core.pipeline import GuidedMotionPipeline
+
+    pipe = GuidedMotionPipeline.from_pretrained(save_random_model(tmp_path / "m", preset="tiny", seed=0), device="cpu")
+    s = slider.sweep(pipe, "a person walks forward, then raises both arms", 1, n_frames=40, steps=(2, 2, 2), n_values=3)
+    assert s["lambdas"] == [0.0, 1.0, 2.0] and len(s["distances"]) == 3
+    assert s["move_cm"] > 0                                  # λ = 2 is not the λ = 0 take
+    assert s["dist_ratio"] == pytest.approx(s["distances"][-1] / s["distances"][0])
+    assert all(np.isfinite([s["skating_0"], s["skating_max"], s["max_feature"]]))
+    r = slider.summarize([s, dict(s, spearman=float("nan"), skating_max=3 * s["skating_max"])])
+    assert r["sweeps"] == 2 and r["spearman_on_target"] <= 0.5  # a NaN sweep counts as a miss
+    with pytest.raises(ValueError, match="out of range"):
+        slider.sweep(pipe, "a person walks forward", 3, n_frames=40, steps=(2, 2, 2))

@@ -1,6 +1,7 @@
 """python -m core.eval --model models/default --split test [--reps 20] [--data DIR] ...
 
-Subcommands: `python -m core.eval probes ...` (prompt probes, core/eval/probes.py) and
+Subcommands: `python -m core.eval probes ...` (prompt probes, core/eval/probes.py), `slider` (the λ sweep
+on the final motion, core/eval/slider.py) and
 `python -m core.eval boundaries ...` (core/eval/boundaries.py); each takes its own options.
 
 Without a subcommand it prints one markdown table (real motion, VAE reconstruction per level, generated without and with
@@ -26,7 +27,7 @@ def _steps(text: str) -> tuple[int, int, int]:
     return steps_arg(text)
 
 
-SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries"}
+SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries", "slider": "core.eval.slider"}
 
 
 def main(argv=None) -> int:

@@ -10,8 +10,13 @@ slides that much, rather than the leg stretching).
 
 A foot is in stance at frame t when its contact flag is on, it is near the floor and its ankle
 moves less than `STANCE_STEP_M` per frame: the decoder flags contact on most frames, and a swing
-foot that brushes the floor must not be held. The contact flags of the result are recomputed from
-the held joints by the dataset's own rule (core.motion.features.FOOT_CONTACT_THRESHOLD).
+foot that brushes the floor must not be held. The toe has holds of its own, on top of the ankle's:
+when the heel lifts (the ankle moves on) while the toe is flagged, low and slow, the toe stays and
+the foot turns about it, the ankle kept at its own distance from the toe. Between two holds close
+together a foot is moved at most `MAX_GAP_SPEED_M` a frame faster than decoded (the holds give up
+their facing frames for that): a decoder's long glide cut into holds must not turn into a jump. The
+contact flags of the result are recomputed from the held joints by the dataset's own rule
+(core.motion.features.FOOT_CONTACT_THRESHOLD).
 """
 from __future__ import annotations
 
@@ -27,8 +32,11 @@ LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))   # hip, knee, ankle, toe: left, right
 LOCK_HEIGHT_M = 0.07    # a flagged joint higher than this is lifting off: it is not held
 STANCE_STEP_M = 0.05    # ankle step per frame (20 fps: 1 m/s) above which a foot is swinging
 MIN_STANCE_FRAMES = 3
+MIN_TOE_FRAMES = 2
 BLEND_FRAMES = 4
 MAX_SHIFT_M = 0.25     # how far a held foot may be kept from where the decoder put it
+MAX_TOE_SHIFT_M = 0.35  # a held toe, the ankle's shift and its own together (the heel-off stretches the leg less)
+MAX_GAP_SPEED_M = 0.05  # per frame: how much faster than decoded a foot may move from one hold to the next
 
 
 def planted(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT_M) -> np.ndarray:
@@ -53,17 +61,34 @@ def stance(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT
     return out
 
 
+def toe_stance(toe: np.ndarray, flags: np.ndarray, height: float = LOCK_HEIGHT_M,
+               step: float = STANCE_STEP_M) -> np.ndarray:
+    """Bool (T,): the toe at `toe` (T, 3) is flagged, near the floor and steps less than `step`
+    to the next frame (runs shorter than MIN_TOE_FRAMES dropped). Its own next step, not the
+    faster of both sides as for the ankle: a toe that stops is held from the frame it stops."""
+    d = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1)
+    out = (np.asarray(flags) > 0.5) & (toe[:, 1] < height) & (np.concatenate([d, d[-1:]]) < step)
+    for a, b in true_runs(out):
+        if b - a < MIN_TOE_FRAMES:
+            out[a:b] = False
+    return out
+
+
 def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_M,
-                 blend: int = BLEND_FRAMES) -> np.ndarray:
+                 blend: int = BLEND_FRAMES, max_speed: float = MAX_GAP_SPEED_M,
+                 anchor: np.ndarray | None = None) -> np.ndarray:
     """(T, 2) floor-plane shift that holds `xz` (T, 2) at its mean over each True run of `hold`.
     The shift is capped at `max_shift` (further and the leg would have to stretch: the foot then
     slides, less than before). Outside the runs it eases to zero over `blend` frames, and across a
-    gap too short for that it goes straight from one hold's shift to the next (no jump)."""
+    gap too short for that it goes straight from one hold's shift to the next (no jump), at most
+    `max_speed` a frame: where the two shifts differ more, the holds end earlier / start later.
+    `anchor` (T,) bool: a run holds at the mean over its anchor frames, where it has any."""
     T = len(xz)
     off = np.zeros((T, 2))
     runs = true_runs(hold)
     for a, b in runs:
-        d = xz[a:b].mean(0) - xz[a:b]
+        sel = anchor[a:b] if anchor is not None and anchor[a:b].any() else slice(None)
+        d = xz[a:b][sel].mean(0) - xz[a:b]
         n = np.hypot(d[:, 0], d[:, 1])[:, None]
         off[a:b] = d * np.minimum(1.0, max_shift / np.maximum(n, 1e-9))
     ramp = lambda k: 1.0 - k / (blend + 1)  # noqa: E731  weight k frames away from a hold
@@ -84,6 +109,20 @@ def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_
         for k in range(1, blend + 1):
             if a - k >= 0:
                 off[a - k] = ramp(k) * off[a]   # the previous hold's ease-out ended before here
+    for (a0, b0), (a1, b1) in zip(runs, runs[1:]):
+        if a1 - b0 > 2 * blend:
+            continue
+        e, s = b0 - 1, a1                              # the last held frame before the gap, the first after
+        while np.hypot(*(off[s] - off[e])) > max_speed * (s - e):
+            can_e, can_s = e > a0, s < b1 - 1
+            if not (can_e or can_s):
+                break
+            if can_e and (not can_s or (s - e) % 2 == 1):
+                e -= 1
+            else:
+                s += 1
+        for k in range(e + 1, s):
+            off[k] = off[e] + (off[s] - off[e]) * (k - e) / (s - e)
     return off
 
 
@@ -110,7 +149,7 @@ def two_bone_ik(hip, knee, ankle, target):
 
 
 def lock_feet(features, *, height: float = LOCK_HEIGHT_M, step: float = STANCE_STEP_M,
-              max_shift: float = MAX_SHIFT_M) -> np.ndarray:
+              max_shift: float = MAX_SHIFT_M, max_toe_shift: float = MAX_TOE_SHIFT_M) -> np.ndarray:
     """Features (T, 263), un-normalised, with each stance foot held in place by bending its leg.
 
     Returns a float32 copy; `features_to_joints` of it gives the locked take. Only the held legs'
@@ -123,18 +162,34 @@ def lock_feet(features, *, height: float = LOCK_HEIGHT_M, step: float = STANCE_S
         return f.astype(np.float32)
     joints = features_to_joints(f).astype(np.float64)
     hold = stance(joints, f[:, CONTACT], height, step)
-    if not hold.any():
-        return f.astype(np.float32)
     new = joints.copy()
     changed = []
+    floor = lambda off: np.stack([off[:, 0], np.zeros(len(off)), off[:, 1]], axis=-1)  # noqa: E731
     for side, (hip, knee, ankle, toe) in enumerate(LEGS):
-        if not hold[:, side].any():
+        target = joints[:, ankle].copy()
+        if hold[:, side].any():
+            target += floor(hold_offsets(joints[:, ankle, [0, 2]], hold[:, side], max_shift))
+        toe_target = joints[:, toe] + (target - joints[:, ankle])      # the foot moved as a whole
+        toe_hold = toe_stance(toe_target, f[:, CONTACT][:, 2 * side + 1], height, step)
+        if toe_hold.any():
+            # a toe hold that overlaps the ankle's keeps the toe where the flat foot put it
+            off = hold_offsets(toe_target[:, [0, 2]], toe_hold, max_shift, anchor=hold[:, side])
+            total = toe_target[:, [0, 2]] + off - joints[:, toe, [0, 2]]   # the cap holds for the whole shift
+            n = np.hypot(total[:, 0], total[:, 1])[:, None]
+            off -= total * (1.0 - np.minimum(1.0, max_toe_shift / np.maximum(n, 1e-9)))
+            toe_target += floor(off)
+            # the foot turns about the held toe: the ankle at its own distance from it, on its way
+            foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1, keepdims=True)
+            v = target - toe_target
+            pivot = toe_target + foot * v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+            target = np.where((np.hypot(off[:, 0], off[:, 1]) > 0)[:, None], pivot, target)
+        elif not hold[:, side].any():
             continue
-        off = hold_offsets(joints[:, ankle, [0, 2]], hold[:, side], max_shift)
-        target = joints[:, ankle] + np.stack([off[:, 0], np.zeros(len(f)), off[:, 1]], axis=-1)
         new[:, knee], new[:, ankle] = two_bone_ik(joints[:, hip], joints[:, knee], joints[:, ankle], target)
-        new[:, toe] = joints[:, toe] + (new[:, ankle] - joints[:, ankle])
+        new[:, toe] = toe_target + (new[:, ankle] - target)             # an ankle out of reach takes the toe along
         changed += [knee, ankle, toe]
+    if not changed:
+        return f.astype(np.float32)
     ang = facing_angles(f)
     root = joints[:, 0]
     ric = f[:, RIC].reshape(len(f), -1, 3)

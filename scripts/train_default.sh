@@ -13,14 +13,18 @@ SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
-# the shipped model and not kept (docs/MODEL_NOTES.md).
+# the shipped model and not kept. vae_specific_feet2 (not in the default list either) continues the
+# foot stage; measured, not in the shipped weights yet (docs/MODEL_NOTES.md).
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet export}"
-# Each VAE level runs its own step budget (the cosine lr spans it); the minutes are a safety cap.
+# Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
+# cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
+# the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
+# 0.31 and 0.39 before, hit the old 25- and 35-minute caps at 3,888 and ~4,100 steps).
 # The specific level decodes every generated take, so it gets the most steps.
 declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
-VAE_MINUTES="${GM_VAE_MINUTES:-25}"
+VAE_MINUTES="${GM_VAE_MINUTES:-45}"
 DIFF_STEPS="${GM_DIFF_STEPS:-5000}"
-DIFF_MINUTES="${GM_DIFF_MINUTES:-35}"
+DIFF_MINUTES="${GM_DIFF_MINUTES:-70}"
 # Then VAE_s's decoder alone (a warm restart from DEC_LR; the encoder, so the latent space the
 # diffusion learnt, stays bit-identical) to DEC_STEPS: its val loss was still falling at the end of
 # the first cosine. The diffusion stage never reads the decoder. diffusion_restart: the same for the
@@ -34,6 +38,10 @@ DEC_LR="${GM_DEC_LR:-3e-4}"
 FEET_STEPS="${GM_FEET_STEPS:-9000}"
 FEET_LR="${GM_FEET_LR:-3e-4}"
 FEET_CONFIG="${GM_FEET_CONFIG:-configs/vae_small_feet.json}"
+# vae_specific_feet2: a second warm restart of that stage, from FEET2_LR to FEET2_STEPS (its val loss
+# was still falling; docs/MODEL_NOTES.md).
+FEET2_STEPS="${GM_FEET2_STEPS:-12000}"
+FEET2_LR="${GM_FEET2_LR:-2e-4}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
 MODEL_OUT="${GM_MODEL_OUT:-models/default}"
@@ -53,6 +61,9 @@ for stage in $STAGES; do
     vae_specific_feet) $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
              --resume --decoder-only --restart-lr "$FEET_LR" --max-steps "$FEET_STEPS" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
+    vae_specific_feet2) $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
+             --resume --decoder-only --restart-lr "$FEET2_LR" --max-steps "$FEET2_STEPS" --max-minutes "$VAE_MINUTES" \
+             "${TRAIN_ARGS[@]}" ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
@@ -60,7 +71,8 @@ for stage in $STAGES; do
              --run "$RUN" $(resume diffusion) --max-steps "$DIFF_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \
              --restart-lr "$DIFF_RESTART_LR" --max-steps "$DIFF_RESTART_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
-    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 ;;
+    # --full: the folder keeps every encoder, so it evaluates all VAE levels without this run
+    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 --full ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done

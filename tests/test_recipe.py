@@ -28,25 +28,28 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            # every stage trains a few steps: the warm restart and the decoder-only stage continue them
            "GM_VAE_STEPS_MOTION": "2", "GM_VAE_STEPS_ACTION": "2", "GM_VAE_STEPS_SPECIFIC": "2",
            "GM_DIFF_STEPS": "2", "GM_DIFF_RESTART_STEPS": "4", "GM_DEC_STEPS": "4", "GM_FEET_STEPS": "6",
+           "GM_FEET2_STEPS": "8",
            "GM_FEET_CONFIG": "configs/vae_tiny.json",
            # the default stages plus the optional warm restart of the diffusion
            "GM_STAGES": "data vae_motion vae_action vae_specific diffusion diffusion_restart vae_specific_decoder "
-                        "vae_specific_feet export"}
+                        "vae_specific_feet vae_specific_feet2 export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "diffusion_restart",
-                  "vae_specific_decoder", "vae_specific_feet", "export"):
+                  "vae_specific_decoder", "vae_specific_feet", "vae_specific_feet2", "export"):
         assert f"== {stage}" in proc.stdout
 
-    for level, steps in (("motion", 2), ("action", 2), ("specific", 6)):
+    for level, steps in (("motion", 2), ("action", 2), ("specific", 8)):
         metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
         assert metrics["step"] == steps and np.isfinite(metrics["val"]["global_cm"])
     log = (run / "vae_specific" / "train.log").read_text()
-    assert "decoder only from step 2" in log and "warm restart at step 4" in log
+    assert "decoder only from step 2" in log and "warm restart at step 4" in log and "warm restart at step 6" in log
     assert "warm restart at step 2" in (run / "diffusion" / "train.log").read_text()
     manifest = json.loads((model / "manifest.json").read_text())
     assert manifest["random"] is False and "diffusion" in manifest["stages"]
+    # --full: every encoder is kept, so the folder evaluates all VAE levels on its own
+    assert set(manifest["parts"].values()) == {"full"}
     assert "CC BY-NC 4.0" in (model / "LICENSE").read_text()
 
     from core.pipeline import GuidedMotionPipeline

@@ -1,5 +1,5 @@
 """Assemble a model folder from a training run:
-`python -m core.train export --run runs/default --out models/default [--fp16] [--data DIR]`.
+`python -m core.train export --run runs/default --out models/default [--fp16] [--full] [--data DIR]`.
 
 Reads RUN/vae_*/final and RUN/diffusion/final, takes the normalisation (Mean/Std) of the data
 folder the diffusion stage was trained on (its manifest names it; --data overrides), and writes
@@ -43,7 +43,7 @@ def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def export_model(run, out, *, fp16: bool = False, data=None, command=None) -> dict:
+def export_model(run, out, *, fp16: bool = False, data=None, command=None, full: bool = False) -> dict:
     from .diffusion import load_trained_diffusion
 
     run, out = Path(run), Path(out)
@@ -68,7 +68,7 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None) -> di
         "licence": "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)",
         "random": False,
     }
-    save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16)
+    save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
     # What the model was trained on (verbs and content labels with counts): the add-on and the
     # batch warn about actions outside it.
     vocab = run / "diffusion" / "final" / "vocabulary.json"
@@ -89,7 +89,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="models/default", help="model folder to write")
     p.add_argument("--fp16", action="store_true", help="store weights as float16 (loaded back as float32)")
     p.add_argument("--data", default=None, help="dataset folder for Mean/Std (default: the one in the diffusion manifest)")
+    p.add_argument("--full", action="store_true",
+                   help="keep the encoders generation never runs (VAE_m, VAE_s's encoder): the folder then "
+                        "evaluates every VAE level (python -m core.eval) without the training run")
     args = p.parse_args(sys.argv[2:] if argv is None else argv)
-    info = export_model(args.run, args.out, fp16=args.fp16, data=args.data)
+    info = export_model(args.run, args.out, fp16=args.fp16, data=args.data, full=args.full)
     print(f"[export] {args.out}: {info['size_mb']} MB of weights ({info['dtype']}), preset {info['preset']}")
     return 0

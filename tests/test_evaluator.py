@@ -233,6 +233,17 @@ def test_vae_rows_need_full_vaes(tmp_path):
     vaes = full_vaes(model, _random_run(tmp_path / "run", folder), log=lambda *_: None)
     assert sorted(vaes) == ["action", "motion", "specific"]
     assert vaes["action"] is model.vaes["action"]
+    # the run gives VAE_s's encoder; the decoder scored is the model folder's own
+    ours, theirs = model.vaes["specific"].state_dict(), vaes["specific"].state_dict()
+    assert torch.equal(theirs["head.weight"], ours["head.weight"])
+    assert not torch.equal(theirs["to_mu.weight"], ours["to_mu.weight"])   # the folder has no encoder: random
+    # a run of another training (another latent space) gives no row rather than a wrong one
+    other = _random_run(tmp_path / "other", folder)
+    cfg = json.loads((other / "vae_specific" / "final" / "config.json").read_text())
+    (other / "vae_specific" / "final" / "config.json").write_text(json.dumps({**cfg, "latent_scale": 1.5}))
+    said = []
+    assert sorted(full_vaes(model, other, log=said.append)) == ["action", "motion"]
+    assert any("another training run" in m for m in said)
 
 
 @pytest.mark.slow  # ~8 s on an idle 2-core machine, 20 s when it is shared

@@ -124,6 +124,17 @@ def test_the_toes_stop_gliding_too(real):
         assert sliding.mean() < 0.13                                # 0.16-0.17 when only the ankle was held
 
 
+def test_a_held_foot_keeps_its_heading(real):
+    drifted = _drifted(real)
+    before, after = features_to_joints(drifted), features_to_joints(lock_feet(drifted))
+    for _, _, ankle, toe in LEGS:
+        v0 = (before[:, toe] - before[:, ankle])[:, [0, 2]]
+        v1 = (after[:, toe] - after[:, ankle])[:, [0, 2]]
+        flat = np.linalg.norm(v0, axis=-1) > 0.01                  # a foot seen from above, not end-on
+        cos = (v0 * v1).sum(-1) / (np.linalg.norm(v0, axis=-1) * np.linalg.norm(v1, axis=-1) + 1e-12)
+        assert cos[flat].min() > 1 - 1e-6                            # heel up about the toe, never turned round
+
+
 def test_two_bone_ik_reaches_and_keeps_the_bones():
     hip = np.array([[0.0, 0.8, 0.0]] * 3)
     knee = np.array([[0.0, 0.45, 0.06]] * 3)

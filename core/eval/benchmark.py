@@ -9,6 +9,7 @@ Diversity/MModality subsets. The CI therefore covers metric sampling, not genera
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,17 +108,30 @@ def _skate(features_list, joints_list) -> float:
 
 def full_vaes(model, run=None, device="cpu", log=print) -> dict:
     """{level: MotionVAE with encoder and decoder}. A model folder written for generation leaves
-    out VAE_m and VAE_s's encoder; those come from the training run (`run`, e.g. runs/default)."""
+    out VAE_m and VAE_s's encoder; those come from the training run (`run`, e.g. runs/default):
+    only a run whose encoder is the model's (the same latent scale), and with the model's own
+    decoder where the folder has one, so the row scores the shipped decoder and not the run's."""
     vaes = {lvl: model.vaes[lvl] for lvl in LEVELS if model.parts.get(f"vae_{lvl}", "full") == "full"}
     missing = [lvl for lvl in LEVELS if lvl not in vaes]
     if missing and run is not None:
+        from core.models.io import vae_part_keys
         from core.train.vae import load_trained_vae
 
         for lvl in missing:
             final = Path(run) / f"vae_{lvl}" / "final"
-            if (final / "model.safetensors").is_file():
-                vaes[lvl] = load_trained_vae(final, device=str(device))
-                log(f"[eval] VAE {lvl}: full weights from {final}")
+            if not (final / "model.safetensors").is_file():
+                continue
+            vae = load_trained_vae(final, device=str(device))
+            ours = model.vaes[lvl]
+            if not math.isclose(vae.cfg.latent_scale, ours.cfg.latent_scale, rel_tol=1e-9):
+                log(f"[eval] VAE {lvl}: {final} is another training run's (latent scale {vae.cfg.latent_scale:.6f}, "
+                    f"the model's {ours.cfg.latent_scale:.6f}): no reconstruction row for it")
+                continue
+            if model.parts.get(f"vae_{lvl}") == "decoder":
+                state = ours.state_dict()
+                vae.load_state_dict({k: state[k] for k in vae_part_keys(ours, "decoder")}, strict=False)
+            vaes[lvl] = vae
+            log(f"[eval] VAE {lvl}: encoder from {final}")
     return vaes
 
 
@@ -190,8 +204,9 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
                              skate=_skate(rec, [features_to_joints(f) for f in rec])))
         log(f"[eval] VAE {level}: {time.perf_counter() - t:.1f} s")
     if skipped:
-        log(f"[eval] no VAE reconstruction row for {skipped}: the model folder has no encoder there; "
-            "pass --vae-run RUN (the training run, e.g. runs/default)")
+        log(f"[eval] no VAE reconstruction row for {skipped}: the model folder has no encoder there"
+            + ("; the run given is not this model's (above)" if vae_run is not None else
+               "; pass --vae-run RUN (the training run, e.g. runs/default)"))
     report = Report(rows, recon_err, None, {"vae_levels_skipped": skipped})
     if not s.generate:
         report.info.update({"clips": len(main_idx), "clips_available": len(clips),

@@ -71,7 +71,7 @@ def settings_line(report: Report) -> str:
         parts.append(f"time {i.get('seconds')} s; generated rows skipped")
     if i.get("vae_levels_skipped"):
         parts.append(f"no VAE reconstruction row for {', '.join(i['vae_levels_skipped'])} (the model folder "
-                     "holds no encoder there and no --vae-run was given)")
+                     "holds no encoder there, and no training run of this model was given or found)")
     return "Settings: " + "; ".join(parts) + "."
 
 

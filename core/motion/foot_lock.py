@@ -178,10 +178,15 @@ def lock_feet(features, *, height: float = LOCK_HEIGHT_M, step: float = STANCE_S
             n = np.hypot(total[:, 0], total[:, 1])[:, None]
             off -= total * (1.0 - np.minimum(1.0, max_toe_shift / np.maximum(n, 1e-9)))
             toe_target += floor(off)
-            # the foot turns about the held toe: the ankle at its own distance from it, on its way
-            foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1, keepdims=True)
-            v = target - toe_target
-            pivot = toe_target + foot * v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+            # the foot turns about the held toe, heel up: the ankle at its own distance from the toe,
+            # at its decoded height, behind the toe along the decoded foot's own heading (the foot
+            # never swings round toward wherever the body has moved on to)
+            vec = joints[:, toe] - joints[:, ankle]
+            foot = np.linalg.norm(vec, axis=-1)
+            heading = vec[:, [0, 2]] / np.maximum(np.hypot(vec[:, 0], vec[:, 2]), 1e-9)[:, None]
+            rise = np.clip(target[:, 1] - toe_target[:, 1], -foot, foot)
+            back = np.sqrt(np.maximum(foot ** 2 - rise ** 2, 0.0))[:, None] * heading
+            pivot = np.stack([toe_target[:, 0] - back[:, 0], toe_target[:, 1] + rise, toe_target[:, 2] - back[:, 1]], axis=-1)
             target = np.where((np.hypot(off[:, 0], off[:, 1]) > 0)[:, None], pivot, target)
         elif not hold[:, side].any():
             continue

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from core.motion.features import CONTACT
-from core.motion.skeleton import FEET_LEFT, FEET_RIGHT
+from core.motion.skeleton import FEET
 
 # SMPL-22 indices, in the order of HumanML3D's 4 contact channels (features[..., 259:263])
-FOOT_JOINTS = FEET_LEFT + FEET_RIGHT  # left_ankle, left_foot, right_ankle, right_foot
+FOOT_JOINTS = FEET  # left_ankle, left_foot, right_ankle, right_foot
 CONTACT_SLICE = CONTACT
 HEIGHT_M = 0.05
 SLIDE_M = 0.025

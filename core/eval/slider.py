@@ -52,7 +52,7 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
     dists = [float(np.linalg.norm(action_latent(pipe, t.features) - c_k)) for t in takes]
     std = pipe.std.cpu().numpy()
     mean = pipe.mean.cpu().numpy()
-    skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)[: len(t.joints) - 1]) for t in takes]
+    skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)) for t in takes]
     return {
         "text": text, "action": action, "seed": seed, "lambdas": lams, "distances": dists,
         "move_cm": 100 * float(np.linalg.norm(takes[-1].joints - takes[0].joints, axis=-1).mean()),

@@ -15,7 +15,7 @@ import numpy as np
 
 from .kinematics import facing_rotation, inverse_kinematics, uniform_skeleton
 from .quaternion import qinv, qmul, qrot, quat_to_cont6d
-from .skeleton import FEET_LEFT, FEET_RIGHT, JOINT_NAMES, N_JOINTS, bone_lengths, reference_offsets
+from .skeleton import FEET, JOINT_NAMES, N_JOINTS, bone_lengths, reference_offsets
 
 N_FEATURES = 263
 FOOT_CONTACT_THRESHOLD = 0.002  # squared per-frame displacement, m^2 (HumanML3D's value)
@@ -74,9 +74,7 @@ def joints_to_features(joints, feet_threshold: float = FOOT_CONTACT_THRESHOLD) -
     pos = qrot(np.broadcast_to(turn, pos.shape[:-1] + (4,)), pos)
     global_pos = pos
 
-    disp2 = ((pos[1:] - pos[:-1]) ** 2).sum(-1)
-    feet_l = (disp2[:, list(FEET_LEFT)] < feet_threshold).astype(np.float64)
-    feet_r = (disp2[:, list(FEET_RIGHT)] < feet_threshold).astype(np.float64)
+    contacts = foot_contacts(pos, feet_threshold)
 
     quats = inverse_kinematics(pos, smooth_forward=True)
     rot6d = quat_to_cont6d(quats)
@@ -101,12 +99,18 @@ def joints_to_features(joints, feet_threshold: float = FOOT_CONTACT_THRESHOLD) -
             ric[:-1, 1:].reshape(t, -1),
             rot6d[:-1, 1:].reshape(t, -1),
             local_vel.reshape(t, -1),
-            feet_l,
-            feet_r,
+            contacts,
         ],
         axis=-1,
     )
     return out.astype(np.float32)
+
+
+def foot_contacts(pos, threshold: float = FOOT_CONTACT_THRESHOLD) -> np.ndarray:
+    """The 4 contact flags (T-1, 4) of joint positions (T, 22, 3): a foot joint (FEET order) is in
+    contact from t to t+1 when its squared displacement is below `threshold` (the dataset's rule)."""
+    disp2 = ((pos[1:, list(FEET)] - pos[:-1, list(FEET)]) ** 2).sum(-1)
+    return (disp2 < threshold).astype(np.float64)
 
 
 def _yaw_rotate(angle, x, z, cos, sin):

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import CONTACT, FOOT_CONTACT_THRESHOLD, N_FEATURES, RIC, VEL, _yaw_rotate, facing_angles, features_to_joints
-from .masks import true_runs
-from .skeleton import FEET_LEFT, FEET_RIGHT
+from .features import CONTACT, N_FEATURES, RIC, VEL, _yaw_rotate, facing_angles, features_to_joints, foot_contacts
+from .masks import drop_short_runs, true_runs
+from .skeleton import FEET, FEET_LEFT, FEET_RIGHT
 
 # SMPL-22 joints of each foot, in the order of the 4 contact channels (left ankle, left toe, right ...)
 FOOT_JOINTS = (FEET_LEFT, FEET_RIGHT)
@@ -41,7 +41,7 @@ MAX_GAP_SPEED_M = 0.05  # per frame: how much faster than decoded a foot may mov
 
 def planted(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT_M) -> np.ndarray:
     """Bool (T, 2, 2): joint j of foot f (left, right) is flagged and near the floor at frame t."""
-    heights = joints[:, [j for foot in FOOT_JOINTS for j in foot], 1].reshape(-1, 2, 2)
+    heights = joints[:, list(FEET), 1].reshape(-1, 2, 2)
     return (np.asarray(contacts).reshape(-1, 2, 2) > 0.5) & (heights < height)
 
 
@@ -54,11 +54,7 @@ def stance(joints: np.ndarray, contacts: np.ndarray, height: float = LOCK_HEIGHT
     d = np.linalg.norm(np.diff(ankles, axis=0), axis=-1)                  # (T-1, 2)
     speed = np.maximum(np.vstack([d[:1], d]), np.vstack([d, d[-1:]]))    # the faster of both sides
     out = low & (speed < step)
-    for f in range(2):
-        for a, b in true_runs(out[:, f]):
-            if b - a < MIN_STANCE_FRAMES:
-                out[a:b, f] = False
-    return out
+    return np.stack([drop_short_runs(out[:, f], MIN_STANCE_FRAMES) for f in range(2)], axis=-1)
 
 
 def toe_stance(toe: np.ndarray, flags: np.ndarray, height: float = LOCK_HEIGHT_M,
@@ -68,10 +64,7 @@ def toe_stance(toe: np.ndarray, flags: np.ndarray, height: float = LOCK_HEIGHT_M
     faster of both sides as for the ankle: a toe that stops is held from the frame it stops."""
     d = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1)
     out = (np.asarray(flags) > 0.5) & (toe[:, 1] < height) & (np.concatenate([d, d[-1:]]) < step)
-    for a, b in true_runs(out):
-        if b - a < MIN_TOE_FRAMES:
-            out[a:b] = False
-    return out
+    return drop_short_runs(out, MIN_TOE_FRAMES)
 
 
 def hold_offsets(xz: np.ndarray, hold: np.ndarray, max_shift: float = MAX_SHIFT_M,
@@ -208,8 +201,6 @@ def lock_feet(features, *, height: float = LOCK_HEIGHT_M, step: float = STANCE_S
         vel[:-1, j] = np.stack([vx, d[:, 1], vz], axis=-1)
     f[:, RIC] = ric.reshape(len(f), -1)
     f[:, VEL] = vel.reshape(len(f), -1)
-    feet = [j for foot in FOOT_JOINTS for j in foot]
-    disp2 = (np.diff(new[:, feet], axis=0) ** 2).sum(-1)                  # (T-1, 4)
-    contact = (disp2 < FOOT_CONTACT_THRESHOLD).astype(np.float64)
+    contact = foot_contacts(new)                                          # (T-1, 4)
     f[:, CONTACT] = np.vstack([contact, contact[-1:]])
     return f.astype(np.float32)

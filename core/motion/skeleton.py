@@ -58,6 +58,7 @@ REFERENCE_BONE_LENGTHS = np.array(
 FACE_JOINTS = (2, 1, 17, 16)  # right hip, left hip, right shoulder, left shoulder
 FEET_LEFT = (7, 10)  # left ankle, left foot
 FEET_RIGHT = (8, 11)
+FEET = FEET_LEFT + FEET_RIGHT  # the order of HumanML3D's 4 contact channels
 LEG_JOINTS = (5, 8)  # right knee, right ankle: their bones give the leg length used for scaling
 
 

@@ -24,7 +24,7 @@ from torch.utils.data import DistributedSampler
 from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.motion.features import CONTACT
-from core.motion.skeleton import FEET_LEFT, FEET_RIGHT
+from core.motion.skeleton import FEET
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
                                seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
@@ -193,7 +193,7 @@ class VAELoss:
                 # A planted foot must not slide: its floor-plane step, where the data's contact
                 # flag is on, matched to the data's (near zero). Damped legs under a correctly
                 # moving root are what makes a decoded walk skate.
-                feet = list(FEET_LEFT + FEET_RIGHT)   # the contact channels' order
+                feet = list(FEET)   # the contact channels' order
                 raw_t = target * self.std + self.mean
                 planted = (raw_t[:, :-1, CONTACT] > 0.5).to(recon.dtype)[..., None] * mv
                 step_p = pg[:, 1:, feet][..., [0, 2]] - pg[:, :-1, feet][..., [0, 2]]

@@ -13,9 +13,8 @@ SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
-# the shipped model and not kept. vae_specific_feet2 (not in the default list either) continues the
-# foot stage; measured, not in the shipped weights yet (docs/MODEL_NOTES.md).
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet export}"
+# the shipped model and not kept.
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet vae_specific_feet2 export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
 # the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
@@ -39,8 +38,8 @@ FEET_STEPS="${GM_FEET_STEPS:-9000}"
 FEET_LR="${GM_FEET_LR:-3e-4}"
 FEET_CONFIG="${GM_FEET_CONFIG:-configs/vae_small_feet.json}"
 # vae_specific_feet2: a second warm restart of that stage, from FEET2_LR to FEET2_STEPS (its val loss
-# was still falling; docs/MODEL_NOTES.md).
-FEET2_STEPS="${GM_FEET2_STEPS:-12000}"
+# was still falling at 9,000 and at 12,000 steps; docs/MODEL_NOTES.md).
+FEET2_STEPS="${GM_FEET2_STEPS:-16000}"
 FEET2_LR="${GM_FEET2_LR:-2e-4}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"

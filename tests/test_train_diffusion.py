@@ -187,3 +187,52 @@ def test_cache_reuses_text_when_a_vae_changes(run_and_data, tmp_path):
     assert not torch.equal(third.latents["action"], first.latents["action"])
     assert torch.equal(third.latents["motion"], first.latents["motion"])
     assert len(third.graphs) == len(first.graphs) and len(first) == 5
+
+
+def test_export_with_the_diffusion_of_a_folder(run_and_data, tmp_path, capsys):
+    """After a decoder-only VAE stage: the denoisers come from the earlier folder, the VAEs from the
+    run; a VAE whose latent scale moved is refused (its denoisers learnt another latent space)."""
+    import shutil
+
+    from safetensors.torch import load_file
+
+    from core.models.io import load_model, vae_part_keys
+    from core.train.__main__ import main
+
+    run, data = run_and_data
+    r = tmp_path / "run"
+    for lvl in ("motion", "action", "specific"):
+        shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+    _train(r, data, "--max-steps", "2")
+    first = tmp_path / "first"
+    assert main(["export", "--run", str(r), "--out", str(first)]) == 0   # inference parts only
+    # a decoder-only stage: VAE_s's decoder moves, its encoder and latent scale do not
+    vfinal = r / "vae_specific" / "final"
+    w = load_file(str(vfinal / "model.safetensors"))
+    dec = vae_part_keys(load_model(first).model.vaes["specific"], "decoder")
+    w[dec[0]] = w[dec[0]] + 0.25
+    save_weights(vfinal / "model.safetensors", w)
+    again = tmp_path / "again"
+    assert main(["export", "--run", str(r), "--out", str(again), "--full", "--diffusion-from", str(first)]) == 0
+    a, b = load_model(first), load_model(again)
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    for k in sa:
+        if k.startswith("vaes.specific.") and k[len("vaes.specific."):] == dec[0]:
+            assert torch.allclose(sb[k], sa[k] + 0.25), k
+        elif not k.startswith(("vaes.motion.", "vaes.specific.")):
+            assert torch.equal(sa[k], sb[k]), k
+    assert b.model.parts["vae_specific"] == "full" and b.model.parts["vae_motion"] == "full"
+    man = json.loads((again / "manifest.json").read_text())
+    assert man["diffusion_from"]["folder"] == str(first)
+    moved = man["diffusion_from"]["vae_max_change_fp16"]
+    assert moved["action"] == 0.0 and moved["motion"] is None and 0.2 < moved["specific"] < 0.3
+    assert man["stages"]["diffusion"]["exported_from"] == str(first)
+    assert np.allclose(b.mean.numpy(), a.mean.numpy())
+    # a VAE re-trained with its encoder (another latent scale) is refused, with what to do
+    cfg = json.loads((r / "vae_action" / "final" / "config.json").read_text())
+    cfg["latent_scale"] = 0.5 + 1e-6
+    atomic_write_json(r / "vae_action" / "final" / "config.json", cfg)
+    capsys.readouterr()
+    assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-from", str(first)]) == 2
+    err = capsys.readouterr().err
+    assert "vae_action" in err and "re-run the diffusion stage" in err and not (tmp_path / "no").exists()

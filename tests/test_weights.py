@@ -21,3 +21,23 @@ def test_the_same_weights_give_the_same_file(tmp_path):
     assert torch.equal(back["b.weight"].float(), tensors["b.weight"])
     with safe_open(str(tmp_path / "w0.safetensors"), "pt") as f:
         assert f.metadata() == meta
+
+
+def test_written_files_get_the_usual_mode(tmp_path):
+    """Not mkstemp's 0600: a model folder written by one user stays readable by others, as a file
+    written with open() would be (mode 0666 less the process's umask)."""
+    import os
+    import stat
+
+    from core.models.weights import atomic_write_json
+
+    mask = os.umask(0)
+    os.umask(mask)
+    save_weights(tmp_path / "a.safetensors", {"x": torch.zeros(2)})
+    atomic_write_json(tmp_path / "a.json", {"a": 1})
+    with open(tmp_path / "plain", "w"):
+        pass
+    want = stat.S_IMODE((tmp_path / "plain").stat().st_mode)
+    assert want == 0o666 & ~mask
+    for name in ("a.safetensors", "a.json"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == want, name

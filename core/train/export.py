@@ -5,7 +5,13 @@ Reads RUN/vae_*/final and RUN/diffusion/final, takes the normalisation (Mean/Std
 folder the diffusion stage was trained on (its manifest names it; --data overrides), and writes
 config.json, one safetensors per component, normalization.safetensors, manifest.json (commands,
 git commit, data hash, losses of every stage) and LICENSE (CC BY-NC 4.0, inherited from the
-Bandai-Namco data)."""
+Bandai-Namco data).
+
+`--diffusion-from MODEL_DIR` re-exports after decoder-only VAE stages without re-running the
+diffusion stage: the GAT, the denoisers and the text parts come from MODEL_DIR (a folder exported
+from an earlier run of the same recipe), the VAEs from RUN. The decoder-only stages freeze the
+encoders, so the latent space the denoisers learnt is unchanged; the export checks that each
+level's latent scale is MODEL_DIR's and refuses otherwise."""
 from __future__ import annotations
 
 import argparse
@@ -43,10 +49,83 @@ def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def export_model(run, out, *, fp16: bool = False, data=None, command=None, full: bool = False) -> dict:
+# A decoder-only stage recomputes the latent scale from the same frozen encoder (last digits move,
+# ~1e-10); an encoder that trained moves it by far more. The folder's value is kept.
+LATENT_SCALE_TOL = 1e-7
+
+
+def _export_with_folder_diffusion(run: Path, out: Path, folder: Path, *, fp16: bool, command, full: bool) -> dict:
+    """FOLDER's model with RUN's VAEs put in; refuses a VAE whose latent scale is not FOLDER's."""
+    import dataclasses
+
+    from ..models.io import load_model, vae_part_keys
+    from .diffusion import load_vaes
+
+    lm = load_model(folder)
+    model, vaes = lm.model, load_vaes(run)
+    moved = {}
+    for lvl in LEVELS:
+        ours, theirs = vaes[lvl].cfg.latent_scale, model.cfg.vae(lvl).latent_scale
+        same_arch = dataclasses.replace(vaes[lvl].cfg, latent_scale=theirs) == model.cfg.vae(lvl)
+        if abs(ours - theirs) > LATENT_SCALE_TOL or not same_arch:
+            raise ValueError(f"{run}/vae_{lvl} (latent scale {ours:.10f}) is not the VAE the denoisers of "
+                             f"{folder} were trained on (latent scale {theirs:.10f}, or another architecture): "
+                             "re-run the diffusion stage instead (GM_STAGES=\"diffusion export\" "
+                             "bash scripts/train_default.sh)")
+        held = model.parts.get(f"vae_{lvl}", "full")
+        keys = vae_part_keys(model.vaes[lvl], "decoder") if held == "decoder" else \
+            [] if held == "none" else list(model.vaes[lvl].state_dict())
+        before = {k: v.clone() for k, v in model.vaes[lvl].state_dict().items() if k in keys}
+        model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
+        after = model.vaes[lvl].state_dict()
+        # how far each level moved from what FOLDER held, at fp16 (VAE_m / VAE_a: 0 when reproduced)
+        moved[lvl] = max((float((after[k].half().float() - before[k].half().float()).abs().max()) for k in keys),
+                         default=None)
+    stages = {}
+    for lvl in LEVELS:
+        m = _read_json(run / f"vae_{lvl}" / "final" / "manifest.json")
+        stages[f"vae_{lvl}"] = {k: m.get(k) for k in ("command", "git_commit", "data_hash", "epochs", "losses",
+                                                      "created_utc")}
+    stages["diffusion"] = dict(lm.manifest.get("stages", {}).get("diffusion", {}), exported_from=str(folder),
+                               exported_from_commit=lm.manifest.get("git_commit"))
+    data_dir = lm.manifest.get("data_dir")
+    manifest = {
+        "git_commit": git_commit(),
+        "data_dir": data_dir,
+        "data_hash": lm.manifest.get("data_hash"),
+        "export_command": " ".join(command or [Path(sys.executable).name, "-m", "core.train", "export", *sys.argv[2:]]),
+        "stages": stages,
+        "diffusion_from": {"folder": str(folder), "git_commit": lm.manifest.get("git_commit"),
+                           "vae_max_change_fp16": moved},
+        "licence": "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)",
+        "random": False,
+    }
+    # FOLDER may be OUT: read its vocabulary before the folder is rewritten
+    vocab = (folder / "vocabulary.json").read_text() if (folder / "vocabulary.json").is_file() else None
+    save_model(out, model, lm.mean.cpu().numpy(), lm.std.cpu().numpy(), manifest=manifest,
+               license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
+    if vocab is not None:
+        (out / "vocabulary.json").write_text(vocab)
+    return _size_info(out)
+
+
+def _size_info(out: Path) -> dict:
+    info = _read_json(out / "manifest.json")
+    size_mb = info["size_bytes"] / 2**20
+    info["size_mb"] = round(size_mb, 2)
+    if size_mb > SIZE_LIMIT_MB:
+        print(f"warning: the model folder's weights take {size_mb:.1f} MB (> {SIZE_LIMIT_MB:.0f} MB); "
+              "export with --fp16 or use a smaller preset", file=sys.stderr)
+    return info
+
+
+def export_model(run, out, *, fp16: bool = False, data=None, command=None, full: bool = False,
+                 diffusion_from=None) -> dict:
     from .diffusion import load_trained_diffusion
 
     run, out = Path(run), Path(out)
+    if diffusion_from is not None:
+        return _export_with_folder_diffusion(run, out, Path(diffusion_from), fp16=fp16, command=command, full=full)
     dman = _read_json(run / "diffusion" / "final" / "manifest.json")
     data_dir = Path(data) if data is not None else (Path(dman["data_dir"]) if dman.get("data_dir") else None)
     if data_dir is None or not (data_dir / "Mean.npy").is_file() or not (data_dir / "Std.npy").is_file():
@@ -74,13 +153,7 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None, full:
     vocab = run / "diffusion" / "final" / "vocabulary.json"
     if vocab.is_file():
         (out / "vocabulary.json").write_text(vocab.read_text())
-    info = _read_json(out / "manifest.json")
-    size_mb = info["size_bytes"] / 2**20
-    info["size_mb"] = round(size_mb, 2)
-    if size_mb > SIZE_LIMIT_MB:
-        print(f"warning: the model folder's weights take {size_mb:.1f} MB (> {SIZE_LIMIT_MB:.0f} MB); "
-              "export with --fp16 or use a smaller preset", file=sys.stderr)
-    return info
+    return _size_info(out)
 
 
 def main(argv=None) -> int:
@@ -92,7 +165,18 @@ def main(argv=None) -> int:
     p.add_argument("--full", action="store_true",
                    help="keep the encoders generation never runs (VAE_m, VAE_s's encoder): the folder then "
                         "evaluates every VAE level (python -m core.eval) without the training run")
+    p.add_argument("--diffusion-from", default=None, metavar="MODEL_DIR",
+                   help="take the GAT, denoisers and text parts from this model folder (exported from an earlier "
+                        "run of the same recipe) and only the VAEs from --run: after decoder-only VAE stages, "
+                        "which keep the latent space; refused when a latent scale differs")
     args = p.parse_args(sys.argv[2:] if argv is None else argv)
-    info = export_model(args.run, args.out, fp16=args.fp16, data=args.data, full=args.full)
+    if args.diffusion_from is not None and args.data is not None:
+        p.error("--data is not used with --diffusion-from (the normalisation comes from MODEL_DIR)")
+    try:
+        info = export_model(args.run, args.out, fp16=args.fp16, data=args.data, full=args.full,
+                            diffusion_from=args.diffusion_from)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"export: {e}", file=sys.stderr)
+        return 2
     print(f"[export] {args.out}: {info['size_mb']} MB of weights ({info['dtype']}), preset {info['preset']}")
     return 0

@@ -326,3 +326,27 @@ def test_foot_term_counts_only_planted_feet(ref_clips):
     slide_air[..., 1] += 0.02 / torch.as_tensor(std[1])
     _, air = loss(slide_air, airborne, mask, mu, logvar)
     assert float(air["foot"]) == 0.0 and float(air["j_global"]) > 0.0
+
+
+def test_hand_term_sees_a_lost_swing_not_a_root_shift(ref_clips):
+    """hand_weight: a wrist whose side-to-side swing is smoothed away costs; the whole body moved
+    along the floor (the root) does not, as the term reads the wrists relative to the root."""
+    clips, mean, std = ref_clips
+    x = torch.from_numpy(np.stack([clips[0][:64], clips[1][:64]]))
+    mask = torch.ones(2, 64, dtype=torch.bool)
+    mu, logvar = torch.zeros(2, 4, 16), torch.zeros(2, 4, 16)
+    loss = VAELoss(VAETrainConfig(joint_weight=1.0, hand_weight=1.0), mean, std)
+    _, same = loss(x, x, mask, mu, logvar)
+    assert float(same["hand"]) == 0.0
+    shifted = x.clone()
+    shifted[..., 1] += 0.02 / torch.as_tensor(std[1])      # the root runs 2 cm a frame faster
+    _, root = loss(shifted, x, mask, mu, logvar)
+    assert float(root["hand"]) < 1e-6 and float(root["j_global"]) > 0.0
+    # the right wrist (joint 21: root-relative channels 4 + (21 - 1) * 3 ...) swings 5 cm to each side
+    raw = x * torch.as_tensor(std) + torch.as_tensor(mean)
+    swing = raw.clone()
+    col = 4 + (21 - 1) * 3
+    swing[..., col] += 0.05 * torch.sin(torch.arange(64) * 2 * np.pi / 10)
+    swing_n = (swing - torch.as_tensor(mean)) / torch.as_tensor(std)
+    _, lost = loss(x, swing_n, mask, mu, logvar)            # the reconstruction misses the swing
+    assert float(lost["hand"]) > 0.002

@@ -59,6 +59,7 @@ FACE_JOINTS = (2, 1, 17, 16)  # right hip, left hip, right shoulder, left should
 FEET_LEFT = (7, 10)  # left ankle, left foot
 FEET_RIGHT = (8, 11)
 FEET = FEET_LEFT + FEET_RIGHT  # the order of HumanML3D's 4 contact channels
+WRISTS = (20, 21)  # left wrist, right wrist
 LEG_JOINTS = (5, 8)  # right knee, right ankle: their bones give the leg length used for scaling
 
 

@@ -24,7 +24,7 @@ from torch.utils.data import DistributedSampler
 from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.motion.features import CONTACT
-from core.motion.skeleton import FEET
+from core.motion.skeleton import FEET, WRISTS
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
                                seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
@@ -51,6 +51,7 @@ class VAETrainConfig:
     joint_weight: float = 1.0      # L1 on recovered joints, metres (local pose + global trajectory)
     vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
     foot_weight: float = 0.0       # L1 on the feet's floor-plane displacement where the data has them planted
+    hand_weight: float = 0.0       # L1 on the wrists' per-frame displacement relative to the root (a wave's swing)
     grad_clip: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 3.0
@@ -201,6 +202,15 @@ class VAELoss:
                 foot = ((step_p - step_t).abs() * planted).sum() / (planted.sum().clamp_min(1.0) * 2)
                 terms["foot"] = foot
                 total = total + self.cfg.foot_weight * foot
+            if self.cfg.hand_weight > 0:
+                # A wave is a fast side-to-side swing of the wrist over a still body; the smooth
+                # decoder draws the mean pose of the arm. Matching each frame's step relative to the
+                # root keeps the swing.
+                w = list(WRISTS)
+                dh = ((pl[:, 1:, w] - pl[:, :-1, w]) - (tl[:, 1:, w] - tl[:, :-1, w])).abs()
+                hand = (dh * mv).sum() / (mv.sum().clamp_min(1.0) * len(w) * 3)
+                terms["hand"] = hand
+                total = total + self.cfg.hand_weight * hand
         terms["total"] = total
         return total, terms
 

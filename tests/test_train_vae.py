@@ -98,6 +98,14 @@ def test_decoder_only_fine_tune_keeps_the_latent_space(tmp_path, ref_clips):
     c = _trainer(tmp_path / "d", clips, mean, std, resume=True, lr_schedule="cosine")
     assert c.state["decoder_only"] and not any(p.requires_grad for p in c.model.encoder_parameters())
     assert c.state["restart"] == {"start": 4, "end": 8, "lr": 1e-3}
+    # --encoder-too: the encoder trains again (and stays so on the next resume)
+    c.unfreeze_encoder()
+    c.train(max_steps=10, restart_lr=1e-3)
+    moved = {n for n, p in c.model.named_parameters() if not torch.equal(p, before[n])}
+    assert any(id(p) in {id(q) for q in c.model.encoder_parameters()} for n, p in c.model.named_parameters()
+               if n in moved)
+    d = _trainer(tmp_path / "d", clips, mean, std, resume=True, lr_schedule="cosine")
+    assert not d.state["decoder_only"] and all(p.requires_grad for p in d.model.encoder_parameters())
 
 
 def test_resume_without_checkpoint_says_what_to_do(tmp_path, ref_clips):

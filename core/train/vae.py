@@ -338,6 +338,14 @@ class VAETrainer:
             self.state["decoder_only"] = True
             self.log(f"[vae/{self.level}] decoder only from step {self.state['step']}: the encoder is frozen")
 
+    def unfreeze_encoder(self) -> None:
+        """The opposite of freeze_encoder, for a resumed decoder-only run (the latent space moves)."""
+        for p in self.model.encoder_parameters():
+            p.requires_grad_(True)
+        if self.state.get("decoder_only"):
+            self.state["decoder_only"] = False
+            self.log(f"[vae/{self.level}] encoder trains again from step {self.state['step']}")
+
     def save(self) -> None:
         save_on_rank0(self.ckpt_dir, rank=self.rank, world=self.world, model=self.model, optimizer=self.opt,
                       state=self.state)
@@ -443,6 +451,9 @@ def add_arguments(p) -> None:
     p.add_argument("--decoder-only", action="store_true",
                    help="with --resume: train only the decoder from here on (the latent space stays as it is, so "
                         "a finished diffusion stage keeps working with the new decoder)")
+    p.add_argument("--encoder-too", action="store_true",
+                   help="with --resume of a decoder-only checkpoint: train the encoder again (a new latent space: "
+                        "the diffusion stage must be re-run after it)")
     add_run_arguments(p, "vae_<level>", "configs/vae_small.json")
 
 
@@ -450,6 +461,9 @@ def main(args) -> int:
     check_run_arguments(args)  # before the clips are read
     if args.decoder_only and not args.resume:
         raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume too")
+    if args.encoder_too and (args.decoder_only or not args.resume):
+        raise SystemExit("--encoder-too un-freezes a resumed decoder-only run's encoder: give --resume, "
+                         "without --decoder-only")
     mcfg, tcfg = load_recipe(args.config, args.level)
     if args.threads is not None:
         tcfg.threads = args.threads
@@ -471,6 +485,8 @@ def main(args) -> int:
                          command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
     if args.decoder_only:
         trainer.freeze_encoder()
+    if args.encoder_too:
+        trainer.unfreeze_encoder()
     metrics = trainer.train(epochs=args.epochs, max_minutes=args.max_minutes, max_steps=args.max_steps,
                             restart_lr=args.restart_lr)
     if trainer.rank == 0:

@@ -313,11 +313,16 @@ def test_torchrun_ddp_two_cpu_processes(tmp_path, hml3d_ref):
     load_trained_vae(tmp_path / "runs" / "vae_action" / "final")
 
 
-def test_foot_term_counts_only_planted_feet(ref_clips):
+def _two_clips(ref_clips):
+    """The first 64 frames of two reference clips as a batch, an all-valid mask, a zero posterior."""
     clips, mean, std = ref_clips
     x = torch.from_numpy(np.stack([clips[0][:64], clips[1][:64]]))
     mask = torch.ones(2, 64, dtype=torch.bool)
-    mu, logvar = torch.zeros(2, 4, 16), torch.zeros(2, 4, 16)
+    return x, mask, torch.zeros(2, 4, 16), torch.zeros(2, 4, 16), mean, std
+
+
+def test_foot_term_counts_only_planted_feet(ref_clips):
+    x, mask, mu, logvar, mean, std = _two_clips(ref_clips)
     loss = VAELoss(VAETrainConfig(joint_weight=1.0, foot_weight=1.0), mean, std)
     _, same = loss(x, x, mask, mu, logvar)
     assert float(same["foot"]) == 0.0
@@ -339,10 +344,7 @@ def test_foot_term_counts_only_planted_feet(ref_clips):
 def test_hand_term_sees_a_lost_swing_not_a_root_shift(ref_clips):
     """hand_weight: a wrist whose side-to-side swing is smoothed away costs; the whole body moved
     along the floor (the root) does not, as the term reads the wrists relative to the root."""
-    clips, mean, std = ref_clips
-    x = torch.from_numpy(np.stack([clips[0][:64], clips[1][:64]]))
-    mask = torch.ones(2, 64, dtype=torch.bool)
-    mu, logvar = torch.zeros(2, 4, 16), torch.zeros(2, 4, 16)
+    x, mask, mu, logvar, mean, std = _two_clips(ref_clips)
     loss = VAELoss(VAETrainConfig(joint_weight=1.0, hand_weight=1.0), mean, std)
     _, same = loss(x, x, mask, mu, logvar)
     assert float(same["hand"]) == 0.0

@@ -49,6 +49,29 @@ def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")
+LICENCE_LINE = "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)"
+
+
+def _stage_info(run: Path, stage: str) -> dict:
+    """What the manifest keeps of one stage's final/manifest.json."""
+    m = _read_json(run / stage / "final" / "manifest.json")
+    return {k: m.get(k) for k in STAGE_KEYS}
+
+
+def _manifest(data_dir, data_hash_, stages: dict, command, **extra) -> dict:
+    return {
+        "git_commit": git_commit(),
+        "data_dir": data_dir,
+        "data_hash": data_hash_,
+        "export_command": " ".join(command or [Path(sys.executable).name, "-m", "core.train", "export", *sys.argv[2:]]),
+        "stages": stages,
+        **extra,
+        "licence": LICENCE_LINE,
+        "random": False,
+    }
+
+
 # A decoder-only stage recomputes the latent scale from the same frozen encoder (last digits move,
 # ~1e-10); an encoder that trained moves it by far more. The folder's value is kept.
 LATENT_SCALE_TOL = 1e-7
@@ -73,33 +96,20 @@ def _export_with_folder_diffusion(run: Path, out: Path, folder: Path, *, fp16: b
                              "re-run the diffusion stage instead (GM_STAGES=\"diffusion export\" "
                              "bash scripts/train_default.sh)")
         held = model.parts.get(f"vae_{lvl}", "full")
-        keys = vae_part_keys(model.vaes[lvl], "decoder") if held == "decoder" else \
-            [] if held == "none" else list(model.vaes[lvl].state_dict())
+        keys = set(vae_part_keys(model.vaes[lvl], "decoder") if held == "decoder" else
+                   [] if held == "none" else model.vaes[lvl].state_dict())
         before = {k: v.clone() for k, v in model.vaes[lvl].state_dict().items() if k in keys}
         model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
         after = model.vaes[lvl].state_dict()
         # how far each level moved from what FOLDER held, at fp16 (VAE_m / VAE_a: 0 when reproduced)
         moved[lvl] = max((float((after[k].half().float() - before[k].half().float()).abs().max()) for k in keys),
                          default=None)
-    stages = {}
-    for lvl in LEVELS:
-        m = _read_json(run / f"vae_{lvl}" / "final" / "manifest.json")
-        stages[f"vae_{lvl}"] = {k: m.get(k) for k in ("command", "git_commit", "data_hash", "epochs", "losses",
-                                                      "created_utc")}
+    stages = {f"vae_{lvl}": _stage_info(run, f"vae_{lvl}") for lvl in LEVELS}
     stages["diffusion"] = dict(lm.manifest.get("stages", {}).get("diffusion", {}), exported_from=str(folder),
                                exported_from_commit=lm.manifest.get("git_commit"))
-    data_dir = lm.manifest.get("data_dir")
-    manifest = {
-        "git_commit": git_commit(),
-        "data_dir": data_dir,
-        "data_hash": lm.manifest.get("data_hash"),
-        "export_command": " ".join(command or [Path(sys.executable).name, "-m", "core.train", "export", *sys.argv[2:]]),
-        "stages": stages,
-        "diffusion_from": {"folder": str(folder), "git_commit": lm.manifest.get("git_commit"),
-                           "vae_max_change_fp16": moved},
-        "licence": "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)",
-        "random": False,
-    }
+    manifest = _manifest(lm.manifest.get("data_dir"), lm.manifest.get("data_hash"), stages, command,
+                         diffusion_from={"folder": str(folder), "git_commit": lm.manifest.get("git_commit"),
+                                         "vae_max_change_fp16": moved})
     # FOLDER may be OUT: read its vocabulary before the folder is rewritten
     vocab = (folder / "vocabulary.json").read_text() if (folder / "vocabulary.json").is_file() else None
     save_model(out, model, lm.mean.cpu().numpy(), lm.std.cpu().numpy(), manifest=manifest,
@@ -134,19 +144,8 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None, full:
     mean = np.load(data_dir / "Mean.npy", allow_pickle=False)
     std = np.load(data_dir / "Std.npy", allow_pickle=False)
     model = load_trained_diffusion(run)
-    stages = {}
-    for stage in [f"vae_{l}" for l in LEVELS] + ["diffusion"]:
-        m = _read_json(run / stage / "final" / "manifest.json")
-        stages[stage] = {k: m.get(k) for k in ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")}
-    manifest = {
-        "git_commit": git_commit(),
-        "data_dir": str(data_dir),
-        "data_hash": data_hash(data_dir),
-        "export_command": " ".join(command or [Path(sys.executable).name, "-m", "core.train", "export", *sys.argv[2:]]),
-        "stages": stages,
-        "licence": "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)",
-        "random": False,
-    }
+    stages = {stage: _stage_info(run, stage) for stage in [f"vae_{l}" for l in LEVELS] + ["diffusion"]}
+    manifest = _manifest(str(data_dir), data_hash(data_dir), stages, command)
     save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
     # What the model was trained on (verbs and content labels with counts): the add-on and the
     # batch warn about actions outside it.

@@ -14,7 +14,7 @@ DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
 # the shipped model and not kept.
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet vae_specific_feet2 export}"
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion_specific export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
 # the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
@@ -41,6 +41,22 @@ FEET_CONFIG="${GM_FEET_CONFIG:-configs/vae_small_feet.json}"
 # was still falling at 9,000 and at 12,000 steps; docs/MODEL_NOTES.md).
 FEET2_STEPS="${GM_FEET2_STEPS:-16000}"
 FEET2_LR="${GM_FEET2_LR:-2e-4}"
+# vae_specific_hands: VAE_s with its encoder training again and the wrist-swing loss (HANDS_CONFIG),
+# warm restarts "LR:STEPS" in turn: the encoder learns the waves' side-to-side swing, so the latent
+# space changes and diffusion_specific re-fits the specific denoiser to it, starting from the
+# diffusion stage's weights; the GAT and the motion/action denoisers stay as they are
+# (docs/MODEL_NOTES.md).
+HANDS_CONFIG="${GM_HANDS_CONFIG:-configs/vae_small_hands.json}"
+HANDS_RESTARTS="${GM_HANDS_RESTARTS:-3e-4:19000 2e-4:22000 2e-4:27000}"
+SPEC_STEPS="${GM_SPEC_STEPS:-3000}"
+SPEC_LR="${GM_SPEC_LR:-5e-4}"
+SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS" in turn
+# the diffusion stage the export reads (diffusion when diffusion_specific is not run), and the
+# classifier-free guidance scale stored in the folder: the re-fitted specific level varies less
+# between seeds, so its scale is lower (the sweep in docs/MODEL_NOTES.md)
+EXPORT_DIFFUSION="${GM_EXPORT_DIFFUSION:-diffusion_specific}"
+CFG_DEFAULT='{"motion": 2.5, "action": 2.5, "specific": 1.5}'
+CFG_SCALE="${GM_CFG_SCALE:-$CFG_DEFAULT}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"
 MODEL_OUT="${GM_MODEL_OUT:-models/default}"
@@ -49,20 +65,41 @@ read -r -a BUILD_ARGS <<< "${GM_BUILD_ARGS:-}"
 read -r -a TRAIN_ARGS <<< "${GM_TRAIN_ARGS:---threads 2}"
 # --resume only where a stage has a checkpoint to continue from.
 resume() { [[ -d "$RUN/$1/checkpoint" ]] && echo --resume || true; }
+# A warm-restart stage whose checkpoint is already at its target step is finished: skipped (a
+# restart cannot end before the step it starts at).
+reached() {
+  local state="$RUN/$1/checkpoint/state.json"
+  [[ -f "$state" ]] && $PY -c 'import json,sys; sys.exit(0 if json.load(open(sys.argv[1]))["state"]["step"] >= int(sys.argv[2]) else 1)' "$state" "$2" \
+    && echo "   $1 already at step $2 or beyond: skipped"
+}
 for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
     data) $PY -m core.data build-bandai --src "$SRC" --out "$DATA" "${BUILD_ARGS[@]}" && $PY -m core.data stats "$DATA" ;;
     # (the two decoder stages before vae_*, which would match them too)
-    vae_specific_decoder) $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
+    vae_specific_decoder) reached vae_specific "$DEC_STEPS" || $PY -m core.train vae --level specific --config "$VAE_CONFIG" --data "$DATA" --run "$RUN" \
              --resume --decoder-only --restart-lr "$DEC_LR" --max-steps "$DEC_STEPS" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
-    vae_specific_feet) $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
+    vae_specific_feet) reached vae_specific "$FEET_STEPS" || $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
              --resume --decoder-only --restart-lr "$FEET_LR" --max-steps "$FEET_STEPS" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
-    vae_specific_feet2) $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
+    vae_specific_feet2) reached vae_specific "$FEET2_STEPS" || $PY -m core.train vae --level specific --config "$FEET_CONFIG" --data "$DATA" --run "$RUN" \
              --resume --decoder-only --restart-lr "$FEET2_LR" --max-steps "$FEET2_STEPS" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
+    vae_specific_hands)
+      first=--encoder-too   # the checkpoint before it is decoder-only
+      for r in $HANDS_RESTARTS; do
+        reached vae_specific "${r#*:}" || $PY -m core.train vae --level specific --config "$HANDS_CONFIG" --data "$DATA" \
+          --run "$RUN" --resume $first --restart-lr "${r%%:*}" --max-steps "${r#*:}" --max-minutes "$VAE_MINUTES" "${TRAIN_ARGS[@]}"
+        first=
+      done ;;
+    diffusion_specific)
+      spec=($PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --stage diffusion_specific
+            --init-from "$RUN/diffusion/final" --train-levels specific --lr "$SPEC_LR" --max-minutes "$DIFF_MINUTES")
+      "${spec[@]}" $(resume diffusion_specific) --max-steps "$SPEC_STEPS" "${TRAIN_ARGS[@]}"
+      for r in $SPEC_RESTARTS; do
+        reached diffusion_specific "${r#*:}" || "${spec[@]}" --resume --restart-lr "${r%%:*}" --max-steps "${r#*:}" "${TRAIN_ARGS[@]}"
+      done ;;
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
@@ -71,7 +108,8 @@ for stage in $STAGES; do
     diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \
              --restart-lr "$DIFF_RESTART_LR" --max-steps "$DIFF_RESTART_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     # --full: the folder keeps every encoder, so it evaluates all VAE levels without this run
-    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 --full ;;
+    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 --full --diffusion-stage "$EXPORT_DIFFUSION" \
+             --cfg-scale "$CFG_SCALE" ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done

@@ -28,26 +28,39 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            # every stage trains a few steps: the warm restart and the decoder-only stage continue them
            "GM_VAE_STEPS_MOTION": "2", "GM_VAE_STEPS_ACTION": "2", "GM_VAE_STEPS_SPECIFIC": "2",
            "GM_DIFF_STEPS": "2", "GM_DIFF_RESTART_STEPS": "4", "GM_DEC_STEPS": "4", "GM_FEET_STEPS": "6",
-           "GM_FEET2_STEPS": "8",
-           "GM_FEET_CONFIG": "configs/vae_tiny.json",
+           "GM_FEET2_STEPS": "8", "GM_HANDS_RESTARTS": "3e-4:10 2e-4:12", "GM_SPEC_STEPS": "2",
+           "GM_SPEC_RESTARTS": "3e-4:4",
+           "GM_FEET_CONFIG": "configs/vae_tiny.json", "GM_HANDS_CONFIG": "configs/vae_tiny.json",
            # the default stages plus the optional warm restart of the diffusion
            "GM_STAGES": "data vae_motion vae_action vae_specific diffusion diffusion_restart vae_specific_decoder "
-                        "vae_specific_feet vae_specific_feet2 export"}
+                        "vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion_specific export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "diffusion_restart",
-                  "vae_specific_decoder", "vae_specific_feet", "vae_specific_feet2", "export"):
+                  "vae_specific_decoder", "vae_specific_feet", "vae_specific_feet2", "vae_specific_hands",
+                  "diffusion_specific", "export"):
         assert f"== {stage}" in proc.stdout
 
-    for level, steps in (("motion", 2), ("action", 2), ("specific", 8)):
+    for level, steps in (("motion", 2), ("action", 2), ("specific", 12)):
         metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
         assert metrics["step"] == steps and np.isfinite(metrics["val"]["global_cm"])
     log = (run / "vae_specific" / "train.log").read_text()
     assert "decoder only from step 2" in log and "warm restart at step 4" in log and "warm restart at step 6" in log
+    # vae_specific_hands: the encoder trains again from step 8, two restarts in turn
+    assert "warm restart at step 8" in log and "warm restart at step 10" in log
     assert "warm restart at step 2" in (run / "diffusion" / "train.log").read_text()
     manifest = json.loads((model / "manifest.json").read_text())
     assert manifest["random"] is False and "diffusion" in manifest["stages"]
+    # the exported denoisers are diffusion_specific's: the specific one re-fitted to VAE_s's new latents
+    d = manifest["stages"]["diffusion"]
+    assert d["stage"] == "diffusion_specific" and d["train_levels"] == ["specific"]
+    assert d["init_from"] == str(run / "diffusion" / "final") and d["init_stage"]["command"]
+    assert "warm restart at step 2" in (run / "diffusion_specific" / "train.log").read_text()
+    assert json.loads((run / "diffusion_specific" / "final" / "metrics.json").read_text())["step"] == 4
+    cfg = json.loads((model / "config.json").read_text())
+    assert cfg["vae_specific"] == json.loads((run / "vae_specific" / "final" / "config.json").read_text())
+    assert cfg["cfg_scale"] == {"motion": 2.5, "action": 2.5, "specific": 1.5}
     # --full: every encoder is kept, so the folder evaluates all VAE levels on its own
     assert set(manifest["parts"].values()) == {"full"}
     assert "CC BY-NC 4.0" in (model / "LICENSE").read_text()
@@ -59,3 +72,10 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
     assert res.joints.shape == (60, 22, 3) and np.isfinite(res.joints).all()
     again = pipe.generate("a person walks forward, then bows", seed=0, steps=(3, 3, 3), n_frames=60)
     assert np.array_equal(res.joints, again.joints)
+
+    # re-run: the finished warm-restart stages are skipped (not an error), the others resume as finished
+    env["GM_STAGES"] = "vae_specific_decoder vae_specific_feet2 vae_specific_hands diffusion_specific"
+    proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert proc.stdout.count("already at step") == 6   # the loop's line for diffusion_specific's first run, too

@@ -236,3 +236,76 @@ def test_export_with_the_diffusion_of_a_folder(run_and_data, tmp_path, capsys):
     assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-from", str(first)]) == 2
     err = capsys.readouterr().err
     assert "vae_action" in err and "re-run the diffusion stage" in err and not (tmp_path / "no").exists()
+
+
+def test_train_one_level_from_a_folder(run_and_data, tmp_path, capsys):
+    """--init-from + --train-levels: after VAE_s trained with its encoder (a new latent space), only
+    the specific denoiser re-trains; the GAT and the other denoisers stay bit-identical, the config
+    keeps the folder's word bag and length rule, and the export names where the stage started."""
+    import shutil
+
+    from safetensors.torch import load_file
+
+    from core.models.io import load_model
+    from core.train.__main__ import main
+
+    run, data = run_and_data
+    r = tmp_path / "run"
+    for lvl in ("motion", "action", "specific"):
+        shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
+    _train(r, data, "--max-steps", "2")
+    first = tmp_path / "first"
+    assert main(["export", "--run", str(r), "--out", str(first)]) == 0
+    # VAE_s re-trained with its encoder: new weights, another latent scale
+    torch.manual_seed(7)
+    cfg = vae_preset("tiny", "specific", latent_scale=0.7)
+    save_weights(r / "vae_specific" / "final" / "model.safetensors", MotionVAE(cfg))
+    atomic_write_json(r / "vae_specific" / "final" / "config.json", cfg.to_dict())
+    # the action denoiser alone cannot be re-fitted: the specific one would see the new latents untrained
+    with pytest.raises(SystemExit, match="specific"):
+        _train(r, data, "--stage", "diffusion_a", "--init-from", str(first), "--train-levels", "action",
+               "--max-steps", "1")
+    for bad, says in ((["--train-levels", "specific"], "needs --init-from"),
+                      (["--init-from", str(first), "--train-levels", "hands"], "comma list of motion"),
+                      (["--stage", "vae_specific"], "plain folder name")):
+        capsys.readouterr()
+        with pytest.raises(SystemExit):
+            _train(r, data, *(["--stage", "diffusion_s"] if "--stage" not in bad else []), *bad, "--max-steps", "1")
+        assert says in capsys.readouterr().err
+    assert _train(r, data, "--stage", "diffusion_s", "--init-from", str(first), "--train-levels", "specific",
+                  "--max-steps", "2", "--lr", "1e-2") == 0
+    before = load_model(first).model
+    after = load_file(str(r / "diffusion_s" / "final" / "model.safetensors"))
+    kept = moved = 0
+    for k, v in before.state_dict().items():
+        if k.startswith("vaes."):
+            continue
+        if k.startswith("denoisers.specific."):
+            moved += not torch.equal(after[k], v)
+        else:
+            assert torch.equal(after[k], v), k
+            kept += 1
+    assert kept > 10 and moved > 5
+    scfg = json.loads((r / "diffusion_s" / "final" / "config.json").read_text())
+    fcfg = json.loads((first / "config.json").read_text())
+    assert scfg["vae_specific"]["latent_scale"] == 0.7 and scfg["vae_action"] == fcfg["vae_action"]
+    assert scfg["words"] == fcfg["words"] and scfg["length"] == fcfg["length"]
+    # resumable like the full stage
+    assert _train(r, data, "--stage", "diffusion_s", "--init-from", str(first), "--train-levels", "specific",
+                  "--max-steps", "3", "--resume") == 0
+    assert json.loads((r / "diffusion_s" / "final" / "metrics.json").read_text())["step"] == 3
+    out = tmp_path / "out"
+    assert main(["export", "--run", str(r), "--out", str(out), "--diffusion-stage", "diffusion_s",
+                 "--cfg-scale", '{"motion": 2.5, "action": 2.5, "specific": 1.5}']) == 0
+    lm = load_model(out)
+    assert lm.config.vae("specific").latent_scale == 0.7
+    assert lm.config.guidance_scale("specific") == 1.5 and lm.config.guidance_scale("motion") == 2.5
+    for bad in ('{"specific": 1.5}', "strong", "-1"):   # every level, a number, > 0
+        capsys.readouterr()
+        assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-stage", "diffusion_s",
+                     "--cfg-scale", bad]) == 2
+        assert "cfg" in capsys.readouterr().err and not (tmp_path / "no").exists()
+    d = json.loads((out / "manifest.json").read_text())["stages"]["diffusion"]
+    assert d["init_from"] == str(first) and d["train_levels"] == ["specific"] and d["stage"] == "diffusion_s"
+    assert d["init_stage"]["command"] and "diffusion" in d["init_stage"]["command"]
+    assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-stage", "nothing"]) == 2

@@ -202,6 +202,18 @@ def test_early_stop_counts_across_a_resume(tmp_path):
     assert off.state["epoch"] == 5 and "best_mse" not in off.state
 
 
+def test_early_stop_waits_for_a_warm_restarts_midpoint(tmp_path):
+    """The val loss rises while a restart's lr climbs: no early stop in its first half."""
+    curve = [3.0, 2.0, 1.5] + [9.0] * 7 + [1.0, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8]
+    s = ToyStage(tmp_path / "r", epochs=30, patience=2, val_curve=curve)
+    s.loop.run(max_steps=9)                      # 3 epochs of 3 steps
+    r = ToyStage(tmp_path / "r", resume=True, epochs=30, patience=2, val_curve=curve)
+    r.loop.run(max_steps=54, restart_lr=5e-3)    # midpoint at step 31.5: epochs 4-10 (val 9.0) don't count
+    assert "best_mse" in r.state and r.state["best_mse"] == 1.0
+    assert r.lines[-2:] == ["[toy] early stop: val mse has not improved for 2 epoch(s) (best 1.0000)",
+                            "[toy] stopped at epoch 13 batch 0 step 39 (early stop)"]
+
+
 def test_progress_lines_average_the_last_steps(tmp_path):
     s = ToyStage(tmp_path / "l", log_every=2)
     s.loop.run(epochs=1)

@@ -70,10 +70,11 @@ class GuidedMotion(nn.Module):
 
     # ------------------------------------------------------------------ training
     def diffusion_loss(self, latents: dict[str, torch.Tensor], graph_batch, scheduler, *,
-                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Sum of the three levels' MSE losses on the model's prediction target (noise, v or z0).
-        ``latents[level]`` are ground-truth scaled latents; phi_a sees the ground-truth z^m and
-        phi_s the ground-truth z^a (teacher forcing), with noise of std ~ U(0, prev_noise) on them."""
+                       generator: torch.Generator | None = None, levels=LEVELS) -> dict[str, torch.Tensor]:
+        """Sum of the levels' MSE losses on the model's prediction target (noise, v or z0), over
+        ``levels`` (default all three). ``latents[level]`` are ground-truth scaled latents; phi_a sees
+        the ground-truth z^m and phi_s the ground-truth z^a (teacher forcing), with noise of std
+        ~ U(0, prev_noise) on them."""
         from ..diffusion.scheduler import training_target
 
         V, kinds = self.embed_nodes(graph_batch)
@@ -82,7 +83,7 @@ class GuidedMotion(nn.Module):
         losses = {}
         T = scheduler.config.num_train_timesteps
         alphas = scheduler.alphas_cumprod.to(dev)
-        for level in LEVELS:
+        for level in levels:
             z0 = latents[level]
             t = torch.randint(0, T, (B,), generator=generator, device="cpu").to(dev)
             noise = torch.randn(z0.shape, generator=generator, device="cpu").to(dev)
@@ -98,5 +99,5 @@ class GuidedMotion(nn.Module):
             out = self.denoisers[level](z_t, t, cond)
             target = training_target(z0, noise, a, self.cfg.prediction_type)
             losses[level] = torch.mean((out - target) ** 2)
-        losses["total"] = sum(losses[l] for l in LEVELS)
+        losses["total"] = sum(losses[l] for l in levels)
         return losses

@@ -10,6 +10,10 @@
    previous level's sample takes their place). Conditions are dropped with p = cond_drop for
    classifier-free guidance. AdamW; the lr (warm-up + cosine, core.train.common.lr_at) is set by the loop.
 4. Fits the length rule (frames ~ actions + specifics of the parsed caption, least squares).
+`--init-from DIR --train-levels specific --stage diffusion_specific` instead starts from DIR's GAT,
+denoisers and config (word bag, length rule, text statistics) and trains only the named denoisers:
+after a VAE retrained with its encoder, the levels that read its latents are re-fitted, the rest
+stays bit-identical.
 Writes RUN/diffusion/checkpoint/ (resumable; see core.train.common) and RUN/diffusion/final/
 (config.json = the whole GuidedMotionConfig, model.safetensors = GAT + denoisers, metrics.json,
 manifest.json) after every epoch; the outer loop (limits, checkpoints, epoch records, early stop)
@@ -360,7 +364,7 @@ def make_batch(cache: TrainingCache, idx: list[int], rng: np.random.Generator, d
 class DiffusionTrainer:
     def __init__(self, cfg: GuidedMotionConfig, tcfg: DiffusionTrainConfig, model: GuidedMotion,
                  train: TrainingCache, val: TrainingCache | None, out_dir: Path, *, data_dir: Path,
-                 resume: bool = False, device="cpu", command=None, log=print):
+                 resume: bool = False, device="cpu", command=None, log=print, train_levels=None, init_from=None):
         from ..diffusion.scheduler import make_scheduler
 
         self.rank, self.world, _ = dist_info()
@@ -371,7 +375,19 @@ class DiffusionTrainer:
         for p in model.vaes.parameters():
             p.requires_grad_(False)
         self.trainable = Trainable(model)
-        self.opt = torch.optim.AdamW(self.trainable.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        # train_levels: only those denoisers learn; the GAT and the other denoisers stay bit-identical
+        # (a level whose VAE changed is re-fitted without moving what the others learnt).
+        self.levels = tuple(LEVELS if train_levels is None else train_levels)
+        self.init_from = None if init_from is None else str(init_from)
+        if train_levels is not None:
+            for p in self.trainable.parameters():
+                p.requires_grad_(False)
+            for lvl in self.levels:
+                for p in model.denoisers[lvl].parameters():
+                    p.requires_grad_(True)
+        self.params = [p for p in self.trainable.parameters() if p.requires_grad]
+        self._ema_keys = {n for n, p in self.trainable.named_parameters() if p.requires_grad}
+        self.opt = torch.optim.AdamW(self.params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
         self.scheduler = make_scheduler(cfg.scheduler)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "epoch_sums": {},
                       "schedule_steps": 0, "best_val": None, "bad_epochs": 0}
@@ -424,7 +440,7 @@ class DiffusionTrainer:
         return [c[self.rank::self.world] or c[:1] for c in chunks]
 
     def _sync_grads(self) -> None:
-        for p in self.trainable.parameters():
+        for p in self.params:
             if p.grad is None:
                 p.grad = torch.zeros_like(p)
             dist.all_reduce(p.grad)
@@ -438,22 +454,22 @@ class DiffusionTrainer:
         self.model.train()
         self.model.vaes.eval()
         torch.manual_seed(int(rng.integers(2**62)))  # dropout inside the transformers
-        losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=gen)
+        losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=gen, levels=self.levels)
         self.opt.zero_grad(set_to_none=True)
         losses["total"].backward()
         if self.world > 1:
             self._sync_grads()
         if self.tcfg.grad_clip > 0:
-            gnorm = torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), self.tcfg.grad_clip)
+            gnorm = torch.nn.utils.clip_grad_norm_(self.params, self.tcfg.grad_clip)
             losses["grad_norm"] = gnorm
         self.opt.step()
         if self.ema is not None:
             with torch.no_grad():
                 d = self.tcfg.ema
                 for k, v in self.trainable.state_dict().items():
-                    if v.is_floating_point():
+                    if k in self._ema_keys:
                         self.ema[k].mul_(d).add_(v.detach(), alpha=1 - d)
-                    else:
+                    else:   # buffers and frozen parts: copied, so they stay exact
                         self.ema[k].copy_(v)
         return {k: float(v.detach()) for k, v in losses.items()}
 
@@ -488,7 +504,8 @@ class DiffusionTrainer:
             idx = list(range(b * B, min((b + 1) * B, len(cache))))
             rng = np.random.default_rng([self.tcfg.seed, 10**6, b])
             lat, gb = make_batch(cache, idx, rng, self.device)
-            losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=torch.Generator().manual_seed(b))
+            losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=torch.Generator().manual_seed(b),
+                                               levels=self.levels)
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v)
             n += 1
@@ -500,7 +517,7 @@ class DiffusionTrainer:
         early stop (core.train.loop.TrainLoop); returns the final metrics."""
         epochs = self.tcfg.epochs if epochs is None else epochs
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        n_params = sum(p.numel() for p in self.trainable.parameters())
+        n_params = sum(p.numel() for p in self.params)
         self.log(f"[diffusion] {n_params / 1e6:.2f} M trainable params, {len(self.train_cache)} train items, "
                  f"batch {self.tcfg.batch_size}, epochs {epochs}")
         return self.loop.run(epochs=epochs, max_minutes=max_minutes, max_steps=max_steps, restart_lr=restart_lr)
@@ -530,14 +547,15 @@ class DiffusionTrainer:
         atomic_write_json(final / "metrics.json", metrics)
         write_manifest(final / "manifest.json", data_dir=self.data_dir, command=self.command,
                        epochs=self.state["epoch"], losses={"train": metrics["train_last_epoch"], "val": metrics["val"]},
-                       extra={"stage": "diffusion", "step": self.state["step"], "train_config": asdict(self.tcfg),
-                              "teacher_forcing": True, "licence": LICENCE_NOTE})
+                       extra={"stage": self.out_dir.name, "step": self.state["step"], "train_config": asdict(self.tcfg),
+                              "teacher_forcing": True, "train_levels": list(self.levels),
+                              "init_from": self.init_from, "licence": LICENCE_NOTE})
         return metrics
 
 
-def load_trained_diffusion(run: Path, device="cpu") -> GuidedMotion:
-    """The whole GuidedMotion model from RUN/diffusion/final + RUN/vae_*/final."""
-    final = Path(run) / "diffusion" / "final"
+def load_trained_diffusion(run: Path, device="cpu", stage: str = "diffusion") -> GuidedMotion:
+    """The whole GuidedMotion model from RUN/<stage>/final + RUN/vae_*/final."""
+    final = Path(run) / stage / "final"
     if not (final / "config.json").is_file():
         raise FileNotFoundError(f"{final}/config.json missing: train the diffusion stage first "
                                 f"(python -m core.train diffusion --run {run} ...)")
@@ -555,7 +573,68 @@ def load_trained_diffusion(run: Path, device="cpu") -> GuidedMotion:
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="python -m core.train diffusion", description=__doc__.splitlines()[0])
     add_run_arguments(p, "diffusion", "configs/diffusion_small.json")  # reads RUN/vae_*/final too
-    return p.parse_args(argv)
+    p.add_argument("--stage", default="diffusion",
+                   help="the stage's folder under RUN (default diffusion; export reads it with --diffusion-stage)")
+    p.add_argument("--init-from", default=None, metavar="DIR",
+                   help="start from the GAT, denoisers and model config (word bag, length rule, text "
+                        "statistics) of DIR: a model folder or a diffusion stage's final/; the VAEs come from RUN")
+    p.add_argument("--train-levels", default=None, metavar="LEVELS",
+                   help="with --init-from: train only these denoisers (comma list of motion, action, specific); "
+                        "the GAT and the others stay as DIR has them")
+    p.add_argument("--lr", type=float, default=None, help="peak lr (overrides the config's)")
+    args = p.parse_args(argv)
+    if args.train_levels is not None:
+        levels = [l.strip() for l in args.train_levels.split(",") if l.strip()]
+        bad = [l for l in levels if l not in LEVELS]
+        if bad or not levels:
+            p.error(f"--train-levels {args.train_levels!r}: give a comma list of {', '.join(LEVELS)}")
+        if args.init_from is None:
+            p.error("--train-levels needs --init-from (the levels it does not train come from there)")
+        args.train_levels = [l for l in LEVELS if l in levels]
+    if args.stage in {f"vae_{l}" for l in LEVELS} or not args.stage or "/" in args.stage or args.stage.startswith("."):
+        p.error(f"--stage {args.stage!r}: give a plain folder name that is not a VAE stage's, e.g. diffusion_specific")
+    return args
+
+
+def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig, dict]:
+    """The model config (with RUN's VAE configs put in) and the GAT + denoiser weights of PATH, a model
+    folder or a diffusion stage's final/. Refuses a level left untrained whose VAE, or whose previous
+    level's VAE, is not the one PATH's denoiser was trained on."""
+    import dataclasses
+
+    from ..models.config import PREVIOUS_LEVEL
+    from ..models.io import load_model
+
+    path = Path(path)
+    if (path / "manifest.json").is_file() and (path / "gat.safetensors").is_file():
+        lm = load_model(path)
+        cfg, model = lm.config, lm.model.float()
+    elif (path / "config.json").is_file() and (path / "model.safetensors").is_file():
+        cfg = GuidedMotionConfig.from_json(path / "config.json")
+        with torch.random.fork_rng(devices=[]):
+            model = GuidedMotion(cfg)
+        load_weights(path / "model.safetensors", Trainable(model))
+    else:
+        raise SystemExit(f"--init-from {path}: neither a model folder (manifest.json + gat.safetensors) nor a "
+                         "diffusion stage's final/ (config.json + model.safetensors)")
+    trained = set(LEVELS if train_levels is None else train_levels)
+    changed = set()
+    for lvl in LEVELS:
+        ours, theirs = vaes[lvl].cfg, cfg.vae(lvl)
+        if dataclasses.replace(ours, latent_scale=theirs.latent_scale) != theirs:
+            raise SystemExit(f"--init-from {path}: RUN's vae_{lvl} has another architecture than the one its "
+                             "denoisers were trained on")
+        if abs(ours.latent_scale - theirs.latent_scale) > 1e-7:
+            changed.add(lvl)
+    stale = [l for l in LEVELS if l not in trained and ({l, PREVIOUS_LEVEL[l]} & changed)]
+    if stale:
+        raise SystemExit(f"--init-from {path}: RUN's VAEs {sorted(changed)} differ from the ones it was trained "
+                         f"on (latent scale), so the {', '.join(stale)} denoiser(s) must train too "
+                         f"(--train-levels {','.join(sorted(trained | set(stale), key=LEVELS.index))})")
+    d = cfg.to_dict()
+    for lvl in LEVELS:
+        d[f"vae_{lvl}"] = vaes[lvl].cfg.to_dict()
+    return GuidedMotionConfig.from_dict(d), {k: v.detach().clone() for k, v in Trainable(model).state_dict().items()}
 
 
 def main(argv=None) -> int:
@@ -573,11 +652,16 @@ def main(argv=None) -> int:
         if device.startswith("cuda"):
             device = f"cuda:{local_rank}"
             torch.cuda.set_device(device)
-    out_dir = run / "diffusion"
+    out_dir = run / args.stage
     out_dir.mkdir(parents=True, exist_ok=True)
     log = RunLog(out_dir / "train.log", rank)
     vaes = load_vaes(run)
     cfg, tcfg = load_recipe(args.config, {l: v.cfg for l, v in vaes.items()})
+    init_state = None
+    if args.init_from is not None:  # the model config is DIR's; the recipe gives the training settings
+        cfg, init_state = load_init(Path(args.init_from), vaes, args.train_levels)
+    if args.lr is not None:
+        tcfg.lr = args.lr
     if args.seed is not None:
         tcfg.seed = args.seed
     if args.threads is not None:
@@ -587,9 +671,10 @@ def main(argv=None) -> int:
     seed_everything(tcfg.seed)
     train = build_cache(run, data, "train", vaes, cfg.text_encoder, log=log)
     val = build_cache(run, data, "val", vaes, cfg.text_encoder, log=log) if (data / "val.txt").is_file() else None
-    cfg.length = fit_length_rule(train, cfg.length)
+    if init_state is None:
+        cfg.length = fit_length_rule(train, cfg.length)
     log(f"[diffusion] length rule: {cfg.length.to_dict()}")
-    if tcfg.vocab_min_count > 0:
+    if tcfg.vocab_min_count > 0 and init_state is None:
         from ..models.words import build_vocabulary
         cfg.words = build_vocabulary([g.text for g in train.graphs], tcfg.vocab_min_count)
         log(f"[diffusion] word bag: {len(cfg.words)} words, e.g. {cfg.words[:12]}")
@@ -597,9 +682,14 @@ def main(argv=None) -> int:
     model = GuidedMotion(cfg)
     for lvl in LEVELS:
         model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
-    # Centre and scale the frozen text features per node kind (training captions' statistics).
-    model.gat.set_input_statistics(train.feats, [g.node_kinds for g in train.graphs])
+    if init_state is None:
+        # Centre and scale the frozen text features per node kind (training captions' statistics).
+        model.gat.set_input_statistics(train.feats, [g.node_kinds for g in train.graphs])
+    else:
+        Trainable(model).load_state_dict(init_state)
+        log(f"[diffusion] initialised from {args.init_from}; training {', '.join(args.train_levels or LEVELS)}")
     trainer = DiffusionTrainer(cfg, tcfg, model, train, val, out_dir, data_dir=data, resume=args.resume,
+                               train_levels=args.train_levels, init_from=args.init_from,
                                device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
     trainer.vocabulary = vocabulary_summary(train)

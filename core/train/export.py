@@ -11,7 +11,10 @@ Bandai-Namco data).
 diffusion stage: the GAT, the denoisers and the text parts come from MODEL_DIR (a folder exported
 from an earlier run of the same recipe), the VAEs from RUN. The decoder-only stages freeze the
 encoders, so the latent space the denoisers learnt is unchanged; the export checks that each
-level's latent scale is MODEL_DIR's and refuses otherwise."""
+level's latent scale is MODEL_DIR's and refuses otherwise.
+
+`--diffusion-stage NAME` reads RUN/NAME/final instead of RUN/diffusion/final (e.g. diffusion_specific,
+a diffusion stage trained with --init-from --train-levels; its manifest names where it started)."""
 from __future__ import annotations
 
 import argparse
@@ -129,27 +132,63 @@ def _size_info(out: Path) -> dict:
     return info
 
 
+def _diffusion_stage_info(run: Path, stage: str) -> dict:
+    """_stage_info of a diffusion stage, with where it started when it was initialised from a folder."""
+    info = _stage_info(run, stage)
+    m = _read_json(run / stage / "final" / "manifest.json")
+    if m.get("init_from"):
+        init = Path(m["init_from"])
+        im = _read_json(init / "manifest.json")
+        info.update(stage=stage, train_levels=m.get("train_levels"), init_from=str(init),
+                    # a model folder keeps its own stage history; a stage's final/ is one stage
+                    init_stage=im.get("stages", {}).get("diffusion") if "stages" in im else
+                    {k: im.get(k) for k in STAGE_KEYS})
+    return info
+
+
+def parse_cfg_scale(text: str):
+    """`--cfg-scale`: one number, or JSON {"motion": ..., "action": ..., "specific": ...}."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        raise ValueError(f"--cfg-scale {text!r}: give a number or JSON like "
+                         '\'{"motion": 2.5, "action": 2.5, "specific": 1.5}\'') from None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, dict):
+        return {k: float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for k, v in value.items()}
+    raise ValueError(f"--cfg-scale {text!r}: give a number or one per level")
+
+
 def export_model(run, out, *, fp16: bool = False, data=None, command=None, full: bool = False,
-                 diffusion_from=None) -> dict:
+                 diffusion_from=None, diffusion_stage: str = "diffusion", cfg_scale=None) -> dict:
     from .diffusion import load_trained_diffusion
 
     run, out = Path(run), Path(out)
     if diffusion_from is not None:
         return _export_with_folder_diffusion(run, out, Path(diffusion_from), fp16=fp16, command=command, full=full)
-    dman = _read_json(run / "diffusion" / "final" / "manifest.json")
+    if not (run / diffusion_stage / "final" / "config.json").is_file():
+        stage_arg = "" if diffusion_stage == "diffusion" else f" --stage {diffusion_stage}"
+        raise FileNotFoundError(f"{run / diffusion_stage}/final/config.json missing: train the diffusion stage first "
+                                f"(python -m core.train diffusion --run {run}{stage_arg} ...)")
+    dman = _read_json(run / diffusion_stage / "final" / "manifest.json")
     data_dir = Path(data) if data is not None else (Path(dman["data_dir"]) if dman.get("data_dir") else None)
     if data_dir is None or not (data_dir / "Mean.npy").is_file() or not (data_dir / "Std.npy").is_file():
         raise FileNotFoundError(f"normalisation not found: {data_dir}/Mean.npy and Std.npy are needed; "
                                 "pass --data with the dataset folder the run was trained on")
     mean = np.load(data_dir / "Mean.npy", allow_pickle=False)
     std = np.load(data_dir / "Std.npy", allow_pickle=False)
-    model = load_trained_diffusion(run)
-    stages = {stage: _stage_info(run, stage) for stage in [f"vae_{l}" for l in LEVELS] + ["diffusion"]}
+    model = load_trained_diffusion(run, stage=diffusion_stage)
+    if cfg_scale is not None:   # the sampling scale chosen after training (validated by the config)
+        import dataclasses
+        model.cfg = dataclasses.replace(model.cfg, cfg_scale=cfg_scale)
+    stages = {f"vae_{l}": _stage_info(run, f"vae_{l}") for l in LEVELS}
+    stages["diffusion"] = _diffusion_stage_info(run, diffusion_stage)
     manifest = _manifest(str(data_dir), data_hash(data_dir), stages, command)
     save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
     # What the model was trained on (verbs and content labels with counts): the add-on and the
     # batch warn about actions outside it.
-    vocab = run / "diffusion" / "final" / "vocabulary.json"
+    vocab = run / diffusion_stage / "final" / "vocabulary.json"
     if vocab.is_file():
         (out / "vocabulary.json").write_text(vocab.read_text())
     return _size_info(out)
@@ -168,12 +207,21 @@ def main(argv=None) -> int:
                    help="take the GAT, denoisers and text parts from this model folder (exported from an earlier "
                         "run of the same recipe) and only the VAEs from --run: after decoder-only VAE stages, "
                         "which keep the latent space; refused when a latent scale differs")
+    p.add_argument("--cfg-scale", default=None, metavar="S",
+                   help='classifier-free guidance scale stored in the folder: a number or JSON per level, '
+                        'e.g. \'{"motion": 2.5, "action": 2.5, "specific": 1.5}\' (default: the stage\'s)')
+    p.add_argument("--diffusion-stage", default="diffusion", metavar="NAME",
+                   help="the diffusion stage's folder under --run (default diffusion; e.g. diffusion_specific)")
     args = p.parse_args(sys.argv[2:] if argv is None else argv)
     if args.diffusion_from is not None and args.data is not None:
         p.error("--data is not used with --diffusion-from (the normalisation comes from MODEL_DIR)")
+    if args.diffusion_from is not None and (args.diffusion_stage != "diffusion" or args.cfg_scale is not None):
+        p.error("--diffusion-stage and --cfg-scale are not used with --diffusion-from (MODEL_DIR's are kept)")
     try:
+        cfg_scale = None if args.cfg_scale is None else parse_cfg_scale(args.cfg_scale)
         info = export_model(args.run, args.out, fp16=args.fp16, data=args.data, full=args.full,
-                            diffusion_from=args.diffusion_from)
+                            diffusion_from=args.diffusion_from, diffusion_stage=args.diffusion_stage,
+                            cfg_scale=cfg_scale)
     except (ValueError, FileNotFoundError) as e:
         print(f"export: {e}", file=sys.stderr)
         return 2

@@ -228,6 +228,13 @@ class TrainLoop:
         es, st = self.early_stop, self.task.state
         if es is None or es.patience <= 0 or not val:
             return False
+        restart = st.get("restart")
+        if restart and st["step"] < (restart["start"] + restart["end"]) / 2:
+            # A warm restart's lr climbs, so its val loss rises for a while (a VAE_s restart was
+            # stopped 785 steps into a 5,000-step one): judged from the restart's midpoint on.
+            st.pop(es.best_key, None)
+            st[es.count_key] = 0
+            return False
         best = st.get(es.best_key)
         if best is None or val[es.metric] < best:
             st.update({es.best_key: val[es.metric], es.count_key: 0})

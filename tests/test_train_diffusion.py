@@ -189,14 +189,10 @@ def test_cache_reuses_text_when_a_vae_changes(run_and_data, tmp_path):
     assert len(third.graphs) == len(first.graphs) and len(first) == 5
 
 
-def test_export_with_the_diffusion_of_a_folder(run_and_data, tmp_path, capsys):
-    """After a decoder-only VAE stage: the denoisers come from the earlier folder, the VAEs from the
-    run; a VAE whose latent scale moved is refused (its denoisers learnt another latent space)."""
+def _trained_and_exported(run_and_data, tmp_path):
+    """A copy of the fixture run with a 2-step diffusion stage, exported (inference parts only)."""
     import shutil
 
-    from safetensors.torch import load_file
-
-    from core.models.io import load_model, vae_part_keys
     from core.train.__main__ import main
 
     run, data = run_and_data
@@ -205,7 +201,19 @@ def test_export_with_the_diffusion_of_a_folder(run_and_data, tmp_path, capsys):
         shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
     _train(r, data, "--max-steps", "2")
     first = tmp_path / "first"
-    assert main(["export", "--run", str(r), "--out", str(first)]) == 0   # inference parts only
+    assert main(["export", "--run", str(r), "--out", str(first)]) == 0
+    return r, data, first
+
+
+def test_export_with_the_diffusion_of_a_folder(run_and_data, tmp_path, capsys):
+    """After a decoder-only VAE stage: the denoisers come from the earlier folder, the VAEs from the
+    run; a VAE whose latent scale moved is refused (its denoisers learnt another latent space)."""
+    from safetensors.torch import load_file
+
+    from core.models.io import load_model, vae_part_keys
+    from core.train.__main__ import main
+
+    r, data, first = _trained_and_exported(run_and_data, tmp_path)
     # a decoder-only stage: VAE_s's decoder moves, its encoder and latent scale do not
     vfinal = r / "vae_specific" / "final"
     w = load_file(str(vfinal / "model.safetensors"))
@@ -242,20 +250,12 @@ def test_train_one_level_from_a_folder(run_and_data, tmp_path, capsys):
     """--init-from + --train-levels: after VAE_s trained with its encoder (a new latent space), only
     the specific denoiser re-trains; the GAT and the other denoisers stay bit-identical, the config
     keeps the folder's word bag and length rule, and the export names where the stage started."""
-    import shutil
-
     from safetensors.torch import load_file
 
     from core.models.io import load_model
     from core.train.__main__ import main
 
-    run, data = run_and_data
-    r = tmp_path / "run"
-    for lvl in ("motion", "action", "specific"):
-        shutil.copytree(run / f"vae_{lvl}", r / f"vae_{lvl}")
-    _train(r, data, "--max-steps", "2")
-    first = tmp_path / "first"
-    assert main(["export", "--run", str(r), "--out", str(first)]) == 0
+    r, data, first = _trained_and_exported(run_and_data, tmp_path)
     # VAE_s re-trained with its encoder: new weights, another latent scale
     torch.manual_seed(7)
     cfg = vae_preset("tiny", "specific", latent_scale=0.7)

@@ -80,6 +80,10 @@ def test_roles_of_a_kick_with_body_part_and_manner():
     ("a person raises both arms above the head", "ARGM-LOC", "above the head"),
     ("a person raises both arms above the head", "ARG1", "both arms"),
     ("a person walks four steps", "OTHERS", "four steps"),
+    ("someone reaches for the ceiling with the right hand", "ARG4", "for the ceiling"),   # a goal
+    ("someone reaches for the ceiling with the right hand", "ARG2", "with the right hand"),
+    ("a person stretches for a long time", "ARGM-TMP", "for a long time"),                 # a duration
+    ("a person dances for a while", "ARGM-TMP", "for a while"),
 ])
 def test_role_mapping(text, role, phrase):
     (action,) = parse(text).actions

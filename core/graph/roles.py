@@ -23,6 +23,8 @@ def _noun_lemma(tok: Any | None) -> str:
 
 
 INTENSIFIERS = frozenset("very so too really quite more less rather pretty extremely slightly bit".split())
+# Verbs whose "for" phrase is a goal ("reaches for the shelf"), not a duration ("waves for a while").
+_GOAL_FOR_VERBS = frozenset("reach grab grasp stretch lunge aim dive".split())
 # Nouns after "in the": time, not place.
 _TIME_POBJ = frozenset("end beginning start meantime meanwhile middle process".split())
 
@@ -64,6 +66,8 @@ def prep_role(prep: Any, passive: bool, obj: Any | None = None) -> str:
         return "ARGM-MNR"   # "by making circles", "like swimming"
     if p in ("like", "as") or head in lx.MANNER_NOUNS or head_word in lx.MANNER_NOUNS:
         return "ARGM-MNR"   # "in a tired way", "at a slow speed", "in a hurry", "like a robot"
+    if p == "for" and prep.head.lemma_.lower() in _GOAL_FOR_VERBS and head not in lx.TIME_NOUNS:
+        return "ARG4"       # "reaches for the ceiling": where the hand goes, not how long
     if p in ("for", "during", "after", "before", "until", "till", "since"):
         return "ARGM-TMP"
     if head in lx.EXTENT_NOUNS or head_word in lx.EXTENT_NOUNS:

@@ -596,12 +596,30 @@ def parse_args(argv):
     return args
 
 
+# A decoder-only stage recomputes the latent scale from the same frozen encoder (last digits move,
+# ~1e-10); an encoder that trained moves it by far more.
+LATENT_SCALE_TOL = 1e-7
+
+
+def vae_mismatch(vaes: dict, cfg: GuidedMotionConfig) -> tuple[list[str], set[str]]:
+    """Levels whose VAE in `vaes` is not the one `cfg`'s denoisers were trained on: (another
+    architecture, another latent scale, i.e. an encoder that trained)."""
+    import dataclasses
+
+    arch, scale = [], set()
+    for lvl in LEVELS:
+        ours, theirs = vaes[lvl].cfg, cfg.vae(lvl)
+        if dataclasses.replace(ours, latent_scale=theirs.latent_scale) != theirs:
+            arch.append(lvl)
+        if abs(ours.latent_scale - theirs.latent_scale) > LATENT_SCALE_TOL:
+            scale.add(lvl)
+    return arch, scale
+
+
 def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig, dict]:
     """The model config (with RUN's VAE configs put in) and the GAT + denoiser weights of PATH, a model
     folder or a diffusion stage's final/. Refuses a level left untrained whose VAE, or whose previous
     level's VAE, is not the one PATH's denoiser was trained on."""
-    import dataclasses
-
     from ..models.config import PREVIOUS_LEVEL
     from ..models.io import load_model
 
@@ -618,14 +636,10 @@ def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig,
         raise SystemExit(f"--init-from {path}: neither a model folder (manifest.json + gat.safetensors) nor a "
                          "diffusion stage's final/ (config.json + model.safetensors)")
     trained = set(LEVELS if train_levels is None else train_levels)
-    changed = set()
-    for lvl in LEVELS:
-        ours, theirs = vaes[lvl].cfg, cfg.vae(lvl)
-        if dataclasses.replace(ours, latent_scale=theirs.latent_scale) != theirs:
-            raise SystemExit(f"--init-from {path}: RUN's vae_{lvl} has another architecture than the one its "
-                             "denoisers were trained on")
-        if abs(ours.latent_scale - theirs.latent_scale) > 1e-7:
-            changed.add(lvl)
+    arch, changed = vae_mismatch(vaes, cfg)
+    if arch:
+        raise SystemExit(f"--init-from {path}: RUN's vae_{arch[0]} has another architecture than the one its "
+                         "denoisers were trained on")
     stale = [l for l in LEVELS if l not in trained and ({l, PREVIOUS_LEVEL[l]} & changed)]
     if stale:
         raise SystemExit(f"--init-from {path}: RUN's VAEs {sorted(changed)} differ from the ones it was trained "

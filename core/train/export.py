@@ -56,10 +56,13 @@ STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created
 LICENCE_LINE = "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)"
 
 
-def _stage_info(run: Path, stage: str) -> dict:
-    """What the manifest keeps of one stage's final/manifest.json."""
-    m = _read_json(run / stage / "final" / "manifest.json")
+def _stage_keys(m: dict) -> dict:
+    """What the manifest keeps of one stage's manifest."""
     return {k: m.get(k) for k in STAGE_KEYS}
+
+
+def _stage_info(run: Path, stage: str) -> dict:
+    return _stage_keys(_read_json(run / stage / "final" / "manifest.json"))
 
 
 def _manifest(data_dir, data_hash_, stages: dict, command, **extra) -> dict:
@@ -75,29 +78,25 @@ def _manifest(data_dir, data_hash_, stages: dict, command, **extra) -> dict:
     }
 
 
-# A decoder-only stage recomputes the latent scale from the same frozen encoder (last digits move,
-# ~1e-10); an encoder that trained moves it by far more. The folder's value is kept.
-LATENT_SCALE_TOL = 1e-7
-
-
 def _export_with_folder_diffusion(run: Path, out: Path, folder: Path, *, fp16: bool, command, full: bool) -> dict:
-    """FOLDER's model with RUN's VAEs put in; refuses a VAE whose latent scale is not FOLDER's."""
-    import dataclasses
-
+    """FOLDER's model with RUN's VAEs put in (the folder's latent scales are kept); refuses a VAE whose
+    latent scale or architecture is not FOLDER's."""
     from ..models.io import load_model, vae_part_keys
-    from .diffusion import load_vaes
+    from .diffusion import load_vaes, vae_mismatch
 
     lm = load_model(folder)
     model, vaes = lm.model, load_vaes(run)
+    arch, scale = vae_mismatch(vaes, model.cfg)
+    bad = [l for l in LEVELS if l in arch or l in scale]
+    if bad:
+        lvl = bad[0]
+        ours, theirs = vaes[lvl].cfg.latent_scale, model.cfg.vae(lvl).latent_scale
+        raise ValueError(f"{run}/vae_{lvl} (latent scale {ours:.10f}) is not the VAE the denoisers of "
+                         f"{folder} were trained on (latent scale {theirs:.10f}, or another architecture): "
+                         "re-run the diffusion stage instead (GM_STAGES=\"diffusion export\" "
+                         "bash scripts/train_default.sh)")
     moved = {}
     for lvl in LEVELS:
-        ours, theirs = vaes[lvl].cfg.latent_scale, model.cfg.vae(lvl).latent_scale
-        same_arch = dataclasses.replace(vaes[lvl].cfg, latent_scale=theirs) == model.cfg.vae(lvl)
-        if abs(ours - theirs) > LATENT_SCALE_TOL or not same_arch:
-            raise ValueError(f"{run}/vae_{lvl} (latent scale {ours:.10f}) is not the VAE the denoisers of "
-                             f"{folder} were trained on (latent scale {theirs:.10f}, or another architecture): "
-                             "re-run the diffusion stage instead (GM_STAGES=\"diffusion export\" "
-                             "bash scripts/train_default.sh)")
         held = model.parts.get(f"vae_{lvl}", "full")
         keys = set(vae_part_keys(model.vaes[lvl], "decoder") if held == "decoder" else
                    [] if held == "none" else model.vaes[lvl].state_dict())
@@ -134,15 +133,14 @@ def _size_info(out: Path) -> dict:
 
 def _diffusion_stage_info(run: Path, stage: str) -> dict:
     """_stage_info of a diffusion stage, with where it started when it was initialised from a folder."""
-    info = _stage_info(run, stage)
     m = _read_json(run / stage / "final" / "manifest.json")
+    info = _stage_keys(m)
     if m.get("init_from"):
         init = Path(m["init_from"])
         im = _read_json(init / "manifest.json")
         info.update(stage=stage, train_levels=m.get("train_levels"), init_from=str(init),
                     # a model folder keeps its own stage history; a stage's final/ is one stage
-                    init_stage=im.get("stages", {}).get("diffusion") if "stages" in im else
-                    {k: im.get(k) for k in STAGE_KEYS})
+                    init_stage=im["stages"].get("diffusion") if "stages" in im else _stage_keys(im))
     return info
 
 

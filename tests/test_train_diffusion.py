@@ -294,6 +294,12 @@ def test_train_one_level_from_a_folder(run_and_data, tmp_path, capsys):
     assert _train(r, data, "--stage", "diffusion_s", "--init-from", str(first), "--train-levels", "specific",
                   "--max-steps", "3", "--resume") == 0
     assert json.loads((r / "diffusion_s" / "final" / "metrics.json").read_text())["step"] == 3
+    # DIR replaced after the stage trained (as when the stage's export is copied over it): the export
+    # still names the diffusion stage it started from
+    fman = json.loads((first / "manifest.json").read_text())
+    started = fman["stages"]["diffusion"]
+    fman["stages"]["diffusion"] = {"command": "something else"}
+    atomic_write_json(first / "manifest.json", fman)
     out = tmp_path / "out"
     assert main(["export", "--run", str(r), "--out", str(out), "--diffusion-stage", "diffusion_s",
                  "--cfg-scale", '{"motion": 2.5, "action": 2.5, "specific": 1.5}']) == 0
@@ -307,5 +313,5 @@ def test_train_one_level_from_a_folder(run_and_data, tmp_path, capsys):
         assert "cfg" in capsys.readouterr().err and not (tmp_path / "no").exists()
     d = json.loads((out / "manifest.json").read_text())["stages"]["diffusion"]
     assert d["init_from"] == str(first) and d["train_levels"] == ["specific"] and d["stage"] == "diffusion_s"
-    assert d["init_stage"]["command"] and "diffusion" in d["init_stage"]["command"]
+    assert d["init_stage"] == started and "diffusion" in d["init_stage"]["command"]
     assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-stage", "nothing"]) == 2

@@ -257,6 +257,14 @@ def write_manifest(path: str | os.PathLike, *, data_dir: str | os.PathLike | Non
     return manifest
 
 
+# What a model folder's manifest keeps of each stage's manifest.
+STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")
+
+
+def stage_summary(manifest: Mapping) -> dict:
+    return {k: manifest.get(k) for k in STAGE_KEYS}
+
+
 def check_run_arguments(args) -> None:
     """The cross-option rules of add_run_arguments' options (SystemExit with what to give)."""
     if args.restart_lr is not None and not args.resume:

@@ -44,7 +44,7 @@ from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
 from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, save_weights,
-                     seed_everything, write_manifest)
+                     seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 CACHE_VERSION = 1
@@ -364,7 +364,8 @@ def make_batch(cache: TrainingCache, idx: list[int], rng: np.random.Generator, d
 class DiffusionTrainer:
     def __init__(self, cfg: GuidedMotionConfig, tcfg: DiffusionTrainConfig, model: GuidedMotion,
                  train: TrainingCache, val: TrainingCache | None, out_dir: Path, *, data_dir: Path,
-                 resume: bool = False, device="cpu", command=None, log=print, train_levels=None, init_from=None):
+                 resume: bool = False, device="cpu", command=None, log=print, train_levels=None, init_from=None,
+                 init_stage=None):
         from ..diffusion.scheduler import make_scheduler
 
         self.rank, self.world, _ = dist_info()
@@ -390,7 +391,10 @@ class DiffusionTrainer:
         self.opt = torch.optim.AdamW(self.params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
         self.scheduler = make_scheduler(cfg.scheduler)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "epoch_sums": {},
-                      "schedule_steps": 0, "best_val": None, "bad_epochs": 0}
+                      "schedule_steps": 0, "best_val": None, "bad_epochs": 0,
+                      # the diffusion stage --init-from started from, kept in the checkpoint: DIR may be
+                      # overwritten later (a model folder replaced by this stage's own export)
+                      "init_stage": init_stage}
         # EMA of every trainable tensor (buffers included, copied as they are).
         self.ema = ({k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
                     if tcfg.ema > 0 else None)
@@ -549,7 +553,8 @@ class DiffusionTrainer:
                        epochs=self.state["epoch"], losses={"train": metrics["train_last_epoch"], "val": metrics["val"]},
                        extra={"stage": self.out_dir.name, "step": self.state["step"], "train_config": asdict(self.tcfg),
                               "teacher_forcing": True, "train_levels": list(self.levels),
-                              "init_from": self.init_from, "licence": LICENCE_NOTE})
+                              "init_from": self.init_from, "init_stage": self.state.get("init_stage"),
+                              "licence": LICENCE_NOTE})
         return metrics
 
 
@@ -616,9 +621,9 @@ def vae_mismatch(vaes: dict, cfg: GuidedMotionConfig) -> tuple[list[str], set[st
     return arch, scale
 
 
-def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig, dict]:
-    """The model config (with RUN's VAE configs put in) and the GAT + denoiser weights of PATH, a model
-    folder or a diffusion stage's final/. Refuses a level left untrained whose VAE, or whose previous
+def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig, dict, dict | None]:
+    """The model config (with RUN's VAE configs put in), the GAT + denoiser weights and the diffusion
+    stage's manifest summary of PATH, a model folder or a diffusion stage's final/. Refuses a level left untrained whose VAE, or whose previous
     level's VAE, is not the one PATH's denoiser was trained on."""
     from ..models.config import PREVIOUS_LEVEL
     from ..models.io import load_model
@@ -627,11 +632,14 @@ def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig,
     if (path / "manifest.json").is_file() and (path / "gat.safetensors").is_file():
         lm = load_model(path)
         cfg, model = lm.config, lm.model.float()
+        init_stage = lm.manifest.get("stages", {}).get("diffusion")
     elif (path / "config.json").is_file() and (path / "model.safetensors").is_file():
         cfg = GuidedMotionConfig.from_json(path / "config.json")
         with torch.random.fork_rng(devices=[]):
             model = GuidedMotion(cfg)
         load_weights(path / "model.safetensors", Trainable(model))
+        man = path / "manifest.json"
+        init_stage = stage_summary(json.loads(man.read_text())) if man.is_file() else None
     else:
         raise SystemExit(f"--init-from {path}: neither a model folder (manifest.json + gat.safetensors) nor a "
                          "diffusion stage's final/ (config.json + model.safetensors)")
@@ -648,7 +656,8 @@ def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig,
     d = cfg.to_dict()
     for lvl in LEVELS:
         d[f"vae_{lvl}"] = vaes[lvl].cfg.to_dict()
-    return GuidedMotionConfig.from_dict(d), {k: v.detach().clone() for k, v in Trainable(model).state_dict().items()}
+    state = {k: v.detach().clone() for k, v in Trainable(model).state_dict().items()}
+    return GuidedMotionConfig.from_dict(d), state, init_stage
 
 
 def main(argv=None) -> int:
@@ -671,9 +680,9 @@ def main(argv=None) -> int:
     log = RunLog(out_dir / "train.log", rank)
     vaes = load_vaes(run)
     cfg, tcfg = load_recipe(args.config, {l: v.cfg for l, v in vaes.items()})
-    init_state = None
+    init_state = init_stage = None
     if args.init_from is not None:  # the model config is DIR's; the recipe gives the training settings
-        cfg, init_state = load_init(Path(args.init_from), vaes, args.train_levels)
+        cfg, init_state, init_stage = load_init(Path(args.init_from), vaes, args.train_levels)
     if args.lr is not None:
         tcfg.lr = args.lr
     if args.seed is not None:
@@ -703,7 +712,7 @@ def main(argv=None) -> int:
         Trainable(model).load_state_dict(init_state)
         log(f"[diffusion] initialised from {args.init_from}; training {', '.join(args.train_levels or LEVELS)}")
     trainer = DiffusionTrainer(cfg, tcfg, model, train, val, out_dir, data_dir=data, resume=args.resume,
-                               train_levels=args.train_levels, init_from=args.init_from,
+                               train_levels=args.train_levels, init_from=args.init_from, init_stage=init_stage,
                                device=device, command=[Path(sys.executable).name, "-m", "core.train", "diffusion",
                                                        *(sys.argv[2:] if argv is None else argv)], log=log)
     trainer.vocabulary = vocabulary_summary(train)

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..models.config import LEVELS
 from ..models.io import save_model
-from .common import data_hash, git_commit
+from .common import data_hash, git_commit, stage_summary
 
 SIZE_LIMIT_MB = 40.0
 
@@ -52,17 +52,12 @@ def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")
 LICENCE_LINE = "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)"
 
 
-def _stage_keys(m: dict) -> dict:
-    """What the manifest keeps of one stage's manifest."""
-    return {k: m.get(k) for k in STAGE_KEYS}
-
-
 def _stage_info(run: Path, stage: str) -> dict:
-    return _stage_keys(_read_json(run / stage / "final" / "manifest.json"))
+    """What the manifest keeps of one stage's final/manifest.json."""
+    return stage_summary(_read_json(run / stage / "final" / "manifest.json"))
 
 
 def _manifest(data_dir, data_hash_, stages: dict, command, **extra) -> dict:
@@ -134,13 +129,10 @@ def _size_info(out: Path) -> dict:
 def _diffusion_stage_info(run: Path, stage: str) -> dict:
     """_stage_info of a diffusion stage, with where it started when it was initialised from a folder."""
     m = _read_json(run / stage / "final" / "manifest.json")
-    info = _stage_keys(m)
-    if m.get("init_from"):
-        init = Path(m["init_from"])
-        im = _read_json(init / "manifest.json")
-        info.update(stage=stage, train_levels=m.get("train_levels"), init_from=str(init),
-                    # a model folder keeps its own stage history; a stage's final/ is one stage
-                    init_stage=im["stages"].get("diffusion") if "stages" in im else _stage_keys(im))
+    info = stage_summary(m)
+    if m.get("init_from"):   # what it started from, as recorded when it trained (DIR may have changed since)
+        info.update(stage=stage, train_levels=m.get("train_levels"), init_from=m["init_from"],
+                    init_stage=m.get("init_stage"))
     return info
 
 

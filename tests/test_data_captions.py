@@ -21,7 +21,7 @@ from core.data.captions import (
     mirror_label,
 )
 from core.data.trajectory import summarize_path
-from core.graph import parse_many
+from core.graph import parse, parse_many
 
 
 def walking_joints(turn_deg: float, n: int = 120, speed: float = 1.2, move_deg: float = 0.0) -> np.ndarray:
@@ -61,6 +61,19 @@ def test_style_is_the_manner_and_captions_vary():
     assert all("right" in c for c in caps)
     assert all(any(m in c for m in STYLES["tired"]) for c in caps)
     assert acts[0].to_json() == {"text": "waves the right hand in a tired way", "verb": "wave", "start": 0, "end": 100}
+
+
+def test_one_word_manners_also_before_the_verb_and_before_the_hands():
+    (act,) = clip_actions("wave-both-hands", "happy", 100)
+    texts = [w.text for w in act.choices]
+    assert texts[0] == "waves both hands happily"            # caption 0 as before
+    assert "happily waves both hands" in texts and "waves happily with both arms" in texts
+    assert not any(t.startswith("is ") and "happily" in t.split()[:1] for t in texts)
+    for text in ("a person happily waves both hands", "a person waves happily with both arms"):
+        (a,) = parse(text).actions
+        assert a.verb == "wave" and ("ARGM-MNR", "happily") in [(s.role, s.text) for s in a.specifics], text
+    (plain,) = clip_actions("wave-both-hands", "chimpira", 100)    # no one-word manner: nothing moved
+    assert all(w.text.startswith(("waves", "is", "gives", "greets")) for w in plain.choices)
 
 
 def test_walk_forward_proudly_from_the_path():

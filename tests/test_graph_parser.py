@@ -84,6 +84,8 @@ def test_roles_of_a_kick_with_body_part_and_manner():
     ("someone reaches for the ceiling with the right hand", "ARG2", "with the right hand"),
     ("a person stretches for a long time", "ARGM-TMP", "for a long time"),                 # a duration
     ("a person dances for a while", "ARGM-TMP", "for a while"),
+    ("a girl waves wildly with both arms", "ARGM-MNR", "wildly"),   # the adverb hangs under "with"
+    ("a girl waves wildly with both arms", "ARG2", "with both arms"),
 ])
 def test_role_mapping(text, role, phrase):
     (action,) = parse(text).actions
@@ -103,6 +105,9 @@ def test_local_description_is_regular():
     ("before jumping, a person claps", ["clap", "jump"], ["then"]),
     ("a person waves while walking", ["wave", "walk"], ["while"]),
     ("a person walks forward, slowly turning to the left", ["walk", "turn"], ["while"]),
+    # a finite progressive in a list (parsed as an advcl) is the next action, not a participle
+    ("a man is waving his left arm in a manly way, is raising the left hand briskly, and then bows",
+     ["wave", "raise", "bow"], ["then", "then"]),
     ("a person jumps, turns and then sits down", ["jump", "turn", "sit down"], ["then", "then"]),
     ("a person jumps to the left, then to the right", ["jump", "jump"], ["then"]),
 ])

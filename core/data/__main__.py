@@ -22,7 +22,7 @@ def main(argv=None) -> int:
                    help="compositions aim at a length drawn in [this, --max-frames]")
     b.add_argument("--min-frames", type=int, default=10, help="shorter clips are dropped")
     b.add_argument("--max-frames", type=int, default=196)
-    b.add_argument("--captions-per-clip", type=int, default=4)
+    b.add_argument("--captions-per-clip", type=int, default=8)
     b.add_argument("--no-mirror", action="store_true", help="leave out the left/right mirrored copies")
     b.add_argument("--workers", type=int, default=2)
     b.add_argument("--seed", type=int, default=0)

@@ -40,7 +40,7 @@ class BuildSettings:
     min_frames: int = 10  # HumanML3D drops < 40; that would lose most raise-hand clips
     max_frames: int = 196  # longer clips are cut into equal windows of at most this many frames
     mirror: bool = True  # add left/right mirrored copies (HumanML3D's "M" files), captions swapped
-    captions_per_clip: int = 4
+    captions_per_clip: int = 8
     comp_min_actions: int = 2
     comp_max_actions: int = 4
     comp_min_frames: int = 120  # each composition aims at a length drawn in [comp_min_frames, max_frames]

@@ -105,8 +105,27 @@ def _manners(style: str) -> list[str]:
     return STYLES[style]
 
 
+_PREPOSITIONS = frozenset("with to toward towards into in on at across around along over under through from".split())
+
+
+def _moved_adverb(text: str, adverb: str) -> list[str]:
+    """Where else describers put a one-word manner: before the verb ("proudly waves the left hand")
+    and, before a prepositional phrase, right after it ("waves wildly with both arms")."""
+    words = text.split()
+    if not words or words[0] == "is":
+        return []
+    out = [f"{adverb} {text}"]
+    if len(words) > 1 and words[1] in _PREPOSITIONS:
+        out.append(" ".join([words[0], adverb, *words[1:]]))
+    return out
+
+
 def _with_manner(phrases: list, manners: list[str]) -> list[Wording]:
-    return [w._replace(text=f"{w.text} {m}".strip()) for w in map(_wording, phrases) for m in manners]
+    words = list(map(_wording, phrases))
+    end = [w._replace(text=f"{w.text} {m}".strip()) for w in words for m in manners]
+    moved = [w._replace(text=t) for w in words for m in dict.fromkeys(manners)
+             if m.endswith("ly") and " " not in m for t in _moved_adverb(w.text, m)]
+    return end + [w for w in moved if w not in end]   # the end position first: caption 0 is unchanged
 
 
 def clip_actions(

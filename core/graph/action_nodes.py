@@ -201,6 +201,10 @@ def action_nodes(v: Any, doc: Any, text: str, actions: list[Any], frames: dict[i
                 # "lifts both hands above the head" parsed with the object under "above"
                 split += [(g, noun_phrase_role(g)) for g in c.children
                           if g.dep_ == "npadvmod" and g.i < c.i and g.pos_ in ("NOUN", "PROPN", "PRON")]
+                # "waves wildly with both arms" parsed with the adverb under "with": the manner is
+                # its own node, the phrase keeps only the hands
+                split += [(g, "ARGM-MNR") for g in c.children
+                          if g.dep_ == "advmod" and g.i < c.i and adverb_role(g) == "ARGM-MNR"]
             if split:
                 blocked_c = blocked | {t.i for g, _ in split for t in g.subtree}
                 for g, g_role in split:

@@ -58,8 +58,11 @@ def temporal_order(actions: list[Any], frames_of: dict[int, list[Any]], doc: Any
                 key[a.i] = key[other.i] + 0.5
             elif marker in _WHILE_MARKS:
                 simultaneous.add(frozenset((a.i, other.i)))
-        if marker is None and a.dep_ == "advcl" and a.tag_ == "VBG" and a.head.i in action_ids:
-            simultaneous.add(frozenset((a.i, a.head.i)))   # "walks forward, slowly turning left"
+        # "walks forward, slowly turning left"; "..., is raising the left hand" (the parser's advcl
+        # for a finite progressive in a list) is the next action, not a participle
+        if (marker is None and a.dep_ == "advcl" and a.tag_ == "VBG" and a.head.i in action_ids
+                and not any(c.dep_ == "aux" for c in a.children)):
+            simultaneous.add(frozenset((a.i, a.head.i)))
         if any(c.lower_ in _SIMULTANEOUS_ADVERBS for c in a.children):
             earlier = [b for b in actions if b.i < a.i]
             if earlier:

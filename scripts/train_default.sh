@@ -12,9 +12,10 @@ PY=.venv/bin/python
 SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
-# diffusion_restart (not in the default list) continues the diffusion with a warm restart; tried for
-# the shipped model and not kept.
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion_specific export}"
+# The diffusion trains once, on the finished VAEs' latents (seventh session; before, it trained after
+# vae_specific and diffusion_specific re-fitted its specific level to the later VAE_s).
+# diffusion_restart and diffusion_specific (not in the default list) continue it: tried, not kept.
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
 # the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
@@ -22,7 +23,7 @@ STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific diffusion vae_speci
 # The specific level decodes every generated take, so it gets the most steps.
 declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
 VAE_MINUTES="${GM_VAE_MINUTES:-45}"
-DIFF_STEPS="${GM_DIFF_STEPS:-5000}"
+DIFF_STEPS="${GM_DIFF_STEPS:-6000}"
 DIFF_MINUTES="${GM_DIFF_MINUTES:-70}"
 # Then VAE_s's decoder alone (a warm restart from DEC_LR; the encoder, so the latent space the
 # diffusion learnt, stays bit-identical) to DEC_STEPS: its val loss was still falling at the end of
@@ -43,19 +44,19 @@ FEET2_STEPS="${GM_FEET2_STEPS:-16000}"
 FEET2_LR="${GM_FEET2_LR:-2e-4}"
 # vae_specific_hands: VAE_s with its encoder training again and the wrist-swing loss (HANDS_CONFIG),
 # warm restarts "LR:STEPS" in turn: the encoder learns the waves' side-to-side swing, so the latent
-# space changes and diffusion_specific re-fits the specific denoiser to it, starting from the
-# diffusion stage's weights; the GAT and the motion/action denoisers stay as they are
-# (docs/MODEL_NOTES.md).
+# space changes, so the diffusion stage comes after it (docs/MODEL_NOTES.md).
 HANDS_CONFIG="${GM_HANDS_CONFIG:-configs/vae_small_hands.json}"
 HANDS_RESTARTS="${GM_HANDS_RESTARTS:-3e-4:19000 2e-4:22000 2e-4:27000}"
 SPEC_STEPS="${GM_SPEC_STEPS:-3000}"
 SPEC_LR="${GM_SPEC_LR:-5e-4}"
 SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS" in turn
-# the diffusion stage the export reads (diffusion when diffusion_specific is not run), and the
-# classifier-free guidance scale stored in the folder: the re-fitted specific level varies less
-# between seeds, so its scale is lower (the sweep in docs/MODEL_NOTES.md)
-EXPORT_DIFFUSION="${GM_EXPORT_DIFFUSION:-diffusion_specific}"
-CFG_DEFAULT='{"motion": 2.5, "action": 2.5, "specific": 1.5}'
+# diffusion_specific (optional): only the specific denoiser, re-fitted from the diffusion stage's
+# weights to a VAE_s trained after it (how the sixth session's model was made).
+# The diffusion stage the export reads, and the classifier-free guidance scale stored in the folder:
+# lower at the motion and specific levels, where a high scale made the seeds too alike (MModality;
+# the sweep in docs/MODEL_NOTES.md)
+EXPORT_DIFFUSION="${GM_EXPORT_DIFFUSION:-diffusion}"
+CFG_DEFAULT='{"motion": 1.5, "action": 2.5, "specific": 1.5}'
 CFG_SCALE="${GM_CFG_SCALE:-$CFG_DEFAULT}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"

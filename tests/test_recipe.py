@@ -31,9 +31,9 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            "GM_FEET2_STEPS": "8", "GM_HANDS_RESTARTS": "3e-4:10 2e-4:12", "GM_SPEC_STEPS": "2",
            "GM_SPEC_RESTARTS": "3e-4:4",
            "GM_FEET_CONFIG": "configs/vae_tiny.json", "GM_HANDS_CONFIG": "configs/vae_tiny.json",
-           # the default stages plus the optional warm restart of the diffusion
-           "GM_STAGES": "data vae_motion vae_action vae_specific diffusion diffusion_restart vae_specific_decoder "
-                        "vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion_specific export"}
+           # the default stages, in their order, plus the optional continuations of the diffusion
+           "GM_STAGES": "data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet "
+                        "vae_specific_feet2 vae_specific_hands diffusion diffusion_restart diffusion_specific export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -52,15 +52,19 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
     assert "warm restart at step 2" in (run / "diffusion" / "train.log").read_text()
     manifest = json.loads((model / "manifest.json").read_text())
     assert manifest["random"] is False and "diffusion" in manifest["stages"]
-    # the exported denoisers are diffusion_specific's: the specific one re-fitted to VAE_s's new latents
+    # the exported denoisers are the diffusion stage's, trained on the finished VAE_s's latents
     d = manifest["stages"]["diffusion"]
-    assert d["stage"] == "diffusion_specific" and d["train_levels"] == ["specific"]
-    assert d["init_from"] == str(run / "diffusion" / "final") and d["init_stage"]["command"]
+    assert d.get("stage", "diffusion") == "diffusion" and "--stage" not in d["command"]
+    assert "--init-from" not in d["command"] and "train_levels" not in d
+    assert json.loads((run / "diffusion" / "final" / "metrics.json").read_text())["step"] == 4   # + the restart
+    # the optional diffusion_specific re-fits the specific denoiser, starting from the diffusion stage
+    spec = json.loads((run / "diffusion_specific" / "final" / "manifest.json").read_text())
+    assert spec["train_levels"] == ["specific"] and spec["init_from"] == str(run / "diffusion" / "final")
     assert "warm restart at step 2" in (run / "diffusion_specific" / "train.log").read_text()
     assert json.loads((run / "diffusion_specific" / "final" / "metrics.json").read_text())["step"] == 4
     cfg = json.loads((model / "config.json").read_text())
     assert cfg["vae_specific"] == json.loads((run / "vae_specific" / "final" / "config.json").read_text())
-    assert cfg["cfg_scale"] == {"motion": 2.5, "action": 2.5, "specific": 1.5}
+    assert cfg["cfg_scale"] == {"motion": 1.5, "action": 2.5, "specific": 1.5}
     # --full: every encoder is kept, so the folder evaluates all VAE levels on its own
     assert set(manifest["parts"].values()) == {"full"}
     assert "CC BY-NC 4.0" in (model / "LICENSE").read_text()

@@ -80,3 +80,22 @@ def test_mirror_swaps_sides_and_is_an_involution(ref_joints):
     turn = walking_joints(90.0)
     h = facing_headings(mirror_joints(turn))
     assert np.degrees(h[-1] - h[0]) == pytest.approx(-90.0, abs=2)
+
+
+def test_drawing_by_content_gives_a_rare_label_its_share():
+    from core.data.compose_set import draw_pieces
+    from core.data.convert import Item
+
+    gesture = np.zeros((40, 22, 3))
+    pool = [Item(f"walk{i}", "r", "raise-up-both-hands", "normal", 39, [], [], gesture) for i in range(40)]
+    pool += [Item(f"clap{i}", "r", "clap", "normal", 39, [], [], gesture) for i in range(40)]
+    pool.append(Item("bow0", "r", "bow", "normal", 39, [], [], gesture))
+
+    def bow_share(by_content):
+        rng = np.random.default_rng(0)
+        draws = [draw_pieces(pool, 2, 196, 10, rng, by_content) for _ in range(600)]
+        names = [p.name for d in draws if d for p in d]
+        return sum(n == "bow0" for n in names) / len(names)
+
+    assert bow_share(False) < 0.03          # 1 of 81 clips
+    assert 0.25 < bow_share(True) < 0.42    # 1 of 3 labels

@@ -23,6 +23,8 @@ def main(argv=None) -> int:
     b.add_argument("--min-frames", type=int, default=10, help="shorter clips are dropped")
     b.add_argument("--max-frames", type=int, default=196)
     b.add_argument("--captions-per-clip", type=int, default=8)
+    b.add_argument("--comp-by-content", action="store_true",
+                   help="compositions draw a content label first, then a clip, so rare labels (bow) get their share")
     b.add_argument("--no-mirror", action="store_true", help="leave out the left/right mirrored copies")
     b.add_argument("--workers", type=int, default=2)
     b.add_argument("--seed", type=int, default=0)
@@ -44,7 +46,7 @@ def main(argv=None) -> int:
         clips=tuple(c.strip() for c in a.clips.split(",") if c.strip()) if a.clips else None, compositions=a.compositions, workers=a.workers, seed=a.seed,
         min_frames=a.min_frames, max_frames=a.max_frames, mirror=not a.no_mirror,
         captions_per_clip=a.captions_per_clip, comp_min_actions=a.comp_min_actions, comp_max_actions=a.comp_max_actions,
-        comp_min_frames=a.comp_min_frames,
+        comp_min_frames=a.comp_min_frames, comp_by_content=a.comp_by_content,
     )
     try:
         summary = build(settings)

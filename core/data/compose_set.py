@@ -8,14 +8,25 @@ from .compose import Piece, compose, crop_piece
 from .convert import Item, finish_actions, item_rng
 
 
-def draw_pieces(pool: list[Item], k: int, max_frames: int, overlap: int, rng: np.random.Generator) -> list[Piece] | None:
+def draw_pieces(pool: list[Item], k: int, max_frames: int, overlap: int, rng: np.random.Generator,
+                by_content: bool = False) -> list[Piece] | None:
     """k clips in a row (no content twice in a row), locomotion cropped so the whole fits in max_frames.
+    `by_content`: a content label first, uniformly, then one of its clips (uniform over clips, a
+    label with 1 % of the clips, such as bow, is in 0.6 % of the compositions).
 
     None when the draw does not fit (the caller draws again).
     """
+    groups: dict[str, list[Item]] = {}
+    for it in pool:
+        groups.setdefault(it.content, []).append(it)
+    labels = sorted(groups)
     picks: list[Item] = []
     for _ in range(8 * k):
-        it = pool[int(rng.integers(len(pool)))]
+        if by_content:
+            members = groups[labels[int(rng.integers(len(labels)))]]
+            it = members[int(rng.integers(len(members)))]
+        else:
+            it = pool[int(rng.integers(len(pool)))]
         if picks and it.content == picks[-1].content:
             continue
         picks.append(it)
@@ -53,7 +64,7 @@ def build_compositions(items: list[Item], n: int, settings, split_name: str) -> 
             k = int(rng.integers(settings.comp_min_actions, settings.comp_max_actions + 1))
             # target length: locomotion is cropped to fill it; gestures-only draws may stay shorter
             target = int(rng.integers(settings.comp_min_frames, settings.max_frames + 1))
-            pieces = draw_pieces(pool, k, target, settings.overlap, rng)
+            pieces = draw_pieces(pool, k, target, settings.overlap, rng, settings.comp_by_content)
             if not pieces:
                 continue
             joints, actions = compose(pieces, settings.overlap)

@@ -25,10 +25,9 @@ declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE
 VAE_MINUTES="${GM_VAE_MINUTES:-45}"
 DIFF_STEPS="${GM_DIFF_STEPS:-6000}"
 DIFF_MINUTES="${GM_DIFF_MINUTES:-70}"
-# Then VAE_s's decoder alone (a warm restart from DEC_LR; the encoder, so the latent space the
-# diffusion learnt, stays bit-identical) to DEC_STEPS: its val loss was still falling at the end of
-# the first cosine. The diffusion stage never reads the decoder. diffusion_restart: the same for the
-# denoisers, to DIFF_RESTART_STEPS (docs/MODEL_NOTES.md).
+# Then VAE_s's decoder alone (a warm restart from DEC_LR; the encoder stays bit-identical) to
+# DEC_STEPS: its val loss was still falling at the end of the first cosine. diffusion_restart: a warm
+# restart of the denoisers, to DIFF_RESTART_STEPS (docs/MODEL_NOTES.md).
 DIFF_RESTART_STEPS="${GM_DIFF_RESTART_STEPS:-9000}"
 DIFF_RESTART_LR="${GM_DIFF_RESTART_LR:-4e-4}"
 DEC_STEPS="${GM_DEC_STEPS:-7000}"

@@ -68,7 +68,7 @@ def test_one_word_manners_also_before_the_verb_and_before_the_hands():
     texts = [w.text for w in act.choices]
     assert texts[0] == "waves both hands happily"            # caption 0 as before
     assert "happily waves both hands" in texts and "waves happily with both arms" in texts
-    assert not any(t.startswith("is ") and "happily" in t.split()[:1] for t in texts)
+    assert "is waving both hands happily" in texts and not any(t.startswith("happily is ") for t in texts)
     for text in ("a person happily waves both hands", "a person waves happily with both arms"):
         (a,) = parse(text).actions
         assert a.verb == "wave" and ("ARGM-MNR", "happily") in [(s.role, s.text) for s in a.specifics], text

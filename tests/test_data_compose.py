@@ -83,7 +83,7 @@ def test_mirror_swaps_sides_and_is_an_involution(ref_joints):
 
 
 def test_drawing_by_content_gives_a_rare_label_its_share():
-    from core.data.compose_set import draw_pieces
+    from core.data.compose_set import content_groups, draw_pieces
     from core.data.convert import Item
 
     gesture = np.zeros((40, 22, 3))
@@ -93,7 +93,8 @@ def test_drawing_by_content_gives_a_rare_label_its_share():
 
     def bow_share(by_content):
         rng = np.random.default_rng(0)
-        draws = [draw_pieces(pool, 2, 196, 10, rng, by_content) for _ in range(600)]
+        groups = content_groups(pool) if by_content else None
+        draws = [draw_pieces(pool, 2, 196, 10, rng, groups) for _ in range(600)]
         names = [p.name for d in draws if d for p in d]
         return sum(n == "bow0" for n in names) / len(names)
 

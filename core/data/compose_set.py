@@ -8,22 +8,26 @@ from .compose import Piece, compose, crop_piece
 from .convert import Item, finish_actions, item_rng
 
 
-def draw_pieces(pool: list[Item], k: int, max_frames: int, overlap: int, rng: np.random.Generator,
-                by_content: bool = False) -> list[Piece] | None:
-    """k clips in a row (no content twice in a row), locomotion cropped so the whole fits in max_frames.
-    `by_content`: a content label first, uniformly, then one of its clips (uniform over clips, a
-    label with 1 % of the clips, such as bow, is in 0.6 % of the compositions).
-
-    None when the draw does not fit (the caller draws again).
-    """
+def content_groups(pool: list[Item]) -> list[list[Item]]:
+    """The pool's clips per content label, labels in sorted order (for `draw_pieces(groups=)`)."""
     groups: dict[str, list[Item]] = {}
     for it in pool:
         groups.setdefault(it.content, []).append(it)
-    labels = sorted(groups)
+    return [groups[c] for c in sorted(groups)]
+
+
+def draw_pieces(pool: list[Item], k: int, max_frames: int, overlap: int, rng: np.random.Generator,
+                groups: list[list[Item]] | None = None) -> list[Piece] | None:
+    """k clips in a row (no content twice in a row), locomotion cropped so the whole fits in max_frames.
+    With `groups` (`content_groups(pool)`): a content label first, uniformly, then one of its clips
+    (uniform over clips, a label with 1 % of the clips, such as bow, is in 0.6 % of the compositions).
+
+    None when the draw does not fit (the caller draws again).
+    """
     picks: list[Item] = []
     for _ in range(8 * k):
-        if by_content:
-            members = groups[labels[int(rng.integers(len(labels)))]]
+        if groups:
+            members = groups[int(rng.integers(len(groups)))]
             it = members[int(rng.integers(len(members)))]
         else:
             it = pool[int(rng.integers(len(pool)))]
@@ -55,6 +59,7 @@ def build_compositions(items: list[Item], n: int, settings, split_name: str) -> 
     pool = [it for it in items if it.joints is not None]
     if n <= 0 or len({it.content for it in pool}) < 2:
         return []
+    groups = content_groups(pool) if settings.comp_by_content else None
     out = []
     for i in range(n):
         name = f"comp_{split_name}_{i:05d}"
@@ -64,7 +69,7 @@ def build_compositions(items: list[Item], n: int, settings, split_name: str) -> 
             k = int(rng.integers(settings.comp_min_actions, settings.comp_max_actions + 1))
             # target length: locomotion is cropped to fill it; gestures-only draws may stay shorter
             target = int(rng.integers(settings.comp_min_frames, settings.max_frames + 1))
-            pieces = draw_pieces(pool, k, target, settings.overlap, rng, settings.comp_by_content)
+            pieces = draw_pieces(pool, k, target, settings.overlap, rng, groups)
             if not pieces:
                 continue
             joints, actions = compose(pieces, settings.overlap)

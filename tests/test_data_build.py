@@ -146,10 +146,11 @@ def test_cache_and_cli(built, capsys, bandai_src):
     assert (out / "meta.json").stat().st_mtime_ns == stamp  # a no-op: nothing rewritten
     changed = BuildSettings(**{**settings.__dict__, "compositions": COMPS + 1})
     assert is_up_to_date(out, settings) and not is_up_to_date(out, changed)
-    # the by-content draw is off by default and leaves the key of earlier builds as it was
-    balanced = BuildSettings(**{**settings.__dict__, "comp_by_content": True})
-    assert "comp_by_content" not in settings.cache_key() and balanced.cache_key()["comp_by_content"] is True
-    assert not is_up_to_date(out, balanced)
+    # the by-content draw is on by default; off, the key is that of the builds made before it existed
+    uniform = BuildSettings(**{**settings.__dict__, "comp_by_content": False})
+    assert settings.comp_by_content and settings.cache_key()["comp_by_content"] is True
+    assert "comp_by_content" not in uniform.cache_key()
+    assert not is_up_to_date(out, uniform)
     assert main(["build-bandai", "--src", str(bandai_src), "--out", str(out), "--clips", ",".join(reversed(CLIPS)),
                  "--compositions", str(COMPS)]) == 0
     text = capsys.readouterr().out

@@ -214,3 +214,31 @@ def test_bad_batches(graphs):
         GraphBatch.from_graphs(graphs[:2], features(graphs[:1]))
     with pytest.raises(ValueError, match="at least one graph"):
         GraphBatch.from_graphs([], [])
+
+
+def test_word_drop_only_in_training(graphs):
+    """Word dropout empties some nodes' bags in training (as an unseen verb does at inference) and
+    leaves evaluation exactly as without it."""
+    b = GraphBatch.from_graphs(graphs, features(graphs))
+    vocab = ["walk", "forward", "squat", "pick", "hand", "wave", "jump", "twice", "turn", "slowly"]
+    plain = model(16, 16, vocabulary=vocab, dropout=0.0)
+    dropped = model(16, 16, vocabulary=vocab, dropout=0.0, word_drop=0.5)
+    with torch.no_grad():
+        for p in plain.words.parameters():
+            p.normal_()                                  # the init is near zero: make the bag visible
+        dropped.load_state_dict(plain.state_dict())
+        assert torch.equal(dropped(b), plain(b))         # eval: no drop
+        dropped.train(), plain.train()
+        assert torch.equal(plain(b), plain.eval()(b))    # word_drop 0 (and no dropout): train == eval
+        torch.manual_seed(3)
+        a = dropped.train()(b)
+        torch.manual_seed(3)
+        assert torch.equal(a, dropped(b))                # seeded: the same words drop
+        assert not torch.allclose(a, plain(b))
+        bag = dropped.words
+        ids = bag.ids(b.texts, b.x.shape[1])
+        torch.manual_seed(0)
+        kept = (bag.train()(ids) - bag.eval()(ids)).abs().sum(-1) == 0
+        assert kept.any() and not kept[(ids > 0).any(-1)].all()   # some bags changed, not all
+    with pytest.raises(ValueError, match="word_drop"):
+        GAT(16, 16, vocabulary=vocab, word_drop=1.0)

@@ -23,8 +23,9 @@ def main(argv=None) -> int:
     b.add_argument("--min-frames", type=int, default=10, help="shorter clips are dropped")
     b.add_argument("--max-frames", type=int, default=196)
     b.add_argument("--captions-per-clip", type=int, default=8)
-    b.add_argument("--comp-by-content", action="store_true",
-                   help="compositions draw a content label first, then a clip, so rare labels (bow) get their share")
+    b.add_argument("--comp-by-content", action=argparse.BooleanOptionalAction, default=True,
+                   help="compositions draw a content label first, then a clip, so rare labels (bow) get their share "
+                        "(default; --no-comp-by-content draws clips uniformly, as builds before 2026-12-15 did)")
     b.add_argument("--no-mirror", action="store_true", help="leave out the left/right mirrored copies")
     b.add_argument("--workers", type=int, default=2)
     b.add_argument("--seed", type=int, default=0)

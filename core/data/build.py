@@ -45,7 +45,9 @@ class BuildSettings:
     comp_max_actions: int = 4
     comp_min_frames: int = 120  # each composition aims at a length drawn in [comp_min_frames, max_frames]
     overlap: int = 10  # transition frames between composed clips
-    comp_by_content: bool = False  # compositions draw a content label first, then a clip (compose_set)
+    # compositions draw a content label first, then a clip (compose_set): drawn uniformly over clips,
+    # bow (1 % of them) was in 16 of 2,537 training compositions (205 by content)
+    comp_by_content: bool = True
     ratios: tuple[float, float, float] = field(default=DEFAULT_RATIOS)
 
     def validate(self) -> None:
@@ -65,7 +67,7 @@ class BuildSettings:
         d["src"] = str(Path(self.src).resolve())
         d["ratios"] = list(self.ratios)
         if not self.comp_by_content:
-            d.pop("comp_by_content")  # an option off keeps the key of builds made before it existed
+            d.pop("comp_by_content")  # off (--no-comp-by-content) keeps the key of builds made before it existed
         if self.clips is None:
             d.pop("clips")  # optional filters enter the key only when set
         else:

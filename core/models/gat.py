@@ -85,7 +85,8 @@ class GAT(nn.Module):
 
     def __init__(self, in_dim: int, out_dim: int, n_edge_types: int = len(EDGE_TYPES),
                  dropout: float = 0.1, negative_slope: float = 0.2,
-                 relation_weight: float = RELATION_WEIGHT, skip: bool = True, vocabulary: Sequence[str] = ()):
+                 relation_weight: float = RELATION_WEIGHT, skip: bool = True, vocabulary: Sequence[str] = (),
+                 word_drop: float = 0.0):
         super().__init__()
         self.in_dim, self.out_dim, self.n_edge_types = in_dim, out_dim, n_edge_types
         self.relation_weight = relation_weight
@@ -109,7 +110,7 @@ class GAT(nn.Module):
         self.reset_parameters()
         # Learned word embeddings added to every node's output (core.models.words): None = off.
         from .words import WordBag
-        self.words = WordBag(vocabulary, out_dim) if vocabulary else None
+        self.words = WordBag(vocabulary, out_dim, word_drop=word_drop) if vocabulary else None
 
     def reset_parameters(self) -> None:
         nn.init.xavier_uniform_(self.W.weight)

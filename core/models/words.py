@@ -6,6 +6,11 @@ gets the mean of learned embeddings of its own words (motion node: the whole sen
 its verb; specific: its phrase), added to the GAT output. The vocabulary is the training captions'
 words (counted once, stored in the model's config); words outside it add nothing, so the frozen
 features still carry unseen wording.
+
+`word_drop` (training only) turns each known word into an unknown one with that probability: a
+prompt with an unseen verb or adverb gives its node an empty bag, and without the drop the model
+never met an empty bag on a node that has words, so it fell back on whatever the other words
+implied (the left arm for "hoists his right arm").
 """
 from __future__ import annotations
 
@@ -52,8 +57,11 @@ def node_texts(graph) -> list[str]:
 class WordBag(nn.Module):
     """Mean of learned word embeddings per node: (B, N, dim); zero for nodes without known words."""
 
-    def __init__(self, vocabulary: Sequence[str], dim: int, max_words: int = 24):
+    def __init__(self, vocabulary: Sequence[str], dim: int, max_words: int = 24, word_drop: float = 0.0):
         super().__init__()
+        if not 0.0 <= word_drop < 1.0:
+            raise ValueError(f"word_drop must be in [0, 1), got {word_drop}")
+        self.word_drop = float(word_drop)
         self.vocabulary = list(vocabulary)
         self.index = {w: i + 1 for i, w in enumerate(self.vocabulary)}   # 0 = padding / unknown
         self.max_words = max_words
@@ -73,6 +81,10 @@ class WordBag(nn.Module):
         return out
 
     def forward(self, ids: torch.Tensor) -> torch.Tensor:
+        if self.training and self.word_drop > 0:
+            # torch's global generator: the trainer seeds it per batch, as for the other dropouts
+            keep = torch.rand(ids.shape, device=ids.device) >= self.word_drop
+            ids = ids * keep
         e = self.emb(ids)                                   # (B, N, W, dim), padding rows are zero
         n = (ids > 0).sum(-1, keepdim=True).clamp_min(1).to(e.dtype)
         return e.sum(-2) / n

@@ -19,8 +19,9 @@ def content_groups(pool: list[Item]) -> list[list[Item]]:
 def draw_pieces(pool: list[Item], k: int, max_frames: int, overlap: int, rng: np.random.Generator,
                 groups: list[list[Item]] | None = None) -> list[Piece] | None:
     """k clips in a row (no content twice in a row), locomotion cropped so the whole fits in max_frames.
-    With `groups` (`content_groups(pool)`): a content label first, uniformly, then one of its clips
-    (uniform over clips, a label with 1 % of the clips, such as bow, is in 0.6 % of the compositions).
+    Without `groups` every clip is equally likely (a label with 1 % of the clips, such as bow, ends up
+    in 0.6 % of the compositions); with `groups` (`content_groups(pool)`) a content label is drawn
+    first, uniformly, then one of its clips.
 
     None when the draw does not fit (the caller draws again).
     """

@@ -103,6 +103,10 @@ for stage in $STAGES; do
     vae_*) $PY -m core.train vae --level "${stage#vae_}" --config "$VAE_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume "$stage") --max-steps "${VAE_STEPS[${stage#vae_}]}" --max-minutes "$VAE_MINUTES" \
              "${TRAIN_ARGS[@]}" ;;
+    # Not in the default list: the VAE stages from a model folder exported with --full (default
+    # models/default), for a diffusion retrain on finished VAEs without their 2 h 10 min:
+    #   GM_RUN=runs/retrain GM_STAGES="vaes_from_model diffusion export" bash scripts/train_default.sh
+    vaes_from_model) $PY -m core.train vaes-from-model --model "${GM_VAES_FROM:-models/default}" --run "$RUN" ;;
     diffusion) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" \
              --run "$RUN" $(resume diffusion) --max-steps "$DIFF_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \

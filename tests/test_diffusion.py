@@ -194,3 +194,59 @@ def test_placement_is_checked_and_the_eval_can_override_it():
     assert g.placement == "timed" and g.rho == 0.005 and g.energy == GuidanceConfig().energy
     with pytest.raises(ValueError, match="KEY one of"):
         _guidance(GuidanceConfig(), "strength=2")
+
+
+@pytest.mark.parametrize("ptype", ["epsilon", "v_prediction", "sample"])
+def test_predict_sample_inverts_the_training_target(ptype):
+    from core.diffusion.scheduler import predict_sample, training_target
+
+    s = make_scheduler()
+    g = torch.Generator().manual_seed(1)
+    z0, n = torch.randn(3, 4, D, generator=g), torch.randn(3, 4, D, generator=g)
+    t = torch.tensor([5, 500, 990])
+    a = s.alphas_cumprod[t].view(3, 1, 1)
+    zt = add_noise(s, z0, n, t)
+    assert torch.allclose(predict_sample(training_target(z0, n, a, ptype), zt, a, ptype), z0, atol=1e-3)
+
+
+def test_prev_pred_feeds_the_level_above_s_estimate():
+    """prev_pred: the lower levels read the level above's one-step estimate (no gradient through
+    it) in that share of the rows; at 0 no random number is drawn, so old runs replay bit for bit."""
+    import dataclasses
+
+    from core.graph import parse_many
+    from core.models.config import preset
+    from core.models.gat import GraphBatch
+    from core.models.guidedmotion import GuidedMotion
+
+    cfg = dataclasses.replace(preset("tiny"), prediction_type="v_prediction", prev_noise=0.2)
+    torch.manual_seed(0)
+    model = GuidedMotion(cfg)
+    graphs = parse_many(["a person walks forward then bows", "someone waves the right hand"])
+    g = torch.Generator().manual_seed(0)
+    gb = GraphBatch.from_graphs(graphs, [torch.randn(gr.num_nodes, cfg.text_dim, generator=g) for gr in graphs])
+    lat = {l: torch.randn(2, cfg.vae(l).num_tokens, cfg.vae(l).latent_dim, generator=g) for l in ("motion", "action", "specific")}
+    sched = make_scheduler(cfg.scheduler)
+    model.eval()
+
+    def loss(m):
+        return m.diffusion_loss(lat, gb, sched, generator=torch.Generator().manual_seed(3))
+
+    base = loss(model)
+    other_t = GuidedMotion(dataclasses.replace(cfg, prev_pred_t=0.1))
+    other_t.load_state_dict(model.state_dict())
+    assert all(torch.equal(base[k], loss(other_t.eval())[k]) for k in base)
+    on = GuidedMotion(dataclasses.replace(cfg, prev_pred=1.0))
+    on.load_state_dict(model.state_dict())
+    got = loss(on.eval())
+    assert torch.equal(got["motion"], base["motion"]) and not torch.equal(got["action"], base["action"])
+    V, kinds = on.embed_nodes(gb)
+    est = on.estimated_latent("motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
+    assert est.shape == lat["motion"].shape and not est.requires_grad
+    # at timestep ~0 the estimate is nearly the truth (a_bar(0) ~ 1): the sign and scale are right
+    near = GuidedMotion(dataclasses.replace(cfg, prev_pred_t=1e-4))
+    near.load_state_dict(model.state_dict())
+    est0 = near.eval().estimated_latent("motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
+    assert (est0 - lat["motion"]).abs().mean() < 0.1 * lat["motion"].abs().mean()
+    with pytest.raises(ValueError, match="prev_pred must be in"):
+        dataclasses.replace(cfg, prev_pred=1.5)

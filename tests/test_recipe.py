@@ -83,3 +83,19 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert proc.stdout.count("already at step") == 6   # the loop's line for diffusion_specific's first run, too
+
+    # a diffusion retrain on the folder's VAEs, in a new run: the VAE stages come from the folder
+    run2, model2 = tmp_path / "run2", tmp_path / "model2"
+    env.update({"GM_RUN": str(run2), "GM_MODEL_OUT": str(model2), "GM_VAES_FROM": str(model),
+                "GM_STAGES": "vaes_from_model diffusion export"})
+    proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    man2 = json.loads((model2 / "manifest.json").read_text())
+    assert man2["stages"]["vae_specific"]["command"] == manifest["stages"]["vae_specific"]["command"]
+    assert man2["stages"]["vae_specific"]["seeded_from"] == str(model)
+    assert "seeded_from" not in man2["stages"]["diffusion"]
+    assert json.loads((model2 / "config.json").read_text())["vae_specific"] == cfg["vae_specific"]
+    res2 = GuidedMotionPipeline.from_pretrained(model2, device="cpu").generate(
+        "a person walks forward, then bows", seed=0, steps=(3, 3, 3), n_frames=60)
+    assert res2.joints.shape == (60, 22, 3) and np.isfinite(res2.joints).all()

@@ -315,3 +315,90 @@ def test_train_one_level_from_a_folder(run_and_data, tmp_path, capsys):
     assert d["init_from"] == str(first) and d["train_levels"] == ["specific"] and d["stage"] == "diffusion_s"
     assert d["init_stage"] == started and "diffusion" in d["init_stage"]["command"]
     assert main(["export", "--run", str(r), "--out", str(tmp_path / "no"), "--diffusion-stage", "nothing"]) == 2
+
+
+def _copy_vaes(run, dest):
+    import shutil
+
+    for lvl in ("motion", "action", "specific"):
+        shutil.copytree(run / f"vae_{lvl}", dest / f"vae_{lvl}")
+    return dest
+
+
+def _write_norm(run, mean, std, levels=("motion", "action", "specific")):
+    for lvl in levels:
+        save_weights(run / f"vae_{lvl}" / "final" / "normalization.safetensors",
+                     {"mean": torch.as_tensor(mean, dtype=torch.float32), "std": torch.as_tensor(std, dtype=torch.float32)})
+
+
+def test_latents_and_export_use_the_vaes_normalization(run_and_data, tmp_path):
+    """A data folder rebuilt after the VAEs trained has another Mean/Std: the latents are encoded with
+    the pair the VAEs stored, and the export ships that pair, not the data folder's."""
+    import shutil
+
+    from core.models.io import load_model
+    from core.train.__main__ import main
+    from core.train.diffusion import build_cache, load_vaes
+
+    run, data = run_and_data
+    mean, std = np.load(data / "Mean.npy"), np.load(data / "Std.npy")
+    vmean, vstd = mean + 0.5 * std, std * 1.25            # what "the VAEs were trained with"
+    plain = build_cache(_copy_vaes(run, tmp_path / "plain"), data, "train", load_vaes(run), "minilm", log=lambda m: None)
+    r = _copy_vaes(run, tmp_path / "r")
+    _write_norm(r, vmean, vstd)
+    logs = []
+    ours = build_cache(r, data, "train", load_vaes(r), "minilm", log=logs.append)
+    assert any("differ from the VAEs'" in m for m in logs)
+    # the same latents as from a data folder whose own Mean/Std are the VAEs' pair
+    d2 = tmp_path / "data2"
+    shutil.copytree(data, d2)
+    np.save(d2 / "Mean.npy", vmean.astype(np.float32))
+    np.save(d2 / "Std.npy", vstd.astype(np.float32))
+    same = build_cache(_copy_vaes(run, tmp_path / "same"), d2, "train", load_vaes(run), "minilm", log=lambda m: None)
+    for lvl in ("motion", "action", "specific"):
+        assert torch.allclose(ours.latents[lvl], same.latents[lvl], atol=1e-6), lvl
+        assert not torch.allclose(ours.latents[lvl], plain.latents[lvl], atol=1e-3), lvl
+    _train(r, data, "--max-steps", "1")
+    assert main(["export", "--run", str(r), "--out", str(tmp_path / "out")]) == 0
+    lm = load_model(tmp_path / "out")
+    assert np.allclose(lm.mean.numpy(), vmean, atol=1e-6) and np.allclose(lm.std.numpy(), vstd, atol=1e-6)
+    # levels trained on different builds cannot share one normalisation: refused, with what to do
+    _write_norm(r, mean, std, levels=("action",))
+    with pytest.raises(SystemExit, match="vae_action was trained with another Mean/Std"):
+        main(["export", "--run", str(r), "--out", str(tmp_path / "no")])
+
+
+def test_vaes_from_model_seed_a_diffusion_run(run_and_data, tmp_path, capsys):
+    """`vaes-from-model`: a --full folder's VAEs become RUN/vae_*/final (weights, config, the folder's
+    Mean/Std), a diffusion stage trains on them, and the export keeps the folder's normalisation."""
+    from core.models.io import load_model
+    from core.train.__main__ import main
+    from core.train.diffusion import load_vaes
+
+    run, data = run_and_data
+    r = _copy_vaes(run, tmp_path / "src")
+    _write_norm(r, np.load(data / "Mean.npy") + 0.1, np.load(data / "Std.npy"))
+    _train(r, data, "--max-steps", "1")
+    full, slim = tmp_path / "full", tmp_path / "slim"
+    assert main(["export", "--run", str(r), "--out", str(full), "--full"]) == 0
+    assert main(["export", "--run", str(r), "--out", str(slim)]) == 0
+    seeded = tmp_path / "seeded"
+    assert main(["vaes-from-model", "--model", str(full), "--run", str(seeded)]) == 0
+    lm, vaes = load_model(full), load_vaes(seeded)
+    for lvl in ("motion", "action", "specific"):
+        ref = lm.model.vaes[lvl].state_dict()
+        got = vaes[lvl].state_dict()
+        assert all(torch.equal(ref[k], got[k]) for k in ref), lvl
+        assert vaes[lvl].cfg.latent_scale == lm.model.cfg.vae(lvl).latent_scale
+        man = json.loads((seeded / f"vae_{lvl}" / "final" / "manifest.json").read_text())
+        assert man["seeded_from"] == str(full) and man["stage"] == f"vae_{lvl}"
+    _train(seeded, data, "--max-steps", "1")
+    assert main(["export", "--run", str(seeded), "--out", str(tmp_path / "again")]) == 0
+    assert torch.equal(load_model(tmp_path / "again").mean, lm.mean)
+    # what cannot work says what to do, and writes nothing
+    capsys.readouterr()
+    with pytest.raises(SystemExit, match="exists: give another --run, or --force"):
+        main(["vaes-from-model", "--model", str(full), "--run", str(seeded)])
+    with pytest.raises(SystemExit, match="export the run with --full"):
+        main(["vaes-from-model", "--model", str(slim), "--run", str(tmp_path / "none")])
+    assert not (tmp_path / "none").exists()

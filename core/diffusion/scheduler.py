@@ -42,6 +42,19 @@ def training_target(z0: torch.Tensor, noise: torch.Tensor, a_bar: torch.Tensor, 
     raise ValueError(f"unknown prediction_type {prediction_type!r}")
 
 
+def predict_sample(output: torch.Tensor, z_t: torch.Tensor, a_bar: torch.Tensor, prediction_type: str) -> torch.Tensor:
+    """The z0 estimate implied by a denoiser output of `prediction_type` at z_t; `a_bar` a tensor
+    that broadcasts against z_t (training: one timestep a row)."""
+    if prediction_type == "sample":
+        return output
+    a, s = a_bar.sqrt(), (1 - a_bar).sqrt()
+    if prediction_type == "v_prediction":      # z0 = a z_t - s v
+        return a * z_t - s * output
+    if prediction_type == "epsilon":
+        return (z_t - s * output) / a
+    raise ValueError(f"unknown prediction_type {prediction_type!r}")
+
+
 def alpha_bar(scheduler: DDIMScheduler, t: int | torch.Tensor) -> float:
     return float(scheduler.alphas_cumprod[int(t)])
 

@@ -186,6 +186,13 @@ class GuidedMotionConfig:
     # Teacher forcing: Gaussian noise of std ~ U(0, prev_noise) on the true previous-level latent
     # in training, so a level cannot just copy the level above and must read the text.
     prev_noise: float = 0.0
+    # Exposure to the previous level's own errors: in a share `prev_pred` of the training rows the
+    # previous-level latent is that level's denoiser's one-step estimate of it from a noised copy
+    # (timestep ~ U(0, prev_pred_t * T)), not the truth. At sampling time a level reads the level
+    # above's sample, which is less sharp than the truth (ninth session: a walk before gestures lost
+    # half its travel at each level down, not with the true latent above).
+    prev_pred: float = 0.0
+    prev_pred_t: float = 0.5
     # Trainable bag of words beside the frozen text features (left/right/both... reach the model).
     words: list = field(default_factory=list)
 
@@ -219,6 +226,9 @@ class GuidedMotionConfig:
                              f"got {self.prediction_type!r}")
         if self.prev_noise < 0:
             raise ValueError("GuidedMotionConfig: prev_noise must be >= 0")
+        if not 0.0 <= self.prev_pred <= 1.0 or not 0.0 < self.prev_pred_t <= 1.0:
+            raise ValueError(f"GuidedMotionConfig: prev_pred must be in [0, 1] and prev_pred_t in (0, 1], "
+                             f"got {self.prev_pred!r}, {self.prev_pred_t!r}")
 
     def vae(self, level: str) -> VAEConfig:
         return getattr(self, f"vae_{level}")

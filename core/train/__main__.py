@@ -1,4 +1,4 @@
-"""`python -m core.train vae|diffusion|export ...` (also under `torchrun`, one process per GPU).
+"""`python -m core.train vae|diffusion|export|vaes-from-model ...` (also under `torchrun`, one process per GPU).
 
 A stage module `core.train.<stage>` provides either `add_arguments(parser)` + `main(namespace)`
 (as `core.train.vae` does) or just `main(argv: list[str])`."""
@@ -12,22 +12,24 @@ STAGES = {
     "vae": "train one motion VAE level",
     "diffusion": "train the three denoisers",
     "export": "assemble a model folder from a run",
+    "vaes-from-model": "seed a run's VAE stages from a model folder exported with --full",
 }
 
 
 def _load_stage(name: str):
+    module = name.replace("-", "_")
     try:
-        return importlib.import_module(f"core.train.{name}")
+        return importlib.import_module(f"core.train.{module}")
     except ModuleNotFoundError as e:
-        if e.name == f"core.train.{name}":
-            raise SystemExit(f"stage {name!r} is not available: core/train/{name}.py is missing")
+        if e.name == f"core.train.{module}":
+            raise SystemExit(f"stage {name!r} is not available: core/train/{module}.py is missing")
         raise
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in STAGES:
-        usage = "\n".join(f"  {k:10s} {v}" for k, v in STAGES.items())
+        usage = "\n".join(f"  {k:16s} {v}" for k, v in STAGES.items())
         print(f"usage: python -m core.train {{{','.join(STAGES)}}} [options]\n{usage}", file=sys.stderr)
         if argv and argv[0] not in ("-h", "--help"):
             print(f"error: unknown stage {argv[0]!r}", file=sys.stderr)

@@ -262,7 +262,10 @@ STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created
 
 
 def stage_summary(manifest: Mapping) -> dict:
-    return {k: manifest.get(k) for k in STAGE_KEYS}
+    out = {k: manifest.get(k) for k in STAGE_KEYS}
+    if manifest.get("seeded_from"):  # a VAE stage taken from a model folder (core.train.vaes_from_model)
+        out["seeded_from"] = manifest["seeded_from"]
+    return out
 
 
 def check_run_arguments(args) -> None:

@@ -87,7 +87,7 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
         raise FileNotFoundError(f"config file not found: {path} (see configs/README.md, section diffusion)")
     raw = json.loads(path.read_text())
     allowed = {"preset", "denoiser", "gat", "guidance", "cfg_scale", "cond_drop", "train", "comment",
-               "prediction_type", "prev_noise"}
+               "prediction_type", "prev_noise", "prev_pred", "prev_pred_t"}
     unknown = sorted(set(raw) - allowed)
     if unknown:
         raise ValueError(f"{path}: unknown top-level key(s) {unknown}; allowed: {sorted(allowed)}")
@@ -101,7 +101,7 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
             d[f"denoiser_{lvl}"]["node_dim"] = d["gat"]["out_dim"]
     if "guidance" in raw:
         d["guidance"] = {**d["guidance"], **raw["guidance"]}
-    for k in ("cfg_scale", "cond_drop", "prediction_type", "prev_noise"):
+    for k in ("cfg_scale", "cond_drop", "prediction_type", "prev_noise", "prev_pred", "prev_pred_t"):
         if k in raw:
             d[k] = raw[k]
     return GuidedMotionConfig.from_dict(d), DiffusionTrainConfig.from_dict(raw.get("train", {}))
@@ -127,10 +127,37 @@ def load_vaes(run: Path, device="cpu"):
     return vaes
 
 
-def _dataset_items(data: Path, split: str, max_frames: int):
+NORMALIZATION = "normalization.safetensors"
+
+
+def vae_normalization(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """The Mean/Std the VAEs were trained with (RUN/vae_*/final/normalization.safetensors), which
+    their latents and decoders assume; None for a run whose VAE folders predate that file. The three
+    levels must agree: one pair normalises the features that all three encode."""
+    pairs = {}
+    for lvl in LEVELS:
+        path = run / f"vae_{lvl}" / "final" / NORMALIZATION
+        if not path.is_file():
+            return None
+        t = load_file(str(path))
+        pairs[lvl] = (t["mean"].float().numpy(), t["std"].float().numpy())
+    ref = pairs[LEVELS[0]]
+    for lvl in LEVELS[1:]:
+        if not (np.array_equal(pairs[lvl][0], ref[0]) and np.array_equal(pairs[lvl][1], ref[1])):
+            raise SystemExit(f"{run}: vae_{lvl} was trained with another Mean/Std than vae_{LEVELS[0]} "
+                             f"(their final/{NORMALIZATION} differ); retrain it on the same data build")
+    return ref
+
+
+def _dataset_items(data: Path, split: str, max_frames: int, norm=None):
+    """The split's items, normalised with `norm` (the VAEs' Mean/Std) when given, else the data
+    folder's. A data folder rebuilt since the VAEs were trained has a slightly other pair; encoding
+    with it would shift every latent off what the decoders learnt (eighth session: 9.6 -> 22 cm)."""
     from ..data import MotionTextDataset
 
     ds = MotionTextDataset(data, split, max_frames=max_frames, seed=0)
+    if norm is not None:
+        ds.mean, ds.std = (np.asarray(a, dtype=np.float32) for a in norm)
     ds.set_epoch(0)
     return ds
 
@@ -235,6 +262,9 @@ def cache_keys(run: Path, data: Path, split: str, encoder_name: str) -> tuple[st
 
     dh = data_hash(data)
     vae_key = "".join(_file_digest(run / f"vae_{l}" / "final" / "model.safetensors") for l in LEVELS)
+    norm_file = run / f"vae_{LEVELS[-1]}" / "final" / NORMALIZATION
+    if norm_file.is_file():  # the latents are encoded with the VAEs' Mean/Std (vae_normalization)
+        vae_key += _file_digest(norm_file)
     text_key = hashlib.sha256(f"{dh}|{encoder_name}|{split}".encode()).hexdigest()[:24]
     lat_key = hashlib.sha256(f"{dh}|{vae_key}|{split}".encode()).hexdigest()[:24]
     return text_key, lat_key
@@ -248,7 +278,17 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
     rank, world, _ = dist_info()
     if rank == 0:
         if _load_latents(folder, split, lat_key) is None:
-            ds = _dataset_items(data, split, max_frames=min(v.cfg.max_frames for v in vaes.values()))
+            norm = vae_normalization(run)
+            if norm is None:
+                log(f"[diffusion] {run}: the VAE folders keep no {NORMALIZATION}; the latents use {data}'s Mean/Std")
+            else:
+                dmean = np.load(data / "Mean.npy", allow_pickle=False)
+                dstd = np.load(data / "Std.npy", allow_pickle=False)
+                gap = float(np.max(np.abs(dmean - norm[0]) / norm[1]))
+                if gap > 1e-6 or not np.allclose(dstd, norm[1], rtol=1e-6, atol=0):
+                    log(f"[diffusion] {data}'s Mean/Std differ from the VAEs' (mean up to {gap:.3f} std apart); "
+                        "the latents are encoded with the VAEs' pair, which their decoders assume")
+            ds = _dataset_items(data, split, max_frames=min(v.cfg.max_frames for v in vaes.values()), norm=norm)
             if len(ds) == 0:
                 raise ValueError(f"{data}: the {split} split has no usable clip (see its {split}.txt and texts/)")
             _save_latents(folder, split, lat_key, precompute_latents(vaes, ds, log=log))

@@ -1,8 +1,10 @@
 """Assemble a model folder from a training run:
 `python -m core.train export --run runs/default --out models/default [--fp16] [--full] [--data DIR]`.
 
-Reads RUN/vae_*/final and RUN/diffusion/final, takes the normalisation (Mean/Std) of the data
-folder the diffusion stage was trained on (its manifest names it; --data overrides), and writes
+Reads RUN/vae_*/final and RUN/diffusion/final, takes the normalisation (Mean/Std) the VAEs were
+trained with (their final/normalization.safetensors; the data folder's only for a run older than
+that file), records the data folder the diffusion stage read (its manifest names it; --data
+overrides) with its hash, and writes
 config.json, one safetensors per component, normalization.safetensors, manifest.json (commands,
 git commit, data hash, losses of every stage) and LICENSE (CC BY-NC 4.0, inherited from the
 Bandai-Namco data).
@@ -152,7 +154,7 @@ def parse_cfg_scale(text: str):
 
 def export_model(run, out, *, fp16: bool = False, data=None, command=None, full: bool = False,
                  diffusion_from=None, diffusion_stage: str = "diffusion", cfg_scale=None) -> dict:
-    from .diffusion import load_trained_diffusion
+    from .diffusion import load_trained_diffusion, vae_normalization
 
     run, out = Path(run), Path(out)
     if diffusion_from is not None:
@@ -163,11 +165,16 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None, full:
                                 f"(python -m core.train diffusion --run {run}{stage_arg} ...)")
     dman = _read_json(run / diffusion_stage / "final" / "manifest.json")
     data_dir = Path(data) if data is not None else (Path(dman["data_dir"]) if dman.get("data_dir") else None)
-    if data_dir is None or not (data_dir / "Mean.npy").is_file() or not (data_dir / "Std.npy").is_file():
-        raise FileNotFoundError(f"normalisation not found: {data_dir}/Mean.npy and Std.npy are needed; "
-                                "pass --data with the dataset folder the run was trained on")
-    mean = np.load(data_dir / "Mean.npy", allow_pickle=False)
-    std = np.load(data_dir / "Std.npy", allow_pickle=False)
+    # The Mean/Std the VAEs were trained with: their decoders assume it, whatever the data folder
+    # holds now. A run whose VAE folders predate normalization.safetensors falls back to the data's.
+    norm = vae_normalization(run)
+    if norm is None:
+        if data_dir is None or not (data_dir / "Mean.npy").is_file() or not (data_dir / "Std.npy").is_file():
+            raise FileNotFoundError(f"normalisation not found: the VAE folders in {run} keep none and "
+                                    f"{data_dir}/Mean.npy and Std.npy are missing; pass --data with the dataset "
+                                    "folder the VAEs were trained on")
+        norm = (np.load(data_dir / "Mean.npy", allow_pickle=False), np.load(data_dir / "Std.npy", allow_pickle=False))
+    mean, std = norm
     model = load_trained_diffusion(run, stage=diffusion_stage)
     if cfg_scale is not None:   # the sampling scale chosen after training (validated by the config)
         import dataclasses
@@ -189,7 +196,8 @@ def main(argv=None) -> int:
     p.add_argument("--run", default="runs/default", help="run root holding vae_*/final and diffusion/final")
     p.add_argument("--out", default="models/default", help="model folder to write")
     p.add_argument("--fp16", action="store_true", help="store weights as float16 (loaded back as float32)")
-    p.add_argument("--data", default=None, help="dataset folder for Mean/Std (default: the one in the diffusion manifest)")
+    p.add_argument("--data", default=None, help="dataset folder recorded in the manifest (default: the one in the diffusion manifest); "
+                        "its Mean/Std are used only when the VAE folders keep no normalization.safetensors")
     p.add_argument("--full", action="store_true",
                    help="keep the encoders generation never runs (VAE_m, VAE_s's encoder): the folder then "
                         "evaluates every VAE level (python -m core.eval) without the training run")

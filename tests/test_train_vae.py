@@ -297,6 +297,29 @@ def test_cli_trains_resumes_and_exports(tmp_path, hml3d_ref):
     assert r.returncode == 2 and "unknown stage 'nonsense'" in r.stderr
 
 
+def test_resume_keeps_the_stage_s_normalization(tmp_path, hml3d_ref):
+    """A data folder rebuilt since the stage trained (another Mean/Std): --resume keeps the pair the
+    stage was trained with, says so, and its final/ still holds that pair."""
+    data = _hml3d_folder(tmp_path / "data", hml3d_ref)
+    run = tmp_path / "runs"
+    base = [sys.executable, "-m", "core.train", "vae", "--level", "action", "--config", "configs/vae_tiny.json",
+            "--data", str(data), "--run", str(run), "--threads", "1", "--epochs", "50"]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    r = subprocess.run(base + ["--max-steps", "2"], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    norm = run / "vae_action" / "final" / "normalization.safetensors"
+    first = load_file(str(norm))
+    mean, std = np.load(data / "Mean.npy"), np.load(data / "Std.npy")
+    np.save(data / "Mean.npy", (mean + 0.5 * std).astype(mean.dtype))
+    r = subprocess.run(base + ["--resume", "--max-steps", "3"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "Mean/Std differ from the ones this stage was trained with" in r.stdout
+    again = load_file(str(norm))
+    assert torch.equal(again["mean"], first["mean"]) and torch.equal(again["std"], first["std"])
+    assert json.loads((run / "vae_action" / "final" / "metrics.json").read_text())["step"] == 3
+
+
 @pytest.mark.slow  # two processes start torch: ~15 s
 def test_torchrun_ddp_two_cpu_processes(tmp_path, hml3d_ref):
     data = _hml3d_folder(tmp_path / "data", hml3d_ref)

@@ -95,9 +95,12 @@ def load_recipe(path: str | os.PathLike, level: str) -> tuple[VAEConfig, VAETrai
 class DatasetClips:
     """Normalised (T, 263) feature arrays of a `core.data.MotionTextDataset` split, read lazily."""
 
-    def __init__(self, root: str | os.PathLike, split: str, max_frames: int = 100_000):
+    def __init__(self, root: str | os.PathLike, split: str, max_frames: int = 100_000, norm=None):
+        """`norm` (mean, std) replaces the folder's Mean/Std (a resumed stage keeps its own)."""
         from core.data import MotionTextDataset  # imported here: core.data is optional for tests
         self.ds = MotionTextDataset(root, split, max_frames=max_frames, normalize=True)
+        if norm is not None:
+            self.ds.mean, self.ds.std = (np.asarray(a, dtype=np.float32) for a in norm)
         self.root = Path(root)
 
     def __len__(self) -> int:
@@ -476,8 +479,19 @@ def main(args) -> int:
     if not data.is_dir():
         raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
     mean, std = load_normalization(data)
-    train_clips = DatasetClips(data, "train")
-    val_clips = DatasetClips(data, "val")
+    stored = run / f"vae_{args.level}" / "final" / "normalization.safetensors"
+    if args.resume and stored.is_file():
+        # A resumed stage keeps the Mean/Std it was trained with: a data folder rebuilt since has
+        # another pair, which would shift every input off what the encoder and decoder learnt.
+        from safetensors.torch import load_file
+        t = load_file(str(stored))
+        own = t["mean"].float().numpy(), t["std"].float().numpy()
+        if not (np.array_equal(own[0], mean) and np.array_equal(own[1], std)):
+            print(f"[vae/{args.level}] {data}'s Mean/Std differ from the ones this stage was trained with "
+                  f"({stored}); the stage keeps its own", flush=True)
+        mean, std = own
+    train_clips = DatasetClips(data, "train", norm=(mean, std))
+    val_clips = DatasetClips(data, "val", norm=(mean, std))
     if len(val_clips) > tcfg.val_clips:
         val_clips = [val_clips[i] for i in range(tcfg.val_clips)]
     trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",

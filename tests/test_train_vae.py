@@ -264,15 +264,21 @@ def _hml3d_folder(root: Path, hml3d_ref: Path) -> Path:
     return root
 
 
-@pytest.mark.slow  # three interpreter starts: ~15 s idle, a minute on the loaded machine
-def test_cli_trains_resumes_and_exports(tmp_path, hml3d_ref):
+def _cli_run(tmp_path, hml3d_ref, level: str):
+    """A fixture data folder, the tiny VAE CLI command for `level` on it, and a first 2-step run."""
     data = _hml3d_folder(tmp_path / "data", hml3d_ref)
     run = tmp_path / "runs"
-    base = [sys.executable, "-m", "core.train", "vae", "--level", "specific", "--config", "configs/vae_tiny.json",
+    base = [sys.executable, "-m", "core.train", "vae", "--level", level, "--config", "configs/vae_tiny.json",
             "--data", str(data), "--run", str(run), "--threads", "1", "--epochs", "50"]
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     r = subprocess.run(base + ["--max-steps", "2"], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
+    return data, run, base, env, r
+
+
+@pytest.mark.slow  # three interpreter starts: ~15 s idle, a minute on the loaded machine
+def test_cli_trains_resumes_and_exports(tmp_path, hml3d_ref):
+    data, run, base, env, r = _cli_run(tmp_path, hml3d_ref, "specific")
     stage = run / "vae_specific"
     assert "done: epoch" in r.stdout
     r = subprocess.run(base + ["--resume", "--max-steps", "3"], cwd=ROOT, capture_output=True, text=True,
@@ -300,13 +306,7 @@ def test_cli_trains_resumes_and_exports(tmp_path, hml3d_ref):
 def test_resume_keeps_the_stage_s_normalization(tmp_path, hml3d_ref):
     """A data folder rebuilt since the stage trained (another Mean/Std): --resume keeps the pair the
     stage was trained with, says so, and its final/ still holds that pair."""
-    data = _hml3d_folder(tmp_path / "data", hml3d_ref)
-    run = tmp_path / "runs"
-    base = [sys.executable, "-m", "core.train", "vae", "--level", "action", "--config", "configs/vae_tiny.json",
-            "--data", str(data), "--run", str(run), "--threads", "1", "--epochs", "50"]
-    env = {**os.environ, "PYTHONHASHSEED": "0"}
-    r = subprocess.run(base + ["--max-steps", "2"], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
-    assert r.returncode == 0, r.stderr[-2000:]
+    data, run, base, env, _ = _cli_run(tmp_path, hml3d_ref, "action")
     norm = run / "vae_action" / "final" / "normalization.safetensors"
     first = load_file(str(norm))
     mean, std = np.load(data / "Mean.npy"), np.load(data / "Std.npy")

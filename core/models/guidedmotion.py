@@ -75,15 +75,15 @@ class GuidedMotion(nn.Module):
         """`level`'s denoiser's one-step z0 estimate from the true latent noised to a timestep
         ~ U(0, prev_pred_t * T) (its own previous level: the truth); no gradient. What the level
         below reads instead of the truth in a share prev_pred of the training rows."""
-        from ..diffusion.scheduler import predict_sample
+        from ..diffusion.scheduler import add_noise, predict_sample
 
         z0 = latents[level]
         B, dev = z0.shape[0], z0.device
         t_max = max(1, int(round(self.cfg.prev_pred_t * scheduler.config.num_train_timesteps)))
         t = torch.randint(0, t_max, (B,), generator=generator, device="cpu").to(dev)
         noise = torch.randn(z0.shape, generator=generator, device="cpu").to(dev)
-        a = scheduler.alphas_cumprod.to(dev)[t].view(B, 1, 1)
-        z_t = a.sqrt() * z0 + (1 - a).sqrt() * noise
+        z_t = add_noise(scheduler, z0, noise, t)
+        a = scheduler.alphas_cumprod.to(dev, z0.dtype)[t].view(B, 1, 1)
         above = PREVIOUS_LEVEL[level]
         cond = self.condition(level, V, kinds, latents[above] if above else None)
         return predict_sample(self.denoisers[level](z_t, t, cond), z_t, a, self.cfg.prediction_type)

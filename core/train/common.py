@@ -261,6 +261,12 @@ def write_manifest(path: str | os.PathLike, *, data_dir: str | os.PathLike | Non
 STAGE_KEYS = ("command", "git_commit", "data_hash", "epochs", "losses", "created_utc")
 
 
+def read_normalization(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) as float32 arrays from a normalization.safetensors (a VAE stage's final/)."""
+    t = load_file(str(path))
+    return t["mean"].float().numpy(), t["std"].float().numpy()
+
+
 def stage_summary(manifest: Mapping) -> dict:
     out = {k: manifest.get(k) for k in STAGE_KEYS}
     if manifest.get("seeded_from"):  # a VAE stage taken from a model folder (core.train.vaes_from_model)

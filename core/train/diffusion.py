@@ -43,8 +43,9 @@ from torch import nn
 from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
 from ..models.guidedmotion import GuidedMotion
-from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, save_weights,
-                     seed_everything, stage_summary, write_manifest)
+from ..models.io import NORMALIZATION
+from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, read_normalization,
+                     save_weights, seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 CACHE_VERSION = 1
@@ -127,9 +128,6 @@ def load_vaes(run: Path, device="cpu"):
     return vaes
 
 
-NORMALIZATION = "normalization.safetensors"
-
-
 def vae_normalization(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """The Mean/Std the VAEs were trained with (RUN/vae_*/final/normalization.safetensors), which
     their latents and decoders assume; None for a run whose VAE folders predate that file. The three
@@ -139,8 +137,7 @@ def vae_normalization(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
         path = run / f"vae_{lvl}" / "final" / NORMALIZATION
         if not path.is_file():
             return None
-        t = load_file(str(path))
-        pairs[lvl] = (t["mean"].float().numpy(), t["std"].float().numpy())
+        pairs[lvl] = read_normalization(path)
     ref = pairs[LEVELS[0]]
     for lvl in LEVELS[1:]:
         if not (np.array_equal(pairs[lvl][0], ref[0]) and np.array_equal(pairs[lvl][1], ref[1])):
@@ -282,8 +279,8 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
             if norm is None:
                 log(f"[diffusion] {run}: the VAE folders keep no {NORMALIZATION}; the latents use {data}'s Mean/Std")
             else:
-                dmean = np.load(data / "Mean.npy", allow_pickle=False)
-                dstd = np.load(data / "Std.npy", allow_pickle=False)
+                from .vae import load_normalization
+                dmean, dstd = load_normalization(data)
                 gap = float(np.max(np.abs(dmean - norm[0]) / norm[1]))
                 if gap > 1e-6 or not np.allclose(dstd, norm[1], rtol=1e-6, atol=0):
                     log(f"[diffusion] {data}'s Mean/Std differ from the VAEs' (mean up to {gap:.3f} std apart); "

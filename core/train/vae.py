@@ -25,8 +25,9 @@ from core.dataclass_dict import from_dict
 from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
 from core.motion.features import CONTACT
 from core.motion.skeleton import FEET, WRISTS
-from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, save_weights,
-                               seed_everything, write_manifest)
+from core.models.io import NORMALIZATION
+from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, read_normalization,
+                               save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 
 ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
@@ -479,13 +480,11 @@ def main(args) -> int:
     if not data.is_dir():
         raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
     mean, std = load_normalization(data)
-    stored = run / f"vae_{args.level}" / "final" / "normalization.safetensors"
+    stored = run / f"vae_{args.level}" / "final" / NORMALIZATION
     if args.resume and stored.is_file():
         # A resumed stage keeps the Mean/Std it was trained with: a data folder rebuilt since has
         # another pair, which would shift every input off what the encoder and decoder learnt.
-        from safetensors.torch import load_file
-        t = load_file(str(stored))
-        own = t["mean"].float().numpy(), t["std"].float().numpy()
+        own = read_normalization(stored)
         if not (np.array_equal(own[0], mean) and np.array_equal(own[1], std)):
             print(f"[vae/{args.level}] {data}'s Mean/Std differ from the ones this stage was trained with "
                   f"({stored}); the stage keeps its own", flush=True)

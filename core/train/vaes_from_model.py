@@ -12,15 +12,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import torch
-
 from ..models.config import LEVELS
 from .common import atomic_write_json, save_weights
 
 
 def seed_run(model_dir: str | Path, run: str | Path, *, force: bool = False) -> list[Path]:
     """Write RUN/vae_<level>/final/ for every level from the model folder; returns the folders."""
-    from ..models.io import load_model
+    from ..models.io import NORMALIZATION, load_model
 
     model_dir, run = Path(model_dir), Path(run)
     loaded = load_model(model_dir)
@@ -32,16 +30,14 @@ def seed_run(model_dir: str | Path, run: str | Path, *, force: bool = False) -> 
     existing = [run / f"vae_{l}" / "final" for l in LEVELS if (run / f"vae_{l}" / "final").exists()]
     if existing and not force:
         raise SystemExit(f"{existing[0]} exists: give another --run, or --force to overwrite its VAE stages")
-    stages = loaded.manifest.get("stages", {}) if isinstance(loaded.manifest, dict) else {}
-    mean = torch.as_tensor(loaded.mean, dtype=torch.float32)
-    std = torch.as_tensor(loaded.std, dtype=torch.float32)
+    stages = loaded.manifest.get("stages", {})
     out = []
     for level in LEVELS:
         folder = run / f"vae_{level}" / "final"
         folder.mkdir(parents=True, exist_ok=True)
         vae = model.vaes[level].float()
         save_weights(folder / "model.safetensors", vae, metadata={"format": "guidedmotion-vae/1", "level": level})
-        save_weights(folder / "normalization.safetensors", {"mean": mean, "std": std})
+        save_weights(folder / NORMALIZATION, {"mean": loaded.mean.float(), "std": loaded.std.float()})
         atomic_write_json(folder / "config.json", model.cfg.vae(level).to_dict())
         atomic_write_json(folder / "manifest.json", {**stages.get(f"vae_{level}", {}),
                                                       "stage": f"vae_{level}",

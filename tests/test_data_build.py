@@ -169,3 +169,24 @@ def test_bad_source_and_settings(tmp_path, bandai_src):
     with pytest.raises(ValueError, match="comp-min-actions"):
         build(BuildSettings(src=str(tmp_path), out=str(tmp_path / "o"), comp_min_actions=1))
     assert main(["build-bandai", "--src", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_train_compositions_leave_val_and_test_as_they_are(built, tmp_path, bandai_src):
+    out, settings, summary = built
+    more = BuildSettings(**{**settings.__dict__, "out": str(tmp_path / "more"), "train_compositions": 40})
+    assert "train_compositions" not in settings.cache_key() and more.cache_key()["train_compositions"] == 40
+    assert not is_up_to_date(out, more)
+    summary2 = build(more, log=lambda *_: None)
+    assert summary2["compositions"]["train"] == 40 > summary["compositions"]["train"]
+    for split in ("val", "test"):
+        assert summary2["compositions"][split] == summary["compositions"][split]
+        assert names(tmp_path / "more", split) == names(out, split)
+    # each composition is drawn from its own name: the base build's are the first ones, unchanged
+    base = [n for n in names(out, "train") if n.startswith("comp_")]
+    assert base and set(base) < set(names(tmp_path / "more", "train"))
+    for n in base + [n for n in names(out, "test") if n.startswith("comp_")]:
+        a = np.load(out / "new_joints" / f"{n}.npy")
+        b = np.load(tmp_path / "more" / "new_joints" / f"{n}.npy")
+        assert np.array_equal(a, b), n
+    with pytest.raises(ValueError, match="train-compositions"):
+        build(BuildSettings(src=str(tmp_path), out=str(tmp_path / "o"), train_compositions=-1))

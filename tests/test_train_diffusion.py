@@ -402,3 +402,19 @@ def test_vaes_from_model_seed_a_diffusion_run(run_and_data, tmp_path, capsys):
     with pytest.raises(SystemExit, match="export the run with --full"):
         main(["vaes-from-model", "--model", str(slim), "--run", str(tmp_path / "none")])
     assert not (tmp_path / "none").exists()
+
+
+def test_sampling_weights_hold_the_compositions_share():
+    from core.train.diffusion import sampling_weights
+
+    names = ([f"comp_train_{i:05d}" for i in range(30)] + [f"dataset-1_bow_normal_{i:03d}" for i in range(2)]
+             + [f"dataset-1_walk_normal_{i:03d}" for i in range(8)])
+    natural = sampling_weights(names, 0.5)
+    assert natural[:30].sum() == pytest.approx(0.75)          # their share of the items
+    held = sampling_weights(names, 0.5, comp_share=0.4)
+    assert held.sum() == pytest.approx(1.0) and held[:30].sum() == pytest.approx(0.4)
+    assert np.allclose(held[:30], held[0])
+    # among the single clips the class balance is unchanged: bow 2 clips, walk 8 -> per clip 2x
+    assert held[30] / held[32] == pytest.approx(2.0) and natural[30] / natural[32] == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="comp_share"):
+        sampling_weights(names, 0.5, comp_share=1.0)

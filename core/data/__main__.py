@@ -16,6 +16,9 @@ def main(argv=None) -> int:
     b.add_argument("--limit", type=int, default=None, help="use N clips spread over the index (quick builds)")
     b.add_argument("--clips", default=None, help="comma-separated clip names (file stems) to build from")
     b.add_argument("--compositions", type=int, default=3000, help="number of multi-action compositions")
+    b.add_argument("--train-compositions", type=int, default=None,
+                   help="compositions of the train split alone (default: its share of --compositions); "
+                        "val and test keep theirs, so evaluations stay comparable")
     b.add_argument("--comp-min-actions", type=int, default=2)
     b.add_argument("--comp-max-actions", type=int, default=4)
     b.add_argument("--comp-min-frames", type=int, default=120,
@@ -44,7 +47,8 @@ def main(argv=None) -> int:
 
     settings = BuildSettings(
         src=a.src, out=a.out, limit=a.limit,
-        clips=tuple(c.strip() for c in a.clips.split(",") if c.strip()) if a.clips else None, compositions=a.compositions, workers=a.workers, seed=a.seed,
+        clips=tuple(c.strip() for c in a.clips.split(",") if c.strip()) if a.clips else None, compositions=a.compositions,
+        train_compositions=a.train_compositions, workers=a.workers, seed=a.seed,
         min_frames=a.min_frames, max_frames=a.max_frames, mirror=not a.no_mirror,
         captions_per_clip=a.captions_per_clip, comp_min_actions=a.comp_min_actions, comp_max_actions=a.comp_max_actions,
         comp_min_frames=a.comp_min_frames, comp_by_content=a.comp_by_content,

@@ -35,6 +35,9 @@ class BuildSettings:
     limit: int | None = None  # first N clips, evenly spread over the index (for quick builds)
     clips: tuple[str, ...] | None = None  # only these clip names (file stems), e.g. a test fixture
     compositions: int = 3000
+    # the train split's own count (None: its share of `compositions`, like val and test); more
+    # training compositions leave val/test, and so every evaluation set, as they are
+    train_compositions: int | None = None
     workers: int = 2
     seed: int = 0
     min_frames: int = 10  # HumanML3D drops < 40; that would lose most raise-hand clips
@@ -59,6 +62,8 @@ class BuildSettings:
             raise ValueError("need 2 <= --min-frames < --max-frames")
         if self.compositions < 0 or self.captions_per_clip < 1 or self.workers < 1:
             raise ValueError("--compositions must be >= 0, --captions-per-clip and --workers >= 1")
+        if self.train_compositions is not None and self.train_compositions < 0:
+            raise ValueError("--train-compositions must be >= 0")
 
     def cache_key(self) -> dict:
         """Everything that changes the output (not where it goes, nor how many workers make it)."""
@@ -68,6 +73,8 @@ class BuildSettings:
         d["ratios"] = list(self.ratios)
         if not self.comp_by_content:
             d.pop("comp_by_content")  # off (--no-comp-by-content) keeps the key of builds made before it existed
+        if self.train_compositions is None:
+            d.pop("train_compositions")  # unset keeps the key of builds made before it existed
         if self.clips is None:
             d.pop("clips")  # optional filters enter the key only when set
         else:
@@ -194,6 +201,8 @@ def _build(settings: BuildSettings, imap, log) -> dict:
         n_items = sum(len(v) for v in by_split.values())
         for s in SPLITS:
             n = round(settings.compositions * len(by_split[s]) / max(n_items, 1))
+            if s == "train" and settings.train_compositions is not None:
+                n = settings.train_compositions  # names are drawn per item: the first ones stay the same
             made = build_compositions(by_split[s], n, settings, split_name=s)
             # features in the pool; the result order does not matter, the names are fixed
             list(imap(_write_composition, [(str(out), it.name, j) for it, j in made]))

@@ -70,6 +70,7 @@ class DiffusionTrainConfig:
     lr_min: float = 1e-5
     ema: float = 0.0           # EMA decay of the exported weights (0 = export the raw weights)
     balance: float = 0.0       # single clips drawn with weight n_class^-balance (0 = uniform; 0.5 = sqrt)
+    comp_share: float = 0.0    # > 0: compositions drawn in this share of the rows (0 = their share of the items)
     patience: int = 0          # stop after this many epochs without a better val loss (0 = off)
     vocab_min_count: int = 0   # > 0: a word bag over the training captions' words seen this often
     log_every: int = 0         # progress line every N steps (0 = epoch lines only)
@@ -360,9 +361,13 @@ def vocabulary_summary(cache: TrainingCache) -> dict:
             "source": "Bandai-Namco Research Motion Dataset 1 and 2 (CC BY-NC 4.0), captions of core.data.captions"}
 
 
-def sampling_weights(names: list[str], power: float) -> np.ndarray:
-    """Per-item probabilities: compositions keep their natural share; single clips of class c get
-    weight n_c^-power among themselves (power 0.5: bow, 15 source clips, goes from 0.3 % to ~2 %)."""
+def sampling_weights(names: list[str], power: float, comp_share: float = 0.0) -> np.ndarray:
+    """Per-item probabilities: compositions keep their natural share (or `comp_share` > 0 of the
+    draws, so more compositions in a build need not take rows from the single clips); single clips
+    of class c get weight n_c^-power among themselves (power 0.5: bow, 15 source clips, goes from
+    0.3 % to ~2 %)."""
+    if not 0.0 <= comp_share < 1.0:
+        raise ValueError(f"comp_share must be in [0, 1), got {comp_share}")
     classes = [content_class(n) for n in names]
     counts: dict[str, int] = {}
     for c in classes:
@@ -370,7 +375,8 @@ def sampling_weights(names: list[str], power: float) -> np.ndarray:
     is_comp = np.array([c == "composition" for c in classes])
     w = np.array([counts[c] ** -power for c in classes], dtype=np.float64)
     p = np.zeros(len(names))
-    comp_share = is_comp.mean()
+    if comp_share <= 0 or not is_comp.any() or is_comp.all():
+        comp_share = is_comp.mean()
     if is_comp.any():
         p[is_comp] = comp_share / is_comp.sum()
     if (~is_comp).any():
@@ -435,7 +441,8 @@ class DiffusionTrainer:
         # EMA of every trainable tensor (buffers included, copied as they are).
         self.ema = ({k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
                     if tcfg.ema > 0 else None)
-        self.weights = sampling_weights(train.names, tcfg.balance) if tcfg.balance > 0 else None
+        self.weights = (sampling_weights(train.names, tcfg.balance, tcfg.comp_share)
+                        if tcfg.balance > 0 or tcfg.comp_share > 0 else None)
         self.loop = TrainLoop(self, name="diffusion", early_stop=EarlyStop(tcfg.patience, "total", "best_val", "val loss"))
         if resume:
             self._resume()

@@ -70,7 +70,10 @@ class MotionTextDataset(torch.utils.data.Dataset):
         fps: float | None = None,
         seed: int = 0,
         caption_index: int | None = None,
+        norm=None,
     ):
+        """`norm` (mean, std): normalise with this pair instead of the folder's Mean.npy / Std.npy
+        (the pair a trained VAE assumes, when the folder was rebuilt since)."""
         self.root = Path(root)
         if split not in SPLITS and not (self.root / f"{split}.txt").is_file():
             raise DatasetError(f"unknown split {split!r}: expected one of {SPLITS} (a {split}.txt in {self.root})")
@@ -89,7 +92,9 @@ class MotionTextDataset(torch.utils.data.Dataset):
         self.seed, self.epoch = int(seed), 0
         self.caption_index = caption_index
         self.mean = self.std = None
-        if normalize:
+        if normalize and norm is not None:
+            self.mean, self.std = (np.asarray(a, dtype=np.float32) for a in norm)
+        elif normalize:
             try:
                 self.mean = np.load(self.root / "Mean.npy", allow_pickle=False).astype(np.float32)
                 self.std = np.load(self.root / "Std.npy", allow_pickle=False).astype(np.float32)

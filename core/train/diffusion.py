@@ -153,9 +153,7 @@ def _dataset_items(data: Path, split: str, max_frames: int, norm=None):
     with it would shift every latent off what the decoders learnt (eighth session: 9.6 -> 22 cm)."""
     from ..data import MotionTextDataset
 
-    ds = MotionTextDataset(data, split, max_frames=max_frames, seed=0)
-    if norm is not None:
-        ds.mean, ds.std = (np.asarray(a, dtype=np.float32) for a in norm)
+    ds = MotionTextDataset(data, split, max_frames=max_frames, seed=0, norm=norm)
     ds.set_epoch(0)
     return ds
 

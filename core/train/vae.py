@@ -99,9 +99,7 @@ class DatasetClips:
     def __init__(self, root: str | os.PathLike, split: str, max_frames: int = 100_000, norm=None):
         """`norm` (mean, std) replaces the folder's Mean/Std (a resumed stage keeps its own)."""
         from core.data import MotionTextDataset  # imported here: core.data is optional for tests
-        self.ds = MotionTextDataset(root, split, max_frames=max_frames, normalize=True)
-        if norm is not None:
-            self.ds.mean, self.ds.std = (np.asarray(a, dtype=np.float32) for a in norm)
+        self.ds = MotionTextDataset(root, split, max_frames=max_frames, normalize=True, norm=norm)
         self.root = Path(root)
 
     def __len__(self) -> int:

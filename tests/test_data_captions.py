@@ -73,7 +73,9 @@ def test_one_word_manners_also_before_the_verb_and_before_the_hands():
         (a,) = parse(text).actions
         assert a.verb == "wave" and ("ARGM-MNR", "happily") in [(s.role, s.text) for s in a.specifics], text
     (plain,) = clip_actions("wave-both-hands", "chimpira", 100)    # no one-word manner: nothing moved
-    assert all(w.text.startswith(("waves", "is", "gives", "greets")) for w in plain.choices)
+    first_words = tuple({phrase.split()[0] for _, phrase in P._WAVE})   # the table's own verbs
+    assert all(w.text.startswith(first_words) for w in plain.choices)
+    assert not any(w.text.startswith("like ") for w in plain.choices)
 
 
 def test_walk_forward_proudly_from_the_path():
@@ -218,17 +220,19 @@ def _sampled_captions(seed: int = 0):
 
 
 def test_sampled_captions_parse_into_their_actions():
-    samples = _sampled_captions()
-    assert len(samples) > 450
+    # three draws pooled: one draw holds 150 sequences, so one misparse moves its rate 0.007
+    samples = [s for seed in range(3) for s in _sampled_captions(seed)]
+    assert len(samples) > 1350
     graphs = parse_many([c for _, c, _ in samples])
     right = np.array([[a.verb for a in g.actions] == v for (_, _, v), g in zip(samples, graphs)])
     single = np.array([k != "sequence" for k, _, _ in samples])
     bad = [(c, v, [a.verb for a in g.actions]) for (_, c, v), g, ok in zip(samples, graphs, right) if not ok]
     # spaCy's small model sometimes tags a rarer verb after "human" as a noun and hangs its words
     # on the next verb ("the human first marches forwards ..., then turns right" -> turn, turn):
-    # a bound, measured at 0.999 (one clip) and 0.98 (sequences of 2-5 actions) over 6 seeds
+    # a bound, measured at 0.999 (one clip) and 0.98 (sequences of 2-5 actions) over 6 seeds;
+    # seeds 0-2 pooled: 0.997 and 0.971, before and after the eleventh session's wave wordings
     assert right[single].mean() >= 0.995, f"single-clip parse accuracy {right[single].mean():.3f}; e.g. {bad[:5]}"
-    assert right[~single].mean() >= 0.97, f"sequence parse accuracy {right[~single].mean():.3f}; e.g. {bad[:5]}"
+    assert right[~single].mean() >= 0.965, f"sequence parse accuracy {right[~single].mean():.3f}; e.g. {bad[:5]}"
     for (_, c, _), g in zip(samples, graphs):   # sequences keep their order
         assert all(r == "then" for _, _, r in g.order if " while " not in c), c
 

@@ -62,6 +62,33 @@ def test_each_level_reads_only_its_nodes(dens, inputs, kind, changes):
             assert torch.equal(a, b), f"{l} must not read node kind {kind}"
 
 
+def test_motion_level_reading_the_action_nodes_too(inputs, tmp_path):
+    nodes, kinds, prev, z = inputs
+    torch.manual_seed(0)
+    cfg = DenoiserConfig(level="motion", num_tokens=2, latent_dim=D, node_dim=NODE, width=32, layers=2,
+                         heads=2, ff=64, dropout=0.0, reads=[1, 0])
+    den = Denoiser(cfg).eval()
+    assert cfg.node_kinds == (0, 1) and DenoiserConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    for kind, reads in ((1, True), (2, False)):
+        edited = nodes.clone()
+        edited[0][kinds[0] == kind] += 1.0
+        a, b = (run(den, "motion", n, kinds, prev, z)[0] for n in (nodes, edited))
+        assert ((a - b).abs().max() > 1e-4) == reads, f"node kind {kind}"
+    # the order of the actions reaches it: swapping the two actions changes the output
+    swapped = nodes.clone()
+    swapped[0, [1, 2]] = nodes[0, [2, 1]]
+    assert (run(den, "motion", nodes, kinds, prev, z)[0] - run(den, "motion", swapped, kinds, prev, z)[0]).abs().max() > 1e-4
+    # a folder written before the key existed reads as the paper's kinds
+    old = cfg.to_dict()
+    del old["reads"]
+    assert DenoiserConfig.from_dict(old).node_kinds == (0,)
+    with pytest.raises(ValueError, match="include the motion level's own"):
+        DenoiserConfig(level="motion", num_tokens=2, latent_dim=D, node_dim=NODE, reads=[1])
+    with pytest.raises(ValueError, match="node kinds among 0"):
+        DenoiserConfig(level="action", num_tokens=4, latent_dim=D, prev_tokens=2, prev_latent_dim=D,
+                       node_dim=NODE, reads=[0, 1, 5])
+
+
 def test_previous_level_latent_conditions(dens, inputs):
     nodes, kinds, prev, z = inputs
     for l in ("action", "specific"):

@@ -418,3 +418,19 @@ def test_sampling_weights_hold_the_compositions_share():
     assert held[30] / held[32] == pytest.approx(2.0) and natural[30] / natural[32] == pytest.approx(2.0)
     with pytest.raises(ValueError, match="comp_share"):
         sampling_weights(names, 0.5, comp_share=1.0)
+
+
+def test_recipe_reads_key_sets_the_levels_node_kinds(tmp_path):
+    from core.train.diffusion import load_recipe
+
+    vaes = {lvl: vae_preset("tiny", lvl) for lvl in ("motion", "action", "specific")}
+    root = Path(__file__).resolve().parents[1]
+    cfg, _ = load_recipe(root / "configs" / "diffusion_reads.json", vaes)
+    assert cfg.denoiser("motion").node_kinds == (0, 1)
+    assert cfg.denoiser("action").node_kinds == (0, 1) and cfg.denoiser("specific").node_kinds == (0, 1, 2)
+    cfg, _ = load_recipe(root / "configs" / "diffusion_small.json", vaes)
+    assert cfg.denoiser("motion").node_kinds == (0,) and cfg.denoiser("motion").reads is None
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"preset": "tiny", "reads": {"global": [0, 1]}}))
+    with pytest.raises(ValueError, match="must map levels"):
+        load_recipe(bad, vaes)

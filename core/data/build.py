@@ -24,7 +24,7 @@ from .normalization import RunningMoments
 from .splits import DEFAULT_RATIOS, SPLITS, split_recordings
 from .tokens import tokenize_many
 
-BUILD_VERSION = 4  # 4: human-worded captions (core.data.paraphrases); bump when the output of the same settings changes
+BUILD_VERSION = 5  # 4: human-worded captions (core.data.paraphrases); 5: more wave wordings; bump when the output of the same settings changes
 OUTPUT_DIRS = ("new_joints", "new_joint_vecs", "texts", "actions")
 
 

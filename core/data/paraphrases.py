@@ -178,6 +178,18 @@ _WAVE = [
     ("wave", "gives a wave with {obj}"),
     ("greet", "greets someone by waving {obj}"),
     ("wave", "waves {obj} to say hello"),
+    # Other describers' words for the same swing (eleventh session): KIT-ML's own wave
+    # descriptions ("makes a waving motion", "waves twice", "waves goodbye") and verbs of a
+    # side-to-side hand movement, so a wave is not only the word "wave" (docs/MODEL_NOTES.md).
+    ("make", "makes a waving motion with {obj}"),
+    ("perform", "performs a waving motion with {obj}"),
+    ("wave", "waves a few times with {obj}"),
+    ("wave", "waves twice with {obj}"),
+    ("wave", "waves goodbye with {obj}"),
+    ("shake", "shakes {obj} from side to side"),
+    ("swing", "swings {obj} back and forth overhead"),
+    ("wiggle", "wiggles {obj}"),
+    ("wiggle", "wiggles {obj} in the air"),
 ]
 
 

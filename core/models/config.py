@@ -40,8 +40,15 @@ class DenoiserConfig:
     max_actions: int = 8         # action-order embeddings; later actions share the last one
     flip_sin_to_cos: bool = True
     freq_shift: float = 0.0
+    # Node kinds read beyond the paper's LEVEL_NODE_KINDS (None: exactly those). [0, 1] at the
+    # motion level lets it read the action nodes, in order, besides the motion node: the GAT's
+    # motion node can collapse onto one action of three (docs/MODEL_NOTES.md, eleventh session).
+    reads: list[int] | None = None
 
     def __post_init__(self):
+        own = set(LEVEL_NODE_KINDS.get(self.level, ()))
+        if self.reads is not None:
+            self.reads = sorted({int(k) for k in self.reads})
         checks = [
             (self.level in LEVELS, f"level must be one of {LEVELS}, got {self.level!r}"),
             (self.width % self.heads == 0, f"width {self.width} must be divisible by heads {self.heads}"),
@@ -50,6 +57,9 @@ class DenoiserConfig:
             ((self.prev_tokens > 0) == (PREVIOUS_LEVEL[self.level] is not None),
              f"level {self.level!r} {'needs' if PREVIOUS_LEVEL[self.level] else 'takes no'} previous-level latent tokens"),
             (self.max_actions >= 1, "max_actions must be >= 1"),
+            (self.reads is None or (set(self.reads) <= {0, 1, 2} and own <= set(self.reads)),
+             f"reads must be node kinds among 0 (motion), 1 (action), 2 (specific) that include the "
+             f"{self.level} level's own {sorted(own)}, got {self.reads}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -57,7 +67,7 @@ class DenoiserConfig:
 
     @property
     def node_kinds(self) -> tuple[int, ...]:
-        return LEVEL_NODE_KINDS[self.level]
+        return LEVEL_NODE_KINDS[self.level] if self.reads is None else tuple(self.reads)
 
     def to_dict(self) -> dict:
         return asdict(self)

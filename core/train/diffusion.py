@@ -89,7 +89,7 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
         raise FileNotFoundError(f"config file not found: {path} (see configs/README.md, section diffusion)")
     raw = json.loads(path.read_text())
     allowed = {"preset", "denoiser", "gat", "guidance", "cfg_scale", "cond_drop", "train", "comment",
-               "prediction_type", "prev_noise", "prev_pred", "prev_pred_t"}
+               "prediction_type", "prev_noise", "prev_pred", "prev_pred_t", "reads"}
     unknown = sorted(set(raw) - allowed)
     if unknown:
         raise ValueError(f"{path}: unknown top-level key(s) {unknown}; allowed: {sorted(allowed)}")
@@ -97,6 +97,12 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
     d = cfg.to_dict()
     for lvl in LEVELS:
         d[f"denoiser_{lvl}"].update(raw.get("denoiser", {}))
+    # "reads": {level: node kinds}, the nodes a level's denoiser reads beyond the paper's
+    reads = raw.get("reads", {})
+    if not isinstance(reads, dict) or set(reads) - set(LEVELS):
+        raise ValueError(f"{path}: \"reads\" must map levels {list(LEVELS)} to node kinds, got {reads!r}")
+    for lvl, kinds in reads.items():
+        d[f"denoiser_{lvl}"]["reads"] = kinds
     if "gat" in raw:
         d["gat"].update(raw["gat"])
         for lvl in LEVELS:

@@ -53,9 +53,9 @@ SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS"
 # weights to a VAE_s trained after it (how the sixth session's model was made).
 # The diffusion stage the export reads, and the classifier-free guidance scale stored in the folder:
 # lower at the motion and specific levels, where a high scale made the seeds too alike (MModality;
-# the sweep in docs/MODEL_NOTES.md)
+# the sweeps in docs/MODEL_NOTES.md: 1.5 there until the tenth session, 1.25 since the eleventh)
 EXPORT_DIFFUSION="${GM_EXPORT_DIFFUSION:-diffusion}"
-CFG_DEFAULT='{"motion": 1.5, "action": 2.5, "specific": 1.5}'
+CFG_DEFAULT='{"motion": 1.25, "action": 2.5, "specific": 1.25}'
 CFG_SCALE="${GM_CFG_SCALE:-$CFG_DEFAULT}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
 DIFF_CONFIG="${GM_DIFF_CONFIG:-configs/diffusion_small.json}"

@@ -64,7 +64,7 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
     assert json.loads((run / "diffusion_specific" / "final" / "metrics.json").read_text())["step"] == 4
     cfg = json.loads((model / "config.json").read_text())
     assert cfg["vae_specific"] == json.loads((run / "vae_specific" / "final" / "config.json").read_text())
-    assert cfg["cfg_scale"] == {"motion": 1.5, "action": 2.5, "specific": 1.5}
+    assert cfg["cfg_scale"] == {"motion": 1.25, "action": 2.5, "specific": 1.25}
     # --full: every encoder is kept, so the folder evaluates all VAE levels on its own
     assert set(manifest["parts"].values()) == {"full"}
     assert "CC BY-NC 4.0" in (model / "LICENSE").read_text()

@@ -425,10 +425,10 @@ def test_recipe_reads_key_sets_the_levels_node_kinds(tmp_path):
 
     vaes = {lvl: vae_preset("tiny", lvl) for lvl in ("motion", "action", "specific")}
     root = Path(__file__).resolve().parents[1]
-    cfg, _ = load_recipe(root / "configs" / "diffusion_reads.json", vaes)
+    cfg, _ = load_recipe(root / "configs" / "diffusion_small.json", vaes)   # the shipped recipe
     assert cfg.denoiser("motion").node_kinds == (0, 1)
     assert cfg.denoiser("action").node_kinds == (0, 1) and cfg.denoiser("specific").node_kinds == (0, 1, 2)
-    cfg, _ = load_recipe(root / "configs" / "diffusion_small.json", vaes)
+    cfg, _ = load_recipe(root / "configs" / "diffusion_tiny.json", vaes)    # no "reads": the paper's
     assert cfg.denoiser("motion").node_kinds == (0,) and cfg.denoiser("motion").reads is None
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"preset": "tiny", "reads": {"global": [0, 1]}}))

@@ -230,7 +230,9 @@ def test_sampled_captions_parse_into_their_actions():
     # spaCy's small model sometimes tags a rarer verb after "human" as a noun and hangs its words
     # on the next verb ("the human first marches forwards ..., then turns right" -> turn, turn):
     # a bound, measured at 0.999 (one clip) and 0.98 (sequences of 2-5 actions) over 6 seeds;
-    # seeds 0-2 pooled: 0.997 and 0.971, before and after the eleventh session's wave wordings
+    # seeds 0-2 pooled, sequences: 0.971 with the tenth session's tables, 0.967 with the eleventh's
+    # wave wordings (other captions drawn; the misses lose the action after "then <adverb> <verb>",
+    # whichever verb comes before it: waves, raises and wiggles alike)
     assert right[single].mean() >= 0.995, f"single-clip parse accuracy {right[single].mean():.3f}; e.g. {bad[:5]}"
     assert right[~single].mean() >= 0.965, f"sequence parse accuracy {right[~single].mean():.3f}; e.g. {bad[:5]}"
     for (_, c, _), g in zip(samples, graphs):   # sequences keep their order

@@ -62,7 +62,7 @@ def test_each_level_reads_only_its_nodes(dens, inputs, kind, changes):
             assert torch.equal(a, b), f"{l} must not read node kind {kind}"
 
 
-def test_motion_level_reading_the_action_nodes_too(inputs, tmp_path):
+def test_motion_level_reading_the_action_nodes_too(inputs):
     nodes, kinds, prev, z = inputs
     torch.manual_seed(0)
     cfg = DenoiserConfig(level="motion", num_tokens=2, latent_dim=D, node_dim=NODE, width=32, layers=2,

@@ -40,7 +40,7 @@ class DenoiserConfig:
     max_actions: int = 8         # action-order embeddings; later actions share the last one
     flip_sin_to_cos: bool = True
     freq_shift: float = 0.0
-    # Node kinds read beyond the paper's LEVEL_NODE_KINDS (None: exactly those). [0, 1] at the
+    # The node kinds this denoiser reads, a superset of the paper's LEVEL_NODE_KINDS (None: those). [0, 1] at the
     # motion level lets it read the action nodes, in order, besides the motion node: the GAT's
     # motion node can collapse onto one action of three (docs/MODEL_NOTES.md, eleventh session).
     reads: list[int] | None = None

@@ -97,7 +97,7 @@ def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfi
     d = cfg.to_dict()
     for lvl in LEVELS:
         d[f"denoiser_{lvl}"].update(raw.get("denoiser", {}))
-    # "reads": {level: node kinds}, the nodes a level's denoiser reads beyond the paper's
+    # "reads": {level: node kinds}, all the nodes a level's denoiser reads (the paper's and more)
     reads = raw.get("reads", {})
     if not isinstance(reads, dict) or set(reads) - set(LEVELS):
         raise ValueError(f"{path}: \"reads\" must map levels {list(LEVELS)} to node kinds, got {reads!r}")

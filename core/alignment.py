@@ -5,8 +5,9 @@ action (one clip, several variants, or None), `align_actions` returns one (start
 per action (end exclusive) that together cover 0..T in order.
 
 Method: every frame becomes a root-invariant pose vector (joint positions relative to the pelvis
-in the body's facing frame, heights kept, plus joint velocities in that frame), so a take and a
-local action compare whatever their place and heading on the floor. A frame's cost for action k
+in the body's facing frame, heights kept, joint velocities in that frame, and the rate at which
+the heading turns), so a take and a local action compare whatever their place and heading on the
+floor, and a turn still differs from a straight walk. A frame's cost for action k
 is its squared distance to the nearest frame of k's local action (any variant), as a log-ratio to
 the frame's mean over the actions, so only the *relative* fit matters. A dynamic programme then picks the cut frames that minimise the summed costs plus a
 length prior: each segment should last about its share of T, in proportion to the local actions'
@@ -22,11 +23,15 @@ __all__ = ["pose_features", "frame_costs", "segment", "align_actions", "boundary
 
 PELVIS, L_HIP, R_HIP, L_SHOULDER, R_SHOULDER = 0, 1, 2, 16, 17
 FPS = 20.0
-# Measured on 181 test-split compositions aligned against other takes of their clips (mean
-# boundary error 1.8 frames; 0 -> 3.2, 2 -> 3.5, 8 -> 9.5 for the length weight; velocity
-# weights 0.25-1 and cost smoothing over 5-9 frames change it by < 0.5 frame).
+# Chosen on 100 val-split compositions aligned against the shipped model's own local actions
+# (twelfth session; mean boundary error 9.3 -> 6.1 frames; docs/MODEL_NOTES.md): without the yaw
+# rate a turn looks like a walk, and a strong length prior overrules the poses, since a
+# composition's walk is cropped to any length. Against other takes of the clips (181 test
+# compositions) the error was 1.8 frames with the earlier 0.5 length weight and no yaw rate.
 VELOCITY_WEIGHT = 0.5    # metres per second count half as much as metres of pose
-LENGTH_WEIGHT = 0.5      # strength of the length prior (per frame of expected length)
+YAW_RATE_WEIGHT = 3.0    # radians per second of heading change, against metres of pose
+YAW_RATE_FRAMES = 9      # the yaw rate averaged over this window: a gait sways a few degrees a step
+LENGTH_WEIGHT = 0.15     # strength of the length prior (per frame of expected length)
 _EPS = 1e-6
 
 
@@ -40,8 +45,9 @@ def _check(joints, what: str) -> np.ndarray:
 
 
 def pose_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
-    """(T, 132) root-invariant frame vectors: 22 positions relative to the pelvis on the floor,
-    turned into the facing frame (heights kept), and 22 velocities (m/s) in the same frame."""
+    """(T, 133) root-invariant frame vectors: 22 positions relative to the pelvis on the floor,
+    turned into the facing frame (heights kept), 22 velocities (m/s) in the same frame, and the
+    heading's turning rate (rad/s, averaged over YAW_RATE_FRAMES)."""
     j = _check(joints, "pose_features")
     across = (j[:, R_HIP] - j[:, L_HIP]) + (j[:, R_SHOULDER] - j[:, L_SHOULDER])
     heading = np.arctan2(across[:, 2], -across[:, 0])  # forward = up x across, on the floor
@@ -60,8 +66,14 @@ def pose_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
     if len(j) > 1:
         vel[:-1] = (j[1:] - j[:-1]) * fps
         vel[-1] = vel[-2]
-    feats = np.concatenate([to_body(rel), VELOCITY_WEIGHT * to_body(vel)], axis=1)
-    return feats.reshape(len(j), -1)
+    turn = np.zeros(len(j))
+    if len(j) > 1:
+        turn = np.gradient(np.unwrap(heading)) * fps
+        if len(j) >= YAW_RATE_FRAMES:
+            half = YAW_RATE_FRAMES // 2
+            turn = np.convolve(np.pad(turn, half, mode="edge"), np.ones(YAW_RATE_FRAMES) / YAW_RATE_FRAMES, mode="valid")
+    feats = np.concatenate([to_body(rel), VELOCITY_WEIGHT * to_body(vel)], axis=1).reshape(len(j), -1)
+    return np.concatenate([feats, YAW_RATE_WEIGHT * turn[:, None]], axis=1)
 
 
 def _nearest_sq(a: np.ndarray, b: np.ndarray) -> np.ndarray:

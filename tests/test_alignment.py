@@ -54,7 +54,22 @@ def test_pose_features_ignore_place_and_heading(data):
     j = _load(data, "dataset-2_walk-turn-left_masculine_001")
     moved = rotate_y(j, 1.3) + np.array([2.0, 0.0, -5.0])
     np.testing.assert_allclose(pose_features(moved), pose_features(j), atol=1e-4)
-    assert pose_features(j).shape == (len(j), 132)
+    assert pose_features(j).shape == (len(j), 133)
+
+
+def test_pose_features_carry_the_turning_rate(data):
+    """The last column is the heading's turning rate (rad/s): it integrates to a turn clip's heading
+    change (left = +, the data's convention) and stays near 0 on a straight walk; heading-invariant
+    positions alone cannot tell a turn from a walk."""
+    from core.alignment import FPS, YAW_RATE_WEIGHT
+    from core.data.trajectory import summarize_path
+    for name in ("dataset-2_walk-turn-left_masculine_001", "dataset-2_walk-turn-right_normal_001"):
+        j = _load(data, name)
+        turned = np.degrees(pose_features(j)[:, -1].sum() / (YAW_RATE_WEIGHT * FPS))
+        assert abs(turned - summarize_path(j).turn_deg) <= 20, (name, turned, summarize_path(j).turn_deg)
+        assert abs(turned) >= 45
+    straight = pose_features(_load(data, "dataset-2_walk_masculine_014"))[:, -1] / YAW_RATE_WEIGHT
+    assert np.degrees(abs(straight.sum()) / FPS) < 30
 
 
 def test_two_joined_clips_split_where_they_meet(data, other_take):
@@ -94,7 +109,8 @@ def test_test_split_compositions(data, other_take):
         if n == 40:
             break
     assert n == 40
-    assert np.mean(errs) <= 4.0, np.mean(errs)
+    # 1.32 frames; 2.57 before the turning rate and the lighter length prior (twelfth session)
+    assert np.mean(errs) <= 2.0, np.mean(errs)
     assert np.mean(errs) < 0.5 * np.mean(prior_errs), (np.mean(errs), np.mean(prior_errs))
 
 

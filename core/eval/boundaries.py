@@ -7,10 +7,12 @@ boundaries (actions/<name>.json, frames, end exclusive). For each composition of
 first caption whose parse has as many actions as the truth is generated at the composition's
 length, and three numbers are kept per inner boundary (|frames|):
 
-- take:  the generated take's action_ranges vs the true boundaries (where the model put the
-         actions and where the aligner finds them, together; the issue's target: <= 10 frames);
-- data:  the real composition aligned against the model's own local actions (the aligner and the
-         local actions alone, without the model's choice of timing);
+- data:  the real composition aligned against the model's own local actions: the method that
+         fills MotionResult.action_ranges, on a motion whose true boundaries are known (the
+         number docs/RESULTS.md holds against the issue's <= 10 frames);
+- take:  the generated take's action_ranges vs the source composition's boundaries: the model
+         picks its own timing (a caption does not say how long the walk lasts), so this mixes
+         that choice with the aligner's error and has no true boundary of its own;
 - prior: the take split by the local actions' lengths only (what the poses add over a guess).
 """
 from __future__ import annotations

@@ -73,18 +73,20 @@ class InProcessBackend(Backend):
                 "graph": parsed.graph.to_dict()}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 n_variants=None, variants=None, foot_lock=True, progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,
+                 cancel=None) -> GenerationOutput:
         picked, n_variants = variant_request(variants, n_variants)
         pipe = self.pipeline
         r = pipe.generate(text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
                           local_actions=local_actions, n_variants=n_variants, variants=picked,
-                          foot_lock=bool(foot_lock), callback=progress, cancel=cancel_check(cancel))
+                          foot_lock=bool(foot_lock), placement=placement, callback=progress,
+                          cancel=cancel_check(cancel))
         return GenerationOutput(
             joints=np.asarray(r.joints, dtype=np.float32), lambdas=list(r.lambdas),
             actions=_actions(r.graph, r.lambdas, pipe.known_verbs(r.graph)), timings=dict(r.timings),
             action_ranges=[(int(s), int(e)) for s, e in (r.action_ranges or [])],
             local_actions=[None if j is None else np.asarray(j, dtype=np.float32) for j in (r.local_actions or [])],
-            variants=used_variants(r.variants), seed=r.seed, fps=r.fps)
+            variants=used_variants(r.variants), seed=r.seed, fps=r.fps, placement=r.placement)
 
     def encode_sentences(self, texts):
         import torch

@@ -32,6 +32,7 @@ class GenerationOutput:
     variants: dict[int, int] = field(default_factory=dict)  # {action index: variant} used (absent: the mean)
     seed: int = 0
     fps: int = 20
+    placement: str = "whole"  # where the λ pulled: the "whole" take or each action's own stretch ("timed")
 
 
 def default_model_dir() -> Path:
@@ -104,12 +105,13 @@ class Backend:
     """The interface: check, parse, generate, encode_sentences, render_preview, close.
 
     generate(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variants, foot_lock,
-    progress, cancel) -> GenerationOutput, the same arguments on every backend:
+    placement, progress, cancel) -> GenerationOutput, the same arguments on every backend:
       lambdas: None (the GAT weights) | list aligned with the actions | {verb or index: weight};
       local_actions: {action index: joints (T, 22, 3)} user clips;
       n_variants: local-action samples per action (None: as many as `variants` needs);
       variants: {action index: variant} (an action left out: the mean over its variants);
       foot_lock: True (default) holds each stance foot in place by bending its leg (core.motion.foot_lock); False gives the decoder's own output;
+      placement: None (the model's setting) | "whole" (an action's λ pulls the whole take) | "timed" (only its own stretch, in prompt order);
       progress(level, step, total) is called from the calling thread;
       cancel: a threading.Event or callable -> bool; a cancelled call raises GenerationCancelled.
     """
@@ -124,8 +126,8 @@ class Backend:
         raise NotImplementedError
 
     def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),
-                 local_actions=None, n_variants=None, variants=None, foot_lock=True, progress=None,
-                 cancel=None) -> GenerationOutput:
+                 local_actions=None, n_variants=None, variants=None, foot_lock=True, placement=None,
+                 progress=None, cancel=None) -> GenerationOutput:
         raise NotImplementedError
 
     def encode_sentences(self, texts: list[str]) -> np.ndarray:

@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--foot-lock", action=argparse.BooleanOptionalAction, default=True,
                     help="hold each stance foot in place by bending its leg (default on; --no-foot-lock keys the "
                          "decoder's own output)")
+    ap.add_argument("--placement", default=None, choices=["whole", "timed"],
+                    help="where an action's λ pulls: the whole take, or only its own stretch in prompt order "
+                         "(timed: raising a later action keeps the earlier ones; default: the model's setting)")
     ap.add_argument("--out", type=Path, required=True)
     for flag in ("blend", "bvh", "fbx", "glb", "png"):
         ap.add_argument(f"--{flag}", action="store_true")
@@ -283,7 +286,8 @@ def run(argv: list[str]) -> int:
                       f"--clip {a['verb'].replace(' ', '_')}=FILE.bvh", flush=True)
             result = backend.generate(prompt, lambdas=_lambdas_for(actions, lambdas), seed=args.seed,
                                       n_frames=args.frames, steps=steps, local_actions=guided or None,
-                                      foot_lock=args.foot_lock, progress=_progress_printer(i, len(prompts)))
+                                      foot_lock=args.foot_lock, placement=args.placement,
+                                      progress=_progress_printer(i, len(prompts)))
             if len(result.joints) == 0:
                 raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
             rig, created = target, None
@@ -302,7 +306,8 @@ def run(argv: list[str]) -> int:
                 raise
             framed.append(solved.heads_world)
             ranges = getattr(result, "action_ranges", None) or []
-            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock, "action": take.action.name,
+            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock,
+                     "placement": getattr(result, "placement", "whole"), "action": take.action.name,
                      "object": rig.name, "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
                      "action_ranges": [[int(s), int(e)] for s, e in ranges],

@@ -247,12 +247,15 @@ class WorkerBackend(Backend):
         return {"actions": reply["actions"], "graph": reply["graph"]}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
-                 n_variants=None, variants=None, foot_lock=True, progress=None, cancel=None) -> GenerationOutput:
+                 n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,
+                 cancel=None) -> GenerationOutput:
         picked, n_variants = variant_request(variants, n_variants)
         arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
         header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],
                   "n_frames": None if n_frames is None else int(n_frames), "n_variants": n_variants,
                   "foot_lock": bool(foot_lock)}
+        if placement is not None:
+            header["placement"] = str(placement)
         if picked is not None:
             header["variants"] = {str(k): v for k, v in picked.items()}
         if lambdas is not None:
@@ -264,7 +267,8 @@ class WorkerBackend(Backend):
             joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=actions, timings=reply.get("timings", {}),
             action_ranges=[(int(s), int(e)) for s, e in reply.get("action_ranges") or []],
             local_actions=[arrays_in.get(f"local:{i}") for i in range(len(actions))],
-            variants=used_variants(reply.get("variants")), seed=reply.get("seed", seed), fps=reply.get("fps", 20))
+            variants=used_variants(reply.get("variants")), seed=reply.get("seed", seed), fps=reply.get("fps", 20),
+            placement=reply.get("placement", "whole"))
 
     def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
         reply, _ = self._request({"type": "preview", "path": str(path), "label": label, "fps": fps},

@@ -32,6 +32,7 @@ from .diffusion.guidance import LocalActionGuide, timed_references
 from .cancel import GenerationCancelled
 from .diffusion.sampler import derive_seed, initial_noise, sample_level
 from .diffusion.scheduler import make_scheduler
+from .models.config import PLACEMENTS
 from .models.io import LoadedModel, load_model
 
 __all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationCancelled", "resolve_device",
@@ -78,6 +79,7 @@ class MotionResult:
     variants: list = field(default_factory=list)  # per action: its variant, or None = mean of all
     n_variants: int = 1
     decoded_features: np.ndarray | None = None  # the decoder's own output, before foot locking
+    placement: str = "whole"   # where the λ pulled: "whole" take or each action's own stretch ("timed")
 
 
 @dataclass
@@ -268,6 +270,14 @@ class GuidedMotionPipeline:
                                  f"{lo:g} to {hi:g} (0 switches its guidance off)")
             out[i] = w
         return out
+
+    def _placement(self, placement) -> str:
+        if placement is None:
+            return self.cfg.guidance.placement
+        if placement not in PLACEMENTS:
+            raise ValueError(f"placement must be one of {', '.join(PLACEMENTS)} (None: the model's "
+                             f"{self.cfg.guidance.placement!r}), got {placement!r}")
+        return placement
 
     @staticmethod
     def _n_variants(n_variants) -> int:
@@ -495,13 +505,15 @@ class GuidedMotionPipeline:
     def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
                  steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
                  variant: int | None = None, variants=None, ranges: bool = True, foot_lock: bool = True,
-                 callback: Callable | None = None, cancel=None) -> MotionResult:
+                 placement: str | None = None, callback: Callable | None = None, cancel=None) -> MotionResult:
         """One take. `variants` {verb or index: i} (or a list, one per action) picks variant i of
         that action's local action; actions not listed use `variant` (None: the mean of the
         n_variants). `ranges=False` skips the action ranges (and, with every lambda 0, the local
         actions they need). `foot_lock` (on by default) holds each stance foot in place by bending its leg
         (core.motion.foot_lock; the root path is kept); the decoder's own features stay in
-        `decoded_features`."""
+        `decoded_features`. `placement` ("whole" or "timed"; None: the model's setting) says where
+        an action's λ pulls: the whole take toward its local action, or only its own stretch, in
+        prompt order (docs/GUIDANCE.md: "timed" keeps the other actions of a sequence)."""
         from .alignment import align_actions
         from .motion.features import features_to_joints
         from .motion.foot_lock import lock_feet
@@ -517,6 +529,7 @@ class GuidedMotionPipeline:
             k = len(graph.actions)
             gat_w = [float(w) for w in prompt.weights[0, :k].cpu()]
             weights = self._resolve_lambdas(graph, gat_w, lambdas)
+            placement = self._placement(placement)
             chosen = self._resolve_variants(graph, variant, variants, n_variants)
             T = self._n_frames(graph, n_frames)
             clips = self._user_clips(graph, local_actions)
@@ -547,7 +560,7 @@ class GuidedMotionPipeline:
                             ref_w[i, v] = w[i]
                     d = self.cfg.denoiser("action")
                     refs, token_w = local["refs"], None
-                    if self.cfg.guidance.placement == "timed":
+                    if placement == "timed":
                         refs, token_w = timed_references(refs, local["lengths"])
                         token_w = token_w[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
                     guide = LocalActionGuide(refs.reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
@@ -589,7 +602,7 @@ class GuidedMotionPipeline:
         return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,
                             local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps,
                             action_ranges=action_ranges, variants=chosen, n_variants=n_variants,
-                            decoded_features=decoded)
+                            decoded_features=decoded, placement=placement)
 
     def generate_many(self, texts, **kw) -> list[MotionResult]:
         """One result per text, each identical to `generate(text, **kw)`."""

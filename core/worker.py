@@ -229,12 +229,13 @@ class Server:
                                n_variants=header.get("n_variants") or 1, variant=header.get("variant"),
                                variants=_action_keys(header.get("variants"), "variants"),
                                ranges=bool(header.get("ranges", True)), foot_lock=bool(header.get("foot_lock", True)),
-                               callback=progress, cancel=cancel.is_set)
+                               placement=header.get("placement"), callback=progress, cancel=cancel.is_set)
         actions = _graph_actions(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
         ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]
         self.out.send({"type": "result", "id": rid, "lambdas": [float(x) for x in r.lambdas], "actions": actions,
                        "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps,
-                       "action_ranges": ranges, "variants": list(r.variants), "n_variants": r.n_variants},
+                       "action_ranges": ranges, "variants": list(r.variants), "n_variants": r.n_variants,
+                       "placement": r.placement},
                       {"joints": r.joints})
 
     def serve(self) -> int:

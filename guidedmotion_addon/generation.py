@@ -22,7 +22,7 @@ from .checks import precheck
 from .errors import UserError, report_failure
 from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
-from .properties import MAX_VARIANTS, MODEL_FPS, STEP_PRESETS, model_frames
+from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
 
 # Main-thread seconds of key writing per finishing tick (issue #12: no tick over 100 ms); tests set 0
@@ -164,6 +164,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
     references = clips.collect_references(settings) if lambdas is not None else {}
     variants = _variants(settings) if lambdas is not None else None
     foot_lock = bool(settings.foot_lock)
+    placement = PLACEMENTS[settings.placement]
     snapshot = None
     if target is not None:  # main thread: the rig as plain data; a wrong target is refused before the model runs
         from blender_ops.retarget import capture_rig
@@ -180,7 +181,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
         local_actions = clips.load_references(references)
         output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
                                   local_actions=local_actions or None, variants=variants,
-                                  foot_lock=foot_lock, progress=progress, cancel=cancel)
+                                  foot_lock=foot_lock, placement=placement, progress=progress, cancel=cancel)
         solved = None
         if snapshot is not None:  # the pose solve (numpy) here, off the main thread; only the key writes wait
             from blender_ops.take_solver import solve_take

@@ -31,6 +31,7 @@ def draw_generate(layout, context):
     sub.active = settings.target is None
     sub.prop(settings, "create_armature")
     col.prop(settings, "foot_lock")
+    col.prop(settings, "placement")
 
     busy = SLOT.busy
     row = col.row(align=True)

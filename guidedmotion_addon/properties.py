@@ -9,6 +9,8 @@ MODEL_FPS = 20  # core.motion.skeleton.FPS; not imported: core may be absent fro
 MAX_MODEL_FRAMES = 196  # core.motion.skeleton.MAX_FRAMES (9.8 s)
 STEP_PRESETS = {"DRAFT": (10, 10, 20), "FINAL": (50, 50, 50)}
 MAX_VARIANTS = 16  # core.pipeline.MAX_VARIANTS (local-action samples per action); Resample wraps past it
+# the panel's "λ Pulls" choice -> generate(placement=) (None: the model folder's setting)
+PLACEMENTS = {"DEFAULT": None, "WHOLE": "whole", "TIMED": "timed"}
 
 
 def _is_armature(_self, obj):
@@ -110,6 +112,16 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     foot_lock: BoolProperty(name="Hold Planted Feet", default=True,
                             description="Bend the legs so that a foot on the floor stays put (less foot sliding; "
                                         "the body's path is kept)")
+    # generate(placement=): where an action's λ pulls (docs/GUIDANCE.md)
+    placement: EnumProperty(
+        name="λ Pulls",
+        items=[("DEFAULT", "Model Default", "As the model folder says (the whole take for the shipped model)"),
+               ("WHOLE", "Whole Take", "An action's λ pulls the whole take toward its local action: the strongest "
+                                       "pull; on a sequence it can replace the other actions"),
+               ("TIMED", "Own Stretch", "An action's λ pulls only its own part of the take, in prompt order: "
+                                        "raising a later action keeps the earlier ones")],
+        default="DEFAULT",
+    )
 
     actions: CollectionProperty(type=GUIDEDMOTION_PG_action)
     active_action: IntProperty()

@@ -140,6 +140,25 @@ def test_same_seed_same_motion(gm):
     assert a != b and np.allclose(va, vb, atol=1e-5)
 
 
+def test_lambda_pulls_choice_reaches_the_model(gm):
+    """The panel's "λ Pulls": Model Default is the model folder's setting (whole take for this one),
+    Own Stretch gives another take at the same seed and λ."""
+    addon, settings = gm
+    from blender_ops.keyframes import action_fcurves
+
+    parse(addon, settings)
+    for a in settings.actions:
+        a.lam = 1.0
+    keys = {}
+    for choice in ("DEFAULT", "WHOLE", "TIMED"):
+        settings.placement = choice
+        assert generate(addon) == "DONE", settings.error
+        act = settings.takes[-1].action
+        keys[choice] = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(act)])
+    assert np.allclose(keys["DEFAULT"], keys["WHOLE"], atol=1e-5)
+    assert not np.allclose(keys["TIMED"], keys["WHOLE"], atol=1e-4)
+
+
 def test_cancel_leaves_no_action(gm):
     addon, settings = gm
     settings.steps_preset = "FINAL"

@@ -39,7 +39,7 @@ def inprocess(model_dir):
 def test_both_backends_take_the_interfaces_arguments():
     want = list(inspect.signature(Backend.generate).parameters)
     assert want == ["self", "text", "lambdas", "seed", "n_frames", "steps", "local_actions", "n_variants",
-                    "variants", "foot_lock", "progress", "cancel"]
+                    "variants", "foot_lock", "placement", "progress", "cancel"]
     for impl in (InProcessBackend, WorkerBackend):
         assert list(inspect.signature(impl.generate).parameters) == want, impl.__name__
 
@@ -99,9 +99,10 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
     try:
         assert [a["known"] for a in worker.parse(PROMPT)["actions"]] == [True, False]
         for request in ({}, {"variants": {1: 1}}, {"variants": {"jump": 2}, "lambdas": [0.3, 1.5]},
-                        {"foot_lock": False}):
+                        {"foot_lock": False}, {"placement": "timed", "lambdas": [1.0, 1.0]}):
             mine, theirs = inprocess.generate(PROMPT, **request, **KW), worker.generate(PROMPT, **request, **KW)
             np.testing.assert_allclose(theirs.joints, mine.joints, atol=1e-5)
+            assert theirs.placement == mine.placement == request.get("placement", "whole")
             assert theirs.action_ranges == mine.action_ranges and theirs.variants == mine.variants
             # Two processes may sum the GAT weights in another order: equal to float32 rounding.
             strip = lambda acts: [{k: v for k, v in a.items() if k != "weight"} for a in acts]  # noqa: E731
@@ -110,6 +111,8 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
             assert theirs.lambdas == pytest.approx(mine.lambdas, abs=1e-5)
         with pytest.raises(ValueError, match=r"variants\[1\] \('jump'\)"):
             worker.generate(PROMPT, variants={1: 2}, n_variants=2, **KW)
+        with pytest.raises(ValueError, match="placement must be one of whole, timed"):
+            worker.generate(PROMPT, placement="blend", **KW)
         stop = threading.Event()
         stop.set()
         with pytest.raises(GenerationCancelled):

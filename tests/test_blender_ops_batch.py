@@ -59,6 +59,7 @@ def props_blend(tmp_path_factory):
     (["--prompt", "a person walks", "--mapping", "maya"], 2, "neither a JSON file nor a rig"),
     (["--prompt", "a person walks", "--clip", "jump=no/such.bvh"], 2, "--clip jump=no/such.bvh: no/such.bvh not found"),
     (["--prompt", "a person walks", "--clip", "jump"], 2, "--clip wants VERB=FILE.bvh"),
+    (["--prompt", "a person walks", "--placement", "blend"], 2, "argument --placement: invalid choice: 'blend'"),
 ])
 def test_bad_arguments(tmp_path, extra, code, message):
     r = batch("--out", tmp_path / "out", *extra)
@@ -124,6 +125,7 @@ def test_batch_run_writes_every_take(tmp_path, random_model):
     assert takes[0]["lambdas"] == [1.5] and takes[0]["frame_end"] - takes[0]["frame_start"] + 1 == 45  # 30 @ 20 -> 30 fps
     assert [t["unseen_actions"] for t in takes] == [[], ["juggle"]]
     assert all(t["foot_lock"] is True for t in takes)  # on unless --no-foot-lock
+    assert all(t["placement"] == "whole" for t in takes)  # the model's setting unless --placement
     ranges = takes[1]["action_ranges"]
     assert len(ranges) == 2 and ranges[0][0] == 0 and ranges[-1][1] == 30 and ranges[0][1] == ranges[1][0]
     first, last = takes[1]["action_frames"][0], takes[1]["action_frames"][-1]
@@ -259,6 +261,7 @@ def test_batch_on_a_users_blend_adds_actions_and_changes_nothing_else(tmp_path, 
     out = tmp_path / "out"
     r = batch("--scene", user, "--armature", "Rig", "--mapping", mapping, "--prompt", "a person waves",
               "--clip", f"wave={wave}", "--frames", "20", "--steps", "2,2,2", "--model", model, "--no-foot-lock",
+              "--placement", "timed",
               "--backend", "inprocess" if TORCH_HERE else "worker", "--out", out, "--blend", "--bvh", "--png", timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     assert user.read_bytes() == original  # the user's file itself is never written
@@ -267,6 +270,7 @@ def test_batch_on_a_users_blend_adds_actions_and_changes_nothing_else(tmp_path, 
     assert take["png_renderer"] == "workbench" and (out / take["files"]["png"]).is_file()
     assert take["clips"] == {"wave": str(wave)} and take["unseen_actions"] == []
     assert take["foot_lock"] is False  # --no-foot-lock
+    assert take["placement"] == "timed"  # --placement timed
 
     bpy.ops.wm.open_mainfile(filepath=str(out / "takes.blend"))
     after = _state()

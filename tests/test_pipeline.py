@@ -117,6 +117,22 @@ def test_timed_placement_moves_each_action_on_its_own_tokens(pipe, model_dir):
                           pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
 
 
+def test_placement_per_call(pipe, model_dir):
+    """generate(placement=) overrides the model's setting for one take only: the same motion as a
+    model folder whose config says so; the result records it; a bad value is an error naming both."""
+    loaded = load_model(model_dir)
+    loaded.config.guidance.placement = "timed"
+    timed = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    kw = dict(seed=3, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
+    per_call = pipe.generate(TEXT, placement="timed", **kw)
+    assert per_call.placement == "timed" and pipe.generate(TEXT, **kw).placement == "whole"
+    assert np.array_equal(per_call.joints, timed.generate(TEXT, **kw).joints)
+    assert np.array_equal(timed.generate(TEXT, placement="whole", **kw).joints, pipe.generate(TEXT, **kw).joints)
+    assert pipe.cfg.guidance.placement == "whole"  # the call left the model's setting alone
+    with pytest.raises(ValueError, match=r"placement must be one of whole, timed .*got 'stretch'"):
+        pipe.generate(TEXT, placement="stretch", **kw)
+
+
 def test_zero_weight_switches_one_action_off(pipe, hml3d_ref):
     clip = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
     a = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0])

@@ -20,6 +20,9 @@ LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
 # The level whose latent conditions the next one (teacher-forced in training).
 PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
 PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
+# Where an action's guidance pulls (GuidanceConfig.placement, generate(placement=)): "whole" take,
+# or "timed", each action's own stretch in prompt order.
+PLACEMENTS = ("whole", "timed")
 
 
 
@@ -123,7 +126,7 @@ class GuidanceConfig:
             raise ValueError("GuidanceConfig: rho must be >= 0")
         if not 0.0 < self.local_steps <= 1.0:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
-        if self.placement not in ("timed", "whole"):
+        if self.placement not in PLACEMENTS:
             raise ValueError(f"GuidanceConfig: placement must be 'timed' or 'whole', got {self.placement!r}")
 
     def to_dict(self) -> dict:

@@ -175,6 +175,13 @@ def test_parse_many_names_the_bad_entry():
     ("a human guides someone with a sweeping arm gesture proudly", ["guide"]),
     ("a person says bye-bye with a wave of the hand", ["say"]),
     ("first a person bows, then walks forward, and finally sits down", ["bow", "walk", "sit down"]),
+    # "then <adverb> <verb>": the tagger calls the verb a noun and the "-ly" word an adjective
+    ("the woman wiggles her left hand with a cocky swagger, then actively saunters backwards to the right",
+     ["wiggle", "saunter"]),
+    ("a figure first wiggles their right arm in the air in a musical, showy way, then childishly wanders to the left",
+     ["wiggle", "wander"]),
+    ("a guy wanders diagonally forward to the right like a tough man and then childishly races straight ahead",
+     ["wander", "race"]),
 ])
 def test_training_caption_wordings(text, verbs):
     g = parse(text)

@@ -100,12 +100,14 @@ def _verb_like_position(tok: Any) -> bool:
     prev = previous_word(tok)
     if prev is not None and prev.lower_ in lx.SUBJECT_WORDS and tok.dep_ not in ("pobj", "dobj"):
         return True   # "a person shrugs shoulders" tagged as one noun compound
-    if prev is not None and prev.lower_ == "then" and tok.lower_.endswith("s") and tok.i == prev.i + 1:
-        return True   # "... and then saunters in a line": "then" + a third-person form is a verb
+    opener = _clause_opener(tok)
+    if opener == "then" and tok.lower_.endswith("s"):
+        return True   # "... and then (actively) saunters in a line": "then" + a third-person form is a verb
     if tok.dep_ == "compound" and tok.head.lower_ in _GREETINGS:
         return True   # "and waves goodbye": the tagger made "waves goodbye" a noun compound
-    if prev is not None and prev.lower_ == "," and tok.i == prev.i + 1 and tok.lower_.endswith("s") \
-            and not any(c.dep_ in ("det", "poss", "nummod", "amod") for c in tok.children) \
+    if opener == "," and tok.lower_.endswith("s") \
+            and not any(c.dep_ in ("det", "poss", "nummod") or (c.dep_ == "amod" and not c.lower_.endswith("ly"))
+                        for c in tok.children) \
             and tok.i + 1 < len(tok.doc) and tok.nbor(1).pos_ in ("ADV", "ADP", "PUNCT"):
         return True   # "raises both hands, kicks theatrically, ...": a verb after a finished clause
     if any(c.dep_ in ("det", "poss", "nummod", "amod") for c in tok.children):
@@ -115,6 +117,20 @@ def _verb_like_position(tok: Any) -> bool:
     if prev is None:
         return tok.dep_ == "ROOT"
     return prev.lower_ in ("and", "then", ",", "to") and tok.dep_ not in ("dobj", "pobj")
+
+
+def _clause_opener(tok: Any) -> str | None:
+    """The word before `tok` once manner adverbs are skipped ("then childishly wanders": "then"),
+    when it is "then" or a comma; the tagger often calls such an "-ly" word an adjective."""
+    j = tok.i - 1
+    while j >= 0 and tok.doc[j].lower_ != "then" and (
+            tok.doc[j].pos_ == "ADV" or (tok.doc[j].lower_.endswith("ly") and len(tok.doc[j]) > 4)):
+        j -= 1
+    if j < 0 or tok.doc[j].lower_ not in ("then", ","):
+        return None
+    if tok.doc[j].lower_ == "," and any(not t.lower_.endswith("ly") for t in tok.doc[j + 1: tok.i]):
+        return None   # after a comma only "-ly" words: ", straight ahead" is no clause start
+    return tok.doc[j].lower_
 
 
 def _next_clause_verb(tok: Any) -> bool:

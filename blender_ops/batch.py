@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--foot-lock", action=argparse.BooleanOptionalAction, default=True,
                     help="hold each stance foot in place by bending its leg (default on; --no-foot-lock keys the "
                          "decoder's own output)")
+    # core.models.config.PLACEMENTS, not imported: it pulls in torch, which Blender's Python may lack
     ap.add_argument("--placement", default=None, choices=["whole", "timed"],
                     help="where an action's λ pulls: the whole take, or only its own stretch in prompt order "
                          "(timed: raising a later action keeps the earlier ones; default: the model's setting)")
@@ -307,7 +308,7 @@ def run(argv: list[str]) -> int:
             framed.append(solved.heads_world)
             ranges = getattr(result, "action_ranges", None) or []
             entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock,
-                     "placement": getattr(result, "placement", "whole"), "action": take.action.name,
+                     "placement": result.placement, "action": take.action.name,
                      "object": rig.name, "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
                      "action_ranges": [[int(s), int(e)] for s, e in ranges],

@@ -35,6 +35,8 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the pipeline's choice)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--placement", default=None, choices=["whole", "timed"],
+                   help="where the λ pulls (generate(placement=); default: the model's setting)")
     args = p.parse_args()
 
     import torch
@@ -47,10 +49,10 @@ def main() -> int:
         tmp = tempfile.TemporaryDirectory()
         model_dir = save_random_model(Path(tmp.name) / "model", preset=args.preset, seed=0)
     pipe = GuidedMotionPipeline.from_pretrained(model_dir, device=args.device, num_threads=args.threads)
-    kw = dict(n_frames=args.frames, steps=tuple(args.steps))
+    kw = dict(n_frames=args.frames, steps=tuple(args.steps), placement=args.placement)
     print(f"model {model_dir} (preset {pipe.cfg.preset}), device {pipe.device}, threads "
           f"{pipe.num_threads or torch.get_num_threads()}, steps {args.steps}, {args.frames} frames, "
-          f"median of {args.repeats}")
+          f"placement {args.placement or pipe.cfg.guidance.placement}, median of {args.repeats}")
     for text in PROMPTS:  # warm-up: text encoder, allocator, lazy imports
         pipe.generate(text, seed=0, n_frames=args.frames, steps=(2, 2, 2))
 

@@ -21,6 +21,7 @@ import math
 import os
 import time
 from collections import OrderedDict
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -398,13 +399,13 @@ class GuidedMotionPipeline:
         feats = self.model.decode(level, z, mask) * self.std + self.mean
         return [feats[i, :n].float().cpu().numpy() for i, n in enumerate(lengths)]
 
-    def _encode_clip(self, joints: np.ndarray) -> tuple[torch.Tensor, int]:
+    def _encode_clip(self, joints: np.ndarray, level: str = "action") -> tuple[torch.Tensor, int]:
         from .motion.features import joints_to_features
 
         f = joints_to_features(joints)[: self.cfg.max_frames]
         x = (torch.from_numpy(f).to(self.device) - self.mean) / self.std
         mask = torch.ones(1, len(f), dtype=torch.bool, device=self.device)
-        return self.model.encode("action", x[None], mask)[0], len(f)
+        return self.model.encode(level, x[None], mask)[0], len(f)
 
     def _local_prompts(self, text: str, prompt: _Prompt, auto: tuple[int, ...]) -> _Prompt | None:
         """Graphs + GAT embeddings of the local descriptions of actions `auto` (one batch)."""
@@ -482,6 +483,31 @@ class GuidedMotionPipeline:
         _lru_put(self._locals, key, local)
         return local
 
+    def _local_specific(self, local, locals_prompt, seed, steps, clips, callback, cancel) -> torch.Tensor:
+        """Specific-level references (K, n_variants, Q, D) for the timed specific-level pull: each
+        auto local action's specific level (same local description, conditioned on its action-level
+        sample), a user clip encoded by VAE_s. Sampled once per local set, so a cached result
+        equals a fresh one whatever the lambdas."""
+        if local.get("refs_s") is not None:
+            return local["refs_s"]
+        refs, auto = local["refs"], local["auto"]
+        k, n_var = refs.shape[:2]
+        d = self.cfg.denoiser("specific")
+        refs_s = torch.zeros(k, n_var, d.num_tokens, d.latent_dim, device=self.device)
+        if auto:
+            lp = locals_prompt
+            seeds_s = [derive_seed(seed, LOCAL_STREAM + i, v, 2) for i in auto for v in range(n_var)]
+            z_s = self._cfg_sample("specific", lp.V.repeat_interleave(n_var, 0), lp.kinds.repeat_interleave(n_var, 0),
+                                   refs[list(auto)].reshape(len(auto) * n_var, *refs.shape[2:]),
+                                   self._noise("specific", seeds_s), self.local_action_steps(steps),
+                                   self.local_scheduler, name="local_specific", callback=callback, cancel=cancel)
+            refs_s[list(auto)] = z_s.view(len(auto), n_var, d.num_tokens, d.latent_dim)
+        if self.model.parts["vae_specific"] == "full":  # else a clip's action pulls at the action level only
+            for i, joints in clips.items():
+                refs_s[i] = self._encode_clip(joints, "specific")[0][None].expand(n_var, -1, -1)
+        local["refs_s"] = refs_s
+        return refs_s
+
     def _local_joints(self, local) -> list[list[np.ndarray]]:
         """Decoded joints of every local action: [action][variant] (a user clip has one entry).
         All rows are decoded in one batch whose make-up depends only on the cached set, so a
@@ -546,7 +572,7 @@ class GuidedMotionPipeline:
             # Local actions: when some action is guided (w != 0), a clip is given, or ranges are wanted.
             t = time.perf_counter()
             guided = any(w != 0.0 for w in weights)
-            guide, local_joints, all_joints, local = None, [None] * k, None, None
+            guide, guide_s, local_joints, all_joints, local = None, None, [None] * k, None, None
             if k and (guided or clips or ranges):
                 local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants,
                                         clips, callback, cancel)
@@ -565,6 +591,18 @@ class GuidedMotionPipeline:
                         token_w = token_w[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
                     guide = LocalActionGuide(refs.reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
                                              ref_w.reshape(1, k * n_variants), self.cfg.guidance, token_w)
+                    gs = self.cfg.guidance
+                    if placement == "timed" and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
+                        ds = self.cfg.denoiser("specific")
+                        refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
+                        refs_s, tw_s = timed_references(refs_s, local["lengths"])
+                        tw_s = tw_s[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
+                        ref_w_s = ref_w.clone()
+                        if self.model.parts["vae_specific"] != "full":
+                            ref_w_s[list(clips)] = 0.0
+                        guide_s = LocalActionGuide(refs_s.reshape(1, k * n_variants, ds.num_tokens, ds.latent_dim),
+                                                   ref_w_s.reshape(1, k * n_variants),
+                                                   dataclasses.replace(gs, rho=gs.specific_rho), tw_s)
                 all_joints = self._local_joints(local)
                 local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t
@@ -578,7 +616,7 @@ class GuidedMotionPipeline:
             t = time.perf_counter()
             z_s = self._cfg_sample("specific", prompt.V, prompt.kinds, z_a,
                                    self._noise("specific", [derive_seed(seed, LEVEL_ID["specific"])]), steps[2],
-                                   self.schedulers["specific"], callback=callback, cancel=cancel)
+                                   self.schedulers["specific"], guide=guide_s, callback=callback, cancel=cancel)
             _check_finite(z_s, "specific level", weights)
             timings["specific"] = time.perf_counter() - t
             t = time.perf_counter()

@@ -167,6 +167,8 @@ def main(argv=None) -> int:
                     help="guidance weight for an action (repeat; 0 switches it off)")
     ap.add_argument("--compare-lambda", nargs="+", default=None, metavar="SETTING",
                     help="two settings drawn one above the other, e.g. walk=0,walk=2")
+    ap.add_argument("--placement", default=None, choices=["whole", "timed"],
+                    help="where an action's λ pulls (generate(placement=); default: the model's setting)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-frames", type=int, default=None, help="motion length in frames (20 fps)")
     ap.add_argument("--steps", default="50,50,50", help="DDIM steps per level m,a,s")
@@ -190,10 +192,11 @@ def main(argv=None) -> int:
             motions, labels = [], []
             for lam in settings:
                 res = pipe.generate(args.prompt, lambdas=lam or None, seed=args.seed,
-                                    n_frames=args.n_frames, steps=steps)
+                                    n_frames=args.n_frames, steps=steps, placement=args.placement)
                 motions.append(res.joints)
                 labels.append(_label(lam, res))
-            render_rows(motions, args.out, labels=labels, panels=args.panels, title=args.prompt)
+            where = "  (λ: each action on its own stretch)" if res.placement == "timed" else ""
+            render_rows(motions, args.out, labels=labels, panels=args.panels, title=args.prompt + where)
     except (ValueError, FileNotFoundError) as e:
         print(f"render_preview: {e}", file=sys.stderr)
         return 2

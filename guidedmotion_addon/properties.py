@@ -119,7 +119,8 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
                ("WHOLE", "Whole Take", "An action's λ pulls the whole take toward its local action: the strongest "
                                        "pull; on a sequence it can replace the other actions"),
                ("TIMED", "Own Stretch", "An action's λ pulls only its own part of the take, in prompt order: "
-                                        "raising a later action keeps the earlier ones")],
+                                        "raising a later action keeps the earlier ones, and a gesture "
+                                        "the take lacks appears there at λ 1")],
         default="DEFAULT",
     )
 

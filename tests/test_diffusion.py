@@ -186,7 +186,7 @@ def test_guide_shape_errors():
 
 
 def test_placement_is_checked_and_the_eval_can_override_it():
-    from core.eval.__main__ import _guidance
+    from core.eval.cli_args import guidance_override as _guidance
 
     with pytest.raises(ValueError, match="placement must be 'timed' or 'whole'"):
         GuidanceConfig(placement="everywhere")

@@ -284,7 +284,28 @@ def test_slider_sweep_on_a_random_model(tmp_path):
     assert s["move_cm"] > 0                                  # λ = 2 is not the λ = 0 take
     assert s["dist_ratio"] == pytest.approx(s["distances"][-1] / s["distances"][0])
     assert all(np.isfinite([s["skating_0"], s["skating_max"], s["max_feature"]]))
+    assert len(s["stretch_distances"]) == 3 and s["stretch_ratio"] == pytest.approx(
+        s["stretch_distances"][-1] / s["stretch_distances"][0])
     r = slider.summarize([s, dict(s, spearman=float("nan"), skating_max=3 * s["skating_max"])])
     assert r["sweeps"] == 2 and r["spearman_on_target"] <= 0.5  # a NaN sweep counts as a miss
+    assert r["stretch_ratio"] == pytest.approx(s["stretch_ratio"])
     with pytest.raises(ValueError, match="out of range"):
         slider.sweep(pipe, "a person walks forward", 3, n_frames=40, steps=(2, 2, 2))
+    assert slider.main(["--model", str(tmp_path / "m"), "--guidance", "strength=2"]) == 2  # a clear error
+
+
+def test_stretch_distance(tmp_path):
+    """One action: its stretch is the whole take, so the plain distance. Two: only the action's
+    own share of the tokens, against its re-timed local action, counts: another number."""
+    from core.eval import controllability as ctl
+    from core.models import save_random_model
+    from core.motion.features import joints_to_features
+    from core.pipeline import GuidedMotionPipeline
+
+    pipe = GuidedMotionPipeline.from_pretrained(save_random_model(tmp_path / "m", preset="tiny", seed=0), device="cpu")
+    r = pipe.generate("a person walks forward, then raises both arms", seed=1, n_frames=60, steps=(2, 2, 2))
+    feats = joints_to_features(r.joints)
+    a = ctl.stretch_distance(pipe, feats, r.local_actions[:1], 0)
+    assert a == pytest.approx(float(np.linalg.norm(ctl.action_latent(pipe, feats) - ctl.joints_latent(pipe, r.local_actions[0]))), rel=1e-6)
+    two = ctl.stretch_distance(pipe, feats, r.local_actions, 0)
+    assert np.isfinite(two) and two != pytest.approx(a)

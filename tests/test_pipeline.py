@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from core.models import save_random_model
-from core.models.io import ModelFolderError, load_model, stored_keys
+from core.models.config import GuidanceConfig
+from core.models.io import ModelFolderError, load_model, save_model, stored_keys
 from core.motion.bvh import Motion, save_bvh
 from core.pipeline import LAMBDA_RANGE, GenerationCancelled, GuidedMotionPipeline, MotionResult
 
@@ -144,6 +145,55 @@ def test_zero_weight_switches_one_action_off(pipe, hml3d_ref):
     d = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
     assert np.abs(c.joints - d.joints).max() > 100 * np.abs(a.joints - b.joints).max()
     assert len(c.local_actions[0]) == len(clip) - 1  # the user's clip, through VAE_a
+
+
+def test_timed_specific_level_pull(pipe, model_dir, hml3d_ref, tmp_path):
+    """GuidanceConfig.specific_rho: under `timed`, each stretch of the specific level is pulled
+    toward its action's specific-level local action too; lambda 0 stays unguided, `whole` ignores
+    it, and a λ-only regeneration (both reference sets cached) equals a fresh take."""
+    def with_guidance(**g):
+        loaded = load_model(model_dir)
+        for k, v in g.items():
+            setattr(loaded.config.guidance, k, v)
+        return GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+
+    spec, timed = with_guidance(placement="timed", specific_rho=0.5), with_guidance(placement="timed", specific_rho=0.0)
+    kw = dict(seed=3, n_frames=50, steps=FAST)
+    pulled = spec.generate(TEXT, lambdas=[1.0, 1.0], **kw)
+    assert not np.array_equal(pulled.joints, timed.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+    assert np.isfinite(pulled.joints).all()
+    assert np.array_equal(spec.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints,
+                          pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
+    assert np.array_equal(spec.generate(TEXT, lambdas=[1.0, 1.0], placement="whole", **kw).joints,
+                          pipe.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+    one = "a person walks forward"  # one action: `timed` stays `whole` bit for bit
+    assert np.array_equal(spec.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], **kw).joints)
+    # one action's λ moves the take; the other action's stretch pulls alone at λ (0, 1)
+    assert not np.array_equal(spec.generate(TEXT, lambdas=[0.0, 1.0], **kw).joints,
+                              timed.generate(TEXT, lambdas=[0.0, 1.0], **kw).joints)
+    calls = []
+    regen = spec.generate(TEXT, lambdas=[0.4, 1.3], callback=lambda lvl, i, n: calls.append(lvl), **kw)
+    assert set(calls) == {"action", "specific"}
+    fresh = with_guidance(placement="timed", specific_rho=0.5).generate(TEXT, lambdas=[0.4, 1.3], **kw)
+    assert np.array_equal(regen.joints, fresh.joints)
+    # A user's clip is its action's specific-level reference through VAE_s's encoder; a folder
+    # without that encoder (the inference-only export) pulls such an action at the action level only.
+    clip = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
+    clip_kw = dict(lambdas=[1.0, 0.0], local_actions={0: clip}, **kw)
+    assert spec.model.parts["vae_specific"] == "decoder"
+    assert np.array_equal(spec.generate(TEXT, **clip_kw).joints, timed.generate(TEXT, **clip_kw).joints)
+    loaded = load_model(model_dir)
+    full_dir = save_model(tmp_path / "full", loaded.model, loaded.mean, loaded.std, license_text="test",
+                          inference_only=False)
+    full = load_model(full_dir)
+    full.config.guidance.placement, full.config.guidance.specific_rho = "timed", 0.0
+    timed_full = GuidedMotionPipeline(full, pipe.text_encoder, pipe.device)
+    expected = timed_full.generate(TEXT, **clip_kw).joints
+    full.config.guidance.specific_rho = 0.5
+    timed_full.clear_cache()
+    assert not np.array_equal(timed_full.generate(TEXT, **clip_kw).joints, expected)
+    with pytest.raises(ValueError, match="specific_rho must be >= 0"):
+        GuidanceConfig(specific_rho=-0.1)
 
 
 def test_cached_regeneration_equals_full_regeneration(pipe, model_dir):

@@ -96,3 +96,20 @@ def test_cli_prompt_with_two_lambda_settings(tmp_path):
     assert img.shape[:2] == rp.figure_size_px(4, 2)[::-1] and _ink(img) > 0.01
     assert rp.main(["--prompt", "a person walks", "--model", str(model), "--steps", "2,2",
                     "--out", str(tmp_path / "x.png")]) == 2
+
+
+def test_placement_reaches_the_take(tmp_path, monkeypatch):
+    from core.models import save_random_model
+
+    model = save_random_model(tmp_path / "model", preset="tiny")
+    kw = ["--prompt", "a person walks forward then waves", "--model", str(model), "--steps", "2,2,2",
+          "--n-frames", "40", "--lambda", "wave=1", "--panels", "4", "--out", str(tmp_path / "x.png")]
+    drawn = []
+    real = rp.render_rows
+    monkeypatch.setattr(rp, "render_rows", lambda motions, out, **k: drawn.append((motions, k)) or real(motions, out, **k))
+    assert rp.main(kw + ["--placement", "timed"]) == 0 and rp.main(kw) == 0
+    (timed, kt), (whole, kw_) = drawn
+    assert not np.array_equal(timed[0], whole[0])  # another take, not only another title
+    assert kt["title"].endswith("(λ: each action on its own stretch)") and kw_["title"] == "a person walks forward then waves"
+    with pytest.raises(SystemExit):
+        rp.main(kw + ["--placement", "stretch"])

@@ -77,22 +77,6 @@ def main(argv=None) -> int:
         torch.set_num_threads(before)  # leave a calling process (tests, notebooks) as it was
 
 
-def _guidance(current, spec: str):
-    """GuidanceConfig with `spec` ("key=value,...") over `current`; numbers stay numbers."""
-    from dataclasses import fields
-
-    from core.models.config import GuidanceConfig
-
-    d = current.to_dict()
-    kinds = {f.name: f.type for f in fields(GuidanceConfig)}
-    for item in filter(None, (s.strip() for s in spec.split(","))):
-        key, sep, value = item.partition("=")
-        if not sep or key not in kinds:
-            raise ValueError(f"--guidance: {item!r} is not KEY=VALUE with KEY one of {sorted(kinds)}")
-        d[key] = value if kinds[key] in ("str", str) else float(value)
-    return GuidanceConfig.from_dict(d)
-
-
 def _evaluate(args, argv) -> int:
     from core.eval.benchmark import Settings, run
     from core.eval.evaluator import Evaluator
@@ -107,7 +91,9 @@ def _evaluate(args, argv) -> int:
         if getattr(pipe.text_encoder, "name", None) == evaluator.cfg.text_encoder:
             evaluator.use_sentence_encoder(pipe.text_encoder)  # one MiniLM in memory, loaded once
         if args.guidance:
-            pipe.cfg.guidance = _guidance(pipe.cfg.guidance, args.guidance)
+            from core.eval.cli_args import guidance_override
+
+            pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
             pipe.clear_cache()
         clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
     except (ValueError, FileNotFoundError) as e:

@@ -13,3 +13,19 @@ def steps_arg(text: str) -> tuple[int, int, int]:
     if len(s) != 3 or min(s) < 1:
         raise argparse.ArgumentTypeError(f"--steps wants three positive numbers m,a,s (e.g. 50,50,50), got {text!r}")
     return s
+
+
+def guidance_override(current, spec: str):
+    """GuidanceConfig with `spec` ("key=value,...") over `current`; numbers stay numbers."""
+    from dataclasses import fields
+
+    from core.models.config import GuidanceConfig
+
+    d = current.to_dict()
+    kinds = {f.name: f.type for f in fields(GuidanceConfig)}
+    for item in filter(None, (s.strip() for s in spec.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or key not in kinds:
+            raise ValueError(f"--guidance: {item!r} is not KEY=VALUE with KEY one of {sorted(kinds)}")
+        d[key] = value if kinds[key] in ("str", str) else float(value)
+    return GuidanceConfig.from_dict(d)

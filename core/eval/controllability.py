@@ -55,6 +55,21 @@ def joints_latent(pipe, joints: np.ndarray) -> np.ndarray:
     return action_latent(pipe, joints_to_features(np.asarray(joints, dtype=np.float32)))
 
 
+def stretch_distance(pipe, features: np.ndarray, local_joints: list[np.ndarray], action: int) -> float:
+    """`timed`'s form of the distance: VAE_a(take) against action `action`'s local action re-timed
+    to its own stretch of the take (core.diffusion.guidance.timed_references: the actions in
+    prompt order, each as long as its local action), each token weighted by its share of that
+    stretch. With one action it is the plain distance."""
+    from core.diffusion.guidance import timed_references
+
+    d = pipe.cfg.denoiser("action")
+    z = torch.from_numpy(action_latent(pipe, features)).view(d.num_tokens, d.latent_dim)
+    refs = torch.stack([torch.from_numpy(joints_latent(pipe, j)).view(d.num_tokens, d.latent_dim)
+                        for j in local_joints])[:, None]
+    timed, w = timed_references(refs, [len(j) for j in local_joints])
+    return float(((z - timed[action, 0]).pow(2).sum(-1) * w[action]).sum().sqrt())
+
+
 @dataclass
 class Curve:
     text: str

@@ -1,13 +1,16 @@
 """The λ slider on the final motion: does dragging one action's λ from 0 to 2 visibly steer the take?
 
     python -m core.eval slider --model models/default [--seeds 0 1] [--frames 140] [--steps 50 50 50]
+                               [--guidance placement=timed,...]
 
 For each two-action prompt and seed, the swept action's λ takes 0, 0.5, 1, 1.5, 2 (the other action
-stays at its GAT weight; same seed, so only λ changes) and five numbers are kept (docs/GUIDANCE.md):
+stays at its GAT weight; same seed, so only λ changes) and these numbers are kept (docs/GUIDANCE.md):
 
 - move:        mean joint distance (cm) between the λ = 0 and λ = 2 takes (target >= 5 cm);
 - dist ratio:  ‖VAE_a(take) − c_k‖ at λ = 2 over λ = 0, c_k = the action's local action (<= 0.75);
 - Spearman:    of that distance over the five λ (<= -0.9);
+- on its stretch: the same two against c_k re-timed to the action's own stretch of the take
+               (controllability.stretch_distance): what `timed` guidance pulls toward;
 - skating:     foot skating (core.eval.footskate, the take's own contact flags) at λ = 2 and 0;
 - max feature: the largest |decoded feature| over every take, in std units of the data.
 
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllability import action_latent, joints_latent, lambda_sweep, spearman
+from .controllability import action_latent, joints_latent, lambda_sweep, spearman, stretch_distance
 from .footskate import contacts_from_features, foot_skating_ratio
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,6 +53,7 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
              for lam in lams]
     c_k = joints_latent(pipe, takes[-1].local_actions[action])
     dists = [float(np.linalg.norm(action_latent(pipe, t.features) - c_k)) for t in takes]
+    stretch = [stretch_distance(pipe, t.features, takes[-1].local_actions, action) for t in takes]
     std = pipe.std.cpu().numpy()
     mean = pipe.mean.cpu().numpy()
     skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)) for t in takes]
@@ -58,6 +62,8 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
         "move_cm": 100 * float(np.linalg.norm(takes[-1].joints - takes[0].joints, axis=-1).mean()),
         "dist_ratio": dists[-1] / max(dists[0], 1e-12),
         "spearman": spearman(lams, dists),
+        "stretch_distances": stretch, "stretch_ratio": stretch[-1] / max(stretch[0], 1e-12),
+        "stretch_spearman": spearman(lams, stretch),
         "skating_0": skate[0], "skating_max": skate[-1],
         "max_feature": float(max(np.abs((t.features - mean) / std).max() for t in takes)),
     }
@@ -65,6 +71,7 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
 
 def summarize(sweeps: list[dict]) -> dict:
     sp = np.array([s["spearman"] for s in sweeps])
+    ssp = np.array([s["stretch_spearman"] for s in sweeps])
     s0 = float(np.mean([s["skating_0"] for s in sweeps]))
     s2 = float(np.mean([s["skating_max"] for s in sweeps]))
     return {
@@ -73,6 +80,9 @@ def summarize(sweeps: list[dict]) -> dict:
         "dist_ratio": float(np.mean([s["dist_ratio"] for s in sweeps])),
         "spearman": float(np.nanmean(sp)),
         "spearman_on_target": float(np.mean(np.nan_to_num(sp, nan=1.0) <= -0.9)),
+        "stretch_ratio": float(np.mean([s["stretch_ratio"] for s in sweeps])),
+        "stretch_spearman": float(np.nanmean(ssp)),
+        "stretch_spearman_on_target": float(np.mean(np.nan_to_num(ssp, nan=1.0) <= -0.9)),
         "skating_0": s0, "skating_max": s2, "skating_ratio": s2 / s0 if s0 > 0 else float("nan"),
         "max_feature": float(max(s["max_feature"] for s in sweeps)),
     }
@@ -87,11 +97,16 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: the pipeline's choice)")
     ap.add_argument("--no-foot-lock", action="store_true", help="score the decoder's output (generate(foot_lock=False))")
     ap.add_argument("--json", default=None, help="write every sweep here")
+    ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
+                    help="override the model's guidance settings, e.g. placement=timed,specific_rho=0.05")
     args = ap.parse_args(argv)
     from ..pipeline import GuidedMotionPipeline
+    from .cli_args import guidance_override
 
     try:
         pipe = GuidedMotionPipeline.from_pretrained(args.model, device="cpu", num_threads=args.threads)
+        if args.guidance:
+            pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval slider: {e}", file=sys.stderr)
         return 2
@@ -102,12 +117,15 @@ def main(argv=None) -> int:
             s = sweep(pipe, text, action, seed=seed, n_frames=args.frames, steps=tuple(args.steps),
                       foot_lock=not args.no_foot_lock)
             print(f"{text!r} λ_{action} seed {seed}: move {s['move_cm']:.0f} cm, ratio {s['dist_ratio']:.3f}, "
-                  f"Spearman {s['spearman']:.2f}, skating {s['skating_0']:.3f} -> {s['skating_max']:.3f}",
+                  f"Spearman {s['spearman']:.2f} (on its stretch {s['stretch_ratio']:.3f}, "
+                  f"{s['stretch_spearman']:.2f}), skating {s['skating_0']:.3f} -> {s['skating_max']:.3f}",
                   file=sys.stderr, flush=True)
             sweeps.append(s)
     r = summarize(sweeps)
     print(f"{r['sweeps']} sweeps, {time.perf_counter() - t:.0f} s: move {r['move_cm']:.0f} cm | dist ratio "
           f"{r['dist_ratio']:.3f} | Spearman {r['spearman']:.3f} ({r['spearman_on_target']:.2f} <= -0.9) | "
+          f"on its stretch: ratio {r['stretch_ratio']:.3f}, Spearman {r['stretch_spearman']:.3f} "
+          f"({r['stretch_spearman_on_target']:.2f} <= -0.9) | "
           f"skating {r['skating_0']:.3f} -> {r['skating_max']:.3f} (x{r['skating_ratio']:.2f}) | "
           f"max |feature| {r['max_feature']:.1f}")
     if args.json:

@@ -113,6 +113,11 @@ class GuidanceConfig:
     # follow each other, each as long as its local action), toward its reference re-timed to that
     # stretch; "whole": every token toward every reference (the paper's Eq. 4 read literally).
     placement: str = "whole"
+    # "timed" with two or more actions only: rho of the same pull one level down, each stretch of
+    # the specific level toward its action's specific-level local action (the action level alone
+    # cannot draw a short gesture between two others, docs/GUIDANCE.md); the same lambda_k, so
+    # lambda = 0 stays unguided. 0: off.
+    specific_rho: float = 0.05
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -122,8 +127,8 @@ class GuidanceConfig:
                              f"got {self.schedule!r}")
         if not (0.0 <= self.start <= self.end <= 1.0):
             raise ValueError(f"GuidanceConfig: need 0 <= start <= end <= 1, got {self.start}, {self.end}")
-        if self.rho < 0:
-            raise ValueError("GuidanceConfig: rho must be >= 0")
+        if self.rho < 0 or self.specific_rho < 0:
+            raise ValueError("GuidanceConfig: rho and specific_rho must be >= 0")
         if not 0.0 < self.local_steps <= 1.0:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
         if self.placement not in PLACEMENTS:

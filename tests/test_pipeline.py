@@ -302,9 +302,11 @@ def test_guide_never_overshoots():
 def test_largest_lambda_with_few_steps_stays_finite(pipe):
     """Drafts (few steps) multiply the per-step pull by 50 / steps: the guard keeps them bounded."""
     base = pipe.generate(TEXT, seed=3, n_frames=60, steps=(2, 2, 2), lambdas=[0.0, 0.0], ranges=False)
-    r = pipe.generate(TEXT, seed=3, n_frames=60, steps=(2, 2, 2), lambdas=[4.0, 4.0], ranges=False)
-    assert np.isfinite(r.joints).all() and not np.array_equal(r.joints, base.joints)
-    assert np.abs(r.features).max() < 10 * np.abs(base.features).max()
+    for placement in ("whole", "timed"):  # timed: the specific level is pulled too, behind the same guard
+        r = pipe.generate(TEXT, seed=3, n_frames=60, steps=(2, 2, 2), lambdas=[4.0, 4.0], ranges=False,
+                          placement=placement)
+        assert np.isfinite(r.joints).all() and not np.array_equal(r.joints, base.joints)
+        assert np.abs(r.features).max() < 10 * np.abs(base.features).max()
 
 
 def test_non_finite_motion_is_an_error(pipe, model_dir):

@@ -17,7 +17,8 @@ Options (after `--` under Blender): --prompt TEXT (repeatable) | --prompts FILE 
 Action when the rest pose is a BVH bind pose), --fps N (scene frame rate; keys are resampled from
 the model's 20 fps), --out DIR (required), --blend (takes.blend), --bvh, --fbx, --glb (Blender's
 exporters, one file per take), --png (a strip of frames per take: Workbench where this Blender can
-render, else the matplotlib stick figures of core.render_preview; --png-renderer forces one).
+render, with a frame from the middle of each action's range, else the matplotlib stick figures of
+core.render_preview; --png-renderer forces one).
 
 A new scene holds only what the takes need: their armatures, Actions and a camera framing them (no
 factory cube or light). On a user's file (--scene, or a .blend opened by Blender) the batch adds
@@ -222,6 +223,21 @@ def _scene_frames(ranges, start: int, src_fps: float, dst_fps: float) -> list[li
     return [[start + int(round(s * k)), start + max(int(round(e * k)) - 1, int(round(s * k)))] for s, e in ranges]
 
 
+def strip_frames(n: int, ranges=(), count: int = 5) -> list[int]:
+    """Model frames for a take's picture strip: the first and last frame and the middle of each
+    action's range (so every action of a sequence is in the picture), topped up with evenly spaced
+    frames, each as far from those already chosen as possible, to at least `count`."""
+    if n < 1:
+        raise ValueError("strip_frames: a take has at least one frame")
+    chosen = {0, n - 1} | {min(n - 1, max(0, (int(s) + int(e) - 1) // 2)) for s, e in ranges}
+    candidates = sorted({int(round(k * (n - 1) / (4 * count))) for k in range(4 * count + 1)} - chosen)
+    while len(chosen) < min(count, n) and candidates:
+        best = max(candidates, key=lambda c: min(abs(c - x) for x in chosen))
+        chosen.add(best)
+        candidates.remove(best)
+    return sorted(chosen)
+
+
 def run(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     prompts = read_prompts(args)
@@ -325,7 +341,7 @@ def run(argv: list[str]) -> int:
                 if renderer is None:
                     renderer = _pick_renderer(args.png_renderer)
                 entry["files"]["png"] = _png(renderer, backend, rig, take, solved, result.joints, result.fps,
-                                             base.with_suffix(".png"), prompt).name
+                                             base.with_suffix(".png"), prompt, ranges).name
                 entry["png_renderer"] = renderer
             entry["seconds"] = round(time.perf_counter() - t, 3)
             manifest.append(entry)
@@ -370,14 +386,14 @@ def _pick_renderer(choice: str) -> str:
     return "workbench" if ok else "sticks"
 
 
-def _png(renderer: str, backend, rig, take, solved, joints, fps: float, path: Path, label: str) -> Path:
+def _png(renderer: str, backend, rig, take, solved, joints, fps: float, path: Path, label: str,
+         ranges=()) -> Path:
     if renderer == "workbench":
         from blender_ops.take_render import render_strip
 
-        n = take.frame_end - take.frame_start + 1
-        frames = sorted({take.frame_start + int(round(k * (n - 1) / 4)) for k in range(5)})
-        # the solver's FK at the model's frame rate, at each rendered scene frame
-        at = [min(int(round((f - take.frame_start) * fps / solved.scene_fps)), len(joints) - 1) for f in frames]
+        at = strip_frames(len(joints), ranges)  # model frames; the solver's FK is at the model's rate
+        last = take.frame_end
+        frames = [min(take.frame_start + int(round(f * solved.scene_fps / fps)), last) for f in at]
         return render_strip(rig, path, frames, solved.heads_world[at])
     return _preview(backend, joints, path, label)
 

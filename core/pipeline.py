@@ -16,12 +16,12 @@ motion, which stays bit for bit the unguided one. `ranges=False` skips both.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import math
 import os
 import time
 from collections import OrderedDict
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -486,7 +486,7 @@ class GuidedMotionPipeline:
     def _local_specific(self, local, locals_prompt, seed, steps, clips, callback, cancel) -> torch.Tensor:
         """Specific-level references (K, n_variants, Q, D) for the timed specific-level pull: each
         auto local action's specific level (same local description, conditioned on its action-level
-        sample), a user clip encoded by VAE_s. Sampled once per local set, so a cached result
+        sample, as many steps as that sample), a user clip encoded by VAE_s. Sampled once per local set, so a cached result
         equals a fresh one whatever the lambdas."""
         if local.get("refs_s") is not None:
             return local["refs_s"]

@@ -285,3 +285,18 @@ def test_batch_on_a_users_blend_adds_actions_and_changes_nothing_else(tmp_path, 
     # the rig now plays the take; Idle, which it no longer uses, is kept with a fake user
     assert changed == {("objects", "Rig"): {"action": ("Idle", take["action"])},
                        ("actions", "Idle"): {"use_fake_user": (False, True)}}, changed
+
+
+def test_strip_frames_show_every_action():
+    """--png's Workbench strip: first and last frame and the middle of each action's range, topped
+    up evenly to five tiles (so the demo's walk, raise and bow each get one)."""
+    from blender_ops.batch import strip_frames
+
+    assert strip_frames(196, [(0, 96), (96, 125), (125, 196)]) == [0, 47, 110, 160, 195]
+    assert strip_frames(196) == [0, 49, 98, 146, 195]  # no ranges: evenly spaced
+    assert len(strip_frames(30, [(0, 15), (15, 30)])) == 5 and 7 in strip_frames(30, [(0, 15), (15, 30)])
+    many = [(k * 30, k * 30 + 30) for k in range(6)]
+    assert strip_frames(180, many) == [0] + [k * 30 + 14 for k in range(6)] + [179]  # one tile per action
+    assert strip_frames(3) == [0, 1, 2] and strip_frames(1) == [0]
+    with pytest.raises(ValueError, match="at least one frame"):
+        strip_frames(0)

@@ -392,8 +392,7 @@ def _png(renderer: str, backend, rig, take, solved, joints, fps: float, path: Pa
         from blender_ops.take_render import render_strip
 
         at = strip_frames(len(joints), ranges)  # model frames; the solver's FK is at the model's rate
-        last = take.frame_end
-        frames = [min(take.frame_start + int(round(f * solved.scene_fps / fps)), last) for f in at]
+        frames = [min(take.frame_start + int(round(f * solved.scene_fps / fps)), take.frame_end) for f in at]
         return render_strip(rig, path, frames, solved.heads_world[at])
     return _preview(backend, joints, path, label)
 

@@ -110,6 +110,17 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
     return torch.device("cpu")
 
 
+def _make_guide(refs: torch.Tensor, ref_w: torch.Tensor, cfg, lengths=None) -> LocalActionGuide:
+    """The guide over one level's references (K, V, Q, D) with weights (K, V); with `lengths`
+    (timed) each reference is re-timed to, and confined to, its action's stretch."""
+    k, n_var, q, d = refs.shape
+    token_w = None
+    if lengths is not None:
+        refs, token_w = timed_references(refs, lengths)
+        token_w = token_w[:, None].expand(k, n_var, -1).reshape(1, k * n_var, -1)
+    return LocalActionGuide(refs.reshape(1, k * n_var, q, d), ref_w.reshape(1, k * n_var), cfg, token_w)
+
+
 def _lru_put(cache: OrderedDict, key, value):
     cache[key] = value
     cache.move_to_end(key)
@@ -486,8 +497,8 @@ class GuidedMotionPipeline:
     def _local_specific(self, local, locals_prompt, seed, steps, clips, callback, cancel) -> torch.Tensor:
         """Specific-level references (K, n_variants, Q, D) for the timed specific-level pull: each
         auto local action's specific level (same local description, conditioned on its action-level
-        sample, as many steps as that sample), a user clip encoded by VAE_s. Sampled once per local set, so a cached result
-        equals a fresh one whatever the lambdas."""
+        sample, as many steps as that sample), a user clip encoded by VAE_s. Sampled once per local
+        set, so a cached result equals a fresh one whatever the lambdas."""
         if local.get("refs_s") is not None:
             return local["refs_s"]
         refs, auto = local["refs"], local["auto"]
@@ -584,25 +595,15 @@ class GuidedMotionPipeline:
                             ref_w[i] = w[i] / n_variants
                         else:
                             ref_w[i, v] = w[i]
-                    d = self.cfg.denoiser("action")
-                    refs, token_w = local["refs"], None
-                    if placement == "timed":
-                        refs, token_w = timed_references(refs, local["lengths"])
-                        token_w = token_w[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
-                    guide = LocalActionGuide(refs.reshape(1, k * n_variants, d.num_tokens, d.latent_dim),
-                                             ref_w.reshape(1, k * n_variants), self.cfg.guidance, token_w)
-                    gs = self.cfg.guidance
-                    if placement == "timed" and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
-                        ds = self.cfg.denoiser("specific")
+                    gs, timed = self.cfg.guidance, placement == "timed"
+                    guide = _make_guide(local["refs"], ref_w, gs, local["lengths"] if timed else None)
+                    if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
-                        refs_s, tw_s = timed_references(refs_s, local["lengths"])
-                        tw_s = tw_s[:, None].expand(k, n_variants, -1).reshape(1, k * n_variants, -1)
                         ref_w_s = ref_w.clone()
-                        if self.model.parts["vae_specific"] != "full":
+                        if self.model.parts["vae_specific"] != "full":  # no VAE_s encoder: a clip has no reference
                             ref_w_s[list(clips)] = 0.0
-                        guide_s = LocalActionGuide(refs_s.reshape(1, k * n_variants, ds.num_tokens, ds.latent_dim),
-                                                   ref_w_s.reshape(1, k * n_variants),
-                                                   dataclasses.replace(gs, rho=gs.specific_rho), tw_s)
+                        guide_s = _make_guide(refs_s, ref_w_s, dataclasses.replace(gs, rho=gs.specific_rho),
+                                              local["lengths"])
                 all_joints = self._local_joints(local)
                 local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t

@@ -96,6 +96,17 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
+def default_pipe():
+    """The shipped model (models/default) on the CPU, loaded once for the tests that judge its motion."""
+    from core.pipeline import GuidedMotionPipeline
+
+    model = ROOT / "models" / "default"
+    if not (model / "manifest.json").is_file():
+        pytest.fail(f"no trained model at {model}: train and export it (scripts/train_default.sh)")
+    return GuidedMotionPipeline.from_pretrained(model, device="cpu")
+
+
+@pytest.fixture(scope="session")
 def hml3d_ref(shared_data) -> Path:
     return shared_data / "humanml3d-reference"
 

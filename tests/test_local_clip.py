@@ -12,7 +12,6 @@ from core.motion.bvh import load_bvh
 from core.motion.skeleton import JOINT_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "default"
 CLIP = "dataset-2_raise-up-both-hands_exhausted_037"  # in the built dataset's test.txt: never trained on
 PROMPT = "a person walks forward"
 SEEDS = range(4)
@@ -37,21 +36,12 @@ def clip_path(bandai_src, tmp_path_factory) -> Path:
     pytest.fail(f"{CLIP}.bvh not in {bandai_src / 'bandai-namco.tar.xz'}")
 
 
-@pytest.fixture(scope="module")
-def pipe():
-    from core.pipeline import GuidedMotionPipeline
-
-    if not (MODEL / "manifest.json").is_file():
-        pytest.fail(f"no trained model at {MODEL}: train and export it (scripts/train_default.sh)")
-    return GuidedMotionPipeline.from_pretrained(MODEL, device="cpu")
-
-
-def test_user_clip_pulls_the_take_toward_it(pipe, clip_path):
+def test_user_clip_pulls_the_take_toward_it(default_pipe, clip_path):
     clip = load_bvh(clip_path, rig="auto")
     assert clip.fps == 20 and hands_up_share(clip.joints) > 0.5  # it is a hands-up clip
     shares = {}
     for lam in (0.0, 2.0):
-        runs = [pipe.generate(PROMPT, seed=s, lambdas=[lam], local_actions={0: str(clip_path)}) for s in SEEDS]
+        runs = [default_pipe.generate(PROMPT, seed=s, lambdas=[lam], local_actions={0: str(clip_path)}) for s in SEEDS]
         shares[lam] = float(np.mean([hands_up_share(r.joints) for r in runs]))
         assert all(np.isfinite(r.joints).all() and r.action_ranges == [(0, len(r.joints))] for r in runs)
     print(f"share of frames with both wrists above the head: lambda 0 -> {shares[0.0]:.3f}, 2 -> {shares[2.0]:.3f}")

@@ -304,8 +304,8 @@ def test_stretch_distance(tmp_path):
 
     pipe = GuidedMotionPipeline.from_pretrained(save_random_model(tmp_path / "m", preset="tiny", seed=0), device="cpu")
     r = pipe.generate("a person walks forward, then raises both arms", seed=1, n_frames=60, steps=(2, 2, 2))
-    feats = joints_to_features(r.joints)
-    a = ctl.stretch_distance(pipe, feats, r.local_actions[:1], 0)
-    assert a == pytest.approx(float(np.linalg.norm(ctl.action_latent(pipe, feats) - ctl.joints_latent(pipe, r.local_actions[0]))), rel=1e-6)
-    two = ctl.stretch_distance(pipe, feats, r.local_actions, 0)
+    z = ctl.action_latent(pipe, joints_to_features(r.joints))
+    a = ctl.stretch_distance(z, *ctl.timed_local_latents(pipe, r.local_actions[:1]), 0)
+    assert a == pytest.approx(float(np.linalg.norm(z - ctl.joints_latent(pipe, r.local_actions[0]))), rel=1e-6)
+    two = ctl.stretch_distance(z, *ctl.timed_local_latents(pipe, r.local_actions), 0)
     assert np.isfinite(two) and two != pytest.approx(a)

@@ -2,15 +2,10 @@
 both arms, and bows" the model alone walks and bows but never raises the arms. With the `timed`
 placement (the model's specific_rho > 0) dragging the raise's λ to 1 puts the raise in its own
 stretch and keeps the walk before it and the bow after it (docs/GUIDANCE.md)."""
-from pathlib import Path
-
 import numpy as np
-import pytest
 
 from core.motion.skeleton import JOINT_NAMES
 
-ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "default"
 PROMPT = "a person walks forward, then raises both arms, and bows"
 SEEDS = (0, 1, 2)
 HEAD, L_WRIST, R_WRIST = (JOINT_NAMES.index(n) for n in ("head", "left_wrist", "right_wrist"))
@@ -28,20 +23,11 @@ def head_drop(joints: np.ndarray) -> float:
     return float(joints[:10, HEAD, 1].mean() - joints[:, HEAD, 1].min())
 
 
-@pytest.fixture(scope="module")
-def pipe():
-    from core.pipeline import GuidedMotionPipeline
-
-    if not (MODEL / "manifest.json").is_file():
-        pytest.fail(f"no trained model at {MODEL}: train and export it (scripts/train_default.sh)")
-    return GuidedMotionPipeline.from_pretrained(MODEL, device="cpu")
-
-
-def test_raise_slider_adds_the_raise_between_walk_and_bow(pipe):
-    assert pipe.cfg.guidance.specific_rho > 0, "the shipped config should set guidance.specific_rho"
+def test_raise_slider_adds_the_raise_between_walk_and_bow(default_pipe):
+    assert default_pipe.cfg.guidance.specific_rho > 0, "the shipped config should set guidance.specific_rho"
     for seed in SEEDS:
-        off = pipe.generate(PROMPT, seed=seed, lambdas={"raise": 0.0}, placement="timed")
-        on = pipe.generate(PROMPT, seed=seed, lambdas={"raise": 1.0}, placement="timed")
+        off = default_pipe.generate(PROMPT, seed=seed, lambdas={"raise": 0.0}, placement="timed")
+        on = default_pipe.generate(PROMPT, seed=seed, lambdas={"raise": 1.0}, placement="timed")
         walk, up, bow = on.action_ranges
         print(f"seed {seed}: arms up {arms_up_frames(off.joints)} -> {arms_up_frames(on.joints)} frames, "
               f"travel {travel(on.joints):.1f} m, head drop {head_drop(on.joints):.2f} m, ranges {on.action_ranges}")
@@ -51,12 +37,12 @@ def test_raise_slider_adds_the_raise_between_walk_and_bow(pipe):
         assert travel(on.joints) >= 1.0 and head_drop(on.joints) >= 0.10
 
 
-def test_demo_settings_walk_raise_bow(pipe):
+def test_demo_settings_walk_raise_bow(default_pipe):
     """scripts/demo.sh's settings: the walk's and the raise's sliders at 1, the bow at its GAT weight.
     Over seeds 0-7 (measured: all three in 7 of 8; the miss bows 8 cm where the check asks 10)."""
     passed = 0
     for seed in range(8):
-        r = pipe.generate(PROMPT, seed=seed, lambdas={"walk": 1.0, "raise": 1.0}, placement="timed")
+        r = default_pipe.generate(PROMPT, seed=seed, lambdas={"walk": 1.0, "raise": 1.0}, placement="timed")
         walk, up, bow = r.action_ranges
         checks = (travel(r.joints[:walk[1]]) >= 3.0, arms_up_frames(r.joints[up[0]:up[1]]) >= 10,
                   head_drop(r.joints) >= 0.10)

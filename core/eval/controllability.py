@@ -55,19 +55,25 @@ def joints_latent(pipe, joints: np.ndarray) -> np.ndarray:
     return action_latent(pipe, joints_to_features(np.asarray(joints, dtype=np.float32)))
 
 
-def stretch_distance(pipe, features: np.ndarray, local_joints: list[np.ndarray], action: int) -> float:
-    """`timed`'s form of the distance: VAE_a(take) against action `action`'s local action re-timed
-    to its own stretch of the take (core.diffusion.guidance.timed_references: the actions in
-    prompt order, each as long as its local action), each token weighted by its share of that
-    stretch. With one action it is the plain distance."""
+def timed_local_latents(pipe, local_joints: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The local actions' VAE_a latents re-timed to their stretches of the take, as `timed`
+    guidance places them (core.diffusion.guidance.timed_references: the actions in prompt order,
+    each as long as its local action): references (K, Q, D) and token weights (K, Q)."""
     from core.diffusion.guidance import timed_references
 
     d = pipe.cfg.denoiser("action")
-    z = torch.from_numpy(action_latent(pipe, features)).view(d.num_tokens, d.latent_dim)
     refs = torch.stack([torch.from_numpy(joints_latent(pipe, j)).view(d.num_tokens, d.latent_dim)
                         for j in local_joints])[:, None]
     timed, w = timed_references(refs, [len(j) for j in local_joints])
-    return float(((z - timed[action, 0]).pow(2).sum(-1) * w[action]).sum().sqrt())
+    return timed[:, 0], w
+
+
+def stretch_distance(latent: np.ndarray, timed: torch.Tensor, weights: torch.Tensor, action: int) -> float:
+    """`timed`'s form of the distance: a take's VAE_a latent (`action_latent`, flattened) against
+    action `action`'s re-timed local action (`timed_local_latents`), each token weighted by its
+    share of that action's stretch. With one action it is the plain distance."""
+    z = torch.from_numpy(latent).view(timed.shape[1:])
+    return float(((z - timed[action]).pow(2).sum(-1) * weights[action]).sum().sqrt())
 
 
 @dataclass

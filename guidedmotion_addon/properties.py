@@ -115,7 +115,7 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     # generate(placement=): where an action's λ pulls (docs/GUIDANCE.md)
     placement: EnumProperty(
         name="λ Pulls",
-        items=[("DEFAULT", "Model Default", "As the model folder says (the whole take for the shipped model)"),
+        items=[("DEFAULT", "Model Default", "As the model folder says (each action's own stretch for the shipped model)"),
                ("WHOLE", "Whole Take", "An action's λ pulls the whole take toward its local action: the strongest "
                                        "pull; on a sequence it can replace the other actions"),
                ("TIMED", "Own Stretch", "An action's λ pulls only its own part of the take, in prompt order: "

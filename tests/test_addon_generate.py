@@ -141,8 +141,8 @@ def test_same_seed_same_motion(gm):
 
 
 def test_lambda_pulls_choice_reaches_the_model(gm):
-    """The panel's "λ Pulls": Model Default is the model folder's setting (whole take for this one),
-    Own Stretch gives another take at the same seed and λ."""
+    """The panel's "λ Pulls": Model Default is the model folder's setting (each action's own
+    stretch for this one, GuidanceConfig's default), Whole Take gives another take at the same seed and λ."""
     addon, settings = gm
     from blender_ops.keyframes import action_fcurves
 
@@ -155,7 +155,7 @@ def test_lambda_pulls_choice_reaches_the_model(gm):
         assert generate(addon) == "DONE", settings.error
         act = settings.takes[-1].action
         keys[choice] = np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(act)])
-    assert np.allclose(keys["DEFAULT"], keys["WHOLE"], atol=1e-5)
+    assert np.allclose(keys["DEFAULT"], keys["TIMED"], atol=1e-5)
     assert not np.allclose(keys["TIMED"], keys["WHOLE"], atol=1e-4)
 
 

@@ -99,10 +99,10 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
     try:
         assert [a["known"] for a in worker.parse(PROMPT)["actions"]] == [True, False]
         for request in ({}, {"variants": {1: 1}}, {"variants": {"jump": 2}, "lambdas": [0.3, 1.5]},
-                        {"foot_lock": False}, {"placement": "timed", "lambdas": [1.0, 1.0]}):
+                        {"foot_lock": False}, {"placement": "whole", "lambdas": [1.0, 1.0]}):
             mine, theirs = inprocess.generate(PROMPT, **request, **KW), worker.generate(PROMPT, **request, **KW)
             np.testing.assert_allclose(theirs.joints, mine.joints, atol=1e-5)
-            assert theirs.placement == mine.placement == request.get("placement", "whole")
+            assert theirs.placement == mine.placement == request.get("placement", "timed")
             assert theirs.action_ranges == mine.action_ranges and theirs.variants == mine.variants
             # Two processes may sum the GAT weights in another order: equal to float32 rounding.
             strip = lambda acts: [{k: v for k, v in a.items() if k != "weight"} for a in acts]  # noqa: E731

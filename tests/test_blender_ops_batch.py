@@ -125,7 +125,7 @@ def test_batch_run_writes_every_take(tmp_path, random_model):
     assert takes[0]["lambdas"] == [1.5] and takes[0]["frame_end"] - takes[0]["frame_start"] + 1 == 45  # 30 @ 20 -> 30 fps
     assert [t["unseen_actions"] for t in takes] == [[], ["juggle"]]
     assert all(t["foot_lock"] is True for t in takes)  # on unless --no-foot-lock
-    assert all(t["placement"] == "whole" for t in takes)  # the model's setting unless --placement
+    assert all(t["placement"] == "timed" for t in takes)  # the model's setting unless --placement
     ranges = takes[1]["action_ranges"]
     assert len(ranges) == 2 and ranges[0][0] == 0 and ranges[-1][1] == 30 and ranges[0][1] == ranges[1][0]
     first, last = takes[1]["action_frames"][0], takes[1]["action_frames"][-1]

@@ -281,6 +281,9 @@ def test_eval_cli_on_a_random_model(tmp_path, hml3d_ref, capsys):
     assert [r["n"] for r in numbers["rows"]][-3:] == [2, 2, 2]  # the complex subset: --complex-limit 2
     assert rec_s["fid"][0] > 0 and set(numbers["recon_errors"]) == {"motion", "action", "specific"}
     assert len(numbers["controllability"]["curves"]) == 2  # 2 actions of the one prompt swept
+    # both readings: the take's distance and the action's own stretch (what `timed` pulls toward)
+    assert all(len(cv["stretch"]) == 5 for cv in numbers["controllability"]["curves"])
+    assert "On each action's own stretch" in out and "model placement timed" in out
 
 
 def test_results_block_is_replaced_not_appended(tmp_path):

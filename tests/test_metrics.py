@@ -271,6 +271,13 @@ def test_controllability_summary():
     assert s.share_on_target == pytest.approx(1 / 3)  # ... and counts as a miss
     np.testing.assert_allclose(s.mean_distance_by_step()[0], 1.0)
     np.testing.assert_allclose(s.mean_distance_by_step()[-1], (0.5 / 4 + 1.4 + 1.0) / 3)
+    assert s.stretch_distance_by_step() == [] and np.isnan(s.stretch_mean_ci()[0])
+    # the stretch reading: its own Spearman and share, over the curves that have one
+    on_stretch = ControllabilitySummary([Curve("a person walks then waves", 1, "wave", lams, [1.0, 1.1, 1.2, 1.3, 1.4],
+                                               [4.0, 2.0, 1.0, 0.8, 0.5]), flat])
+    assert on_stretch.curves[0].stretch_spearman == pytest.approx(-1.0) and on_stretch.curves[0].spearman == pytest.approx(1.0)
+    assert on_stretch.stretch_mean_ci()[0] == pytest.approx(-1.0) and on_stretch.stretch_share_on_target == 1.0
+    np.testing.assert_allclose(on_stretch.stretch_distance_by_step(), [1.0, 0.5, 0.25, 0.2, 0.125])
 
 
 def test_slider_sweep_on_a_random_model(tmp_path):

@@ -94,9 +94,9 @@ def test_zero_lambda_is_exactly_unguided(pipe, model_dir):
     assert np.array_equal(ranged.joints, unguided.joints)
     guided = pipe.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
     assert not np.array_equal(unguided.joints, guided.joints)
-    # with rho = 0 the local actions are sampled and the guide runs, but nothing may change
+    # with rho = 0 (both levels') the local actions are sampled and the guides run, but nothing may change
     loaded = load_model(model_dir)
-    loaded.config.guidance.rho = 0.0
+    loaded.config.guidance.rho = loaded.config.guidance.specific_rho = 0.0
     no_rho = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
     r = no_rho.generate(TEXT, seed=2, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
     assert r.local_actions[0] is not None
@@ -110,10 +110,10 @@ def test_timed_placement_moves_each_action_on_its_own_tokens(pipe, model_dir):
     kw = dict(seed=3, n_frames=50, steps=FAST)
     # two actions: each pulls only its own half of the take, so the take differs from "whole"
     assert not np.array_equal(timed.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints,
-                              pipe.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+                              pipe.generate(TEXT, lambdas=[1.0, 1.0], placement="whole", **kw).joints)
     # one action spans the take: the same motion bit for bit; lambda 0 stays exactly unguided
     one = "a person walks forward"
-    assert np.array_equal(timed.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], **kw).joints)
+    assert np.array_equal(timed.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], placement="whole", **kw).joints)
     assert np.array_equal(timed.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints,
                           pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
 
@@ -121,28 +121,31 @@ def test_timed_placement_moves_each_action_on_its_own_tokens(pipe, model_dir):
 def test_placement_per_call(pipe, model_dir):
     """generate(placement=) overrides the model's setting for one take only: the same motion as a
     model folder whose config says so; the result records it; a bad value is an error naming both."""
+    assert GuidanceConfig().placement == "timed"  # what an export writes
     loaded = load_model(model_dir)
-    loaded.config.guidance.placement = "timed"
-    timed = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    loaded.config.guidance.placement = "whole"
+    whole = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
     kw = dict(seed=3, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
-    per_call = pipe.generate(TEXT, placement="timed", **kw)
-    assert per_call.placement == "timed" and pipe.generate(TEXT, **kw).placement == "whole"
-    assert np.array_equal(per_call.joints, timed.generate(TEXT, **kw).joints)
-    assert np.array_equal(timed.generate(TEXT, placement="whole", **kw).joints, pipe.generate(TEXT, **kw).joints)
-    assert pipe.cfg.guidance.placement == "whole"  # the call left the model's setting alone
+    per_call = pipe.generate(TEXT, placement="whole", **kw)
+    assert per_call.placement == "whole" and pipe.generate(TEXT, **kw).placement == "timed"
+    assert np.array_equal(per_call.joints, whole.generate(TEXT, **kw).joints)
+    assert np.array_equal(whole.generate(TEXT, placement="timed", **kw).joints, pipe.generate(TEXT, **kw).joints)
+    assert pipe.cfg.guidance.placement == "timed"  # the call left the model's setting alone
     with pytest.raises(ValueError, match=r"placement must be one of whole, timed .*got 'stretch'"):
         pipe.generate(TEXT, placement="stretch", **kw)
 
 
 def test_zero_weight_switches_one_action_off(pipe, hml3d_ref):
     clip = np.load(hml3d_ref / "new_joints" / "012314.npy", allow_pickle=False)
-    a = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0])
-    b = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[0.0, 1.0], local_actions={0: clip})
+    # `whole`: under `timed` the clip's length places action 1's stretch even at weight 0
+    kw = dict(seed=5, n_frames=50, steps=FAST, placement="whole")
+    a = pipe.generate(TEXT, lambdas=[0.0, 1.0], **kw)
+    b = pipe.generate(TEXT, lambdas=[0.0, 1.0], local_actions={0: clip}, **kw)
     # Action 0's reference is irrelevant at weight 0. (Not bit-equal: with the clip, action 1's
     # local sample runs in a batch of one instead of two, which moves the last float bits.)
     np.testing.assert_allclose(a.joints, b.joints, atol=1e-5)
-    c = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[1.0, 1.0], local_actions={0: clip})
-    d = pipe.generate(TEXT, seed=5, n_frames=50, steps=FAST, lambdas=[1.0, 1.0])
+    c = pipe.generate(TEXT, lambdas=[1.0, 1.0], local_actions={0: clip}, **kw)
+    d = pipe.generate(TEXT, lambdas=[1.0, 1.0], **kw)
     assert np.abs(c.joints - d.joints).max() > 100 * np.abs(a.joints - b.joints).max()
     assert len(c.local_actions[0]) == len(clip) - 1  # the user's clip, through VAE_a
 
@@ -165,9 +168,9 @@ def test_timed_specific_level_pull(pipe, model_dir, hml3d_ref, tmp_path):
     assert np.array_equal(spec.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints,
                           pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
     assert np.array_equal(spec.generate(TEXT, lambdas=[1.0, 1.0], placement="whole", **kw).joints,
-                          pipe.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+                          pipe.generate(TEXT, lambdas=[1.0, 1.0], placement="whole", **kw).joints)
     one = "a person walks forward"  # one action: `timed` stays `whole` bit for bit
-    assert np.array_equal(spec.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], **kw).joints)
+    assert np.array_equal(spec.generate(one, lambdas=[1.5], **kw).joints, pipe.generate(one, lambdas=[1.5], placement="whole", **kw).joints)
     # one action's λ moves the take; the other action's stretch pulls alone at λ (0, 1)
     assert not np.array_equal(spec.generate(TEXT, lambdas=[0.0, 1.0], **kw).joints,
                               timed.generate(TEXT, lambdas=[0.0, 1.0], **kw).joints)
@@ -225,8 +228,13 @@ def test_callback_counts_every_step_and_cancel(pipe):
     pipe.generate(TEXT, seed=7, n_frames=40, steps=(2, 4, 5), callback=lambda *a: calls.append(a))
     levels = [c[0] for c in calls]
     n_local = pipe.local_action_steps((2, 4, 5))
-    assert levels == ["motion"] * 2 + ["local_action"] * n_local + ["action"] * 4 + ["specific"] * 5
+    # `timed` (the default) with two actions: the local actions' specific level too
+    assert levels == (["motion"] * 2 + ["local_action"] * n_local + ["local_specific"] * n_local
+                      + ["action"] * 4 + ["specific"] * 5)
     assert calls[-1] == ("specific", 5, 5) and n_local == 2
+    calls.clear()
+    pipe.generate(TEXT, seed=7, n_frames=40, steps=(2, 4, 5), placement="whole", callback=lambda *a: calls.append(a))
+    assert [c[0] for c in calls] == ["action"] * 4 + ["specific"] * 5  # the rest came from the cache
     seen = []
     with pytest.raises(GenerationCancelled):
         pipe.generate(TEXT, seed=8, steps=(3, 3, 3), callback=lambda *a: seen.append(a),

@@ -303,6 +303,24 @@ def test_cli_generated_writes_json_and_results(random_pipe, data, tmp_path, caps
     assert d["families"][0]["takes"] == len(WORDINGS["turn left"])
     text = md.read_text()
     assert "kept" in text and text.count(P.BEGIN) == 1 and "| turn left |" in text
+    # --guidance reaches the pipeline: with the pull off the takes are the unguided ones
+    base = ["probes", "--model", str(model), "--data", str(data), "--seeds", "1", "--steps", "2,2,2",
+            "--families", "turn left", "--json", str(out)]
+    assert main(base + ["--guidance", "rho=0"]) == 0
+    off = json.loads(out.read_text())
+    assert off["info"]["guidance"] == "rho=0" and "guidance rho=0." in capsys.readouterr().out
+    pipe, _ = random_pipe
+    n = off["families"][0]["frames"]
+    unguided = [P.check("turn left", pipe.generate(t, seed=0, n_frames=n, steps=(2, 2, 2),
+                                                   lambdas=[0.0] * len(pipe.parse(t).graph.actions)).joints).reason
+                for t in WORDINGS["turn left"]]
+    assert [w["reasons"][0] for w in off["families"][0]["wordings"]] == unguided
+    assert main(base + ["--guidance", "rho=1"]) == 0  # a hard pull: other takes
+    hard = json.loads(out.read_text())
+    assert [w["reasons"][0] for w in hard["families"][0]["wordings"]] != unguided
+    with pytest.raises(SystemExit):
+        main(base + ["--guidance", "strength=2"])
+    assert "KEY one of" in capsys.readouterr().err
 
 
 def test_results_block_is_replaced_not_appended(tmp_path):

@@ -107,8 +107,8 @@ def test_placement_reaches_the_take(tmp_path, monkeypatch):
     drawn = []
     real = rp.render_rows
     monkeypatch.setattr(rp, "render_rows", lambda motions, out, **k: drawn.append((motions, k)) or real(motions, out, **k))
-    assert rp.main(kw + ["--placement", "timed"]) == 0 and rp.main(kw) == 0
-    (timed, kt), (whole, kw_) = drawn
+    assert rp.main(kw + ["--placement", "whole"]) == 0 and rp.main(kw) == 0  # the model's own: timed
+    (whole, kw_), (timed, kt) = drawn
     assert not np.array_equal(timed[0], whole[0])  # another take, not only another title
     assert kt["title"].endswith("(λ: each action on its own stretch)") and kw_["title"] == "a person walks forward then waves"
     with pytest.raises(SystemExit):

@@ -286,5 +286,6 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
         "steps": list(s.steps), "reps": s.reps, "seconds": round(time.perf_counter() - t_start, 1),
         "generation_seconds": round(gen_seconds, 1), "mmodality_seconds": round(mm_seconds, 1),
         "controllability_seconds": round(ctrl_seconds, 1), "vae_levels_skipped": skipped,
+        "placement": pipe.cfg.guidance.placement,
     })
     return report

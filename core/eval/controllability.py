@@ -83,10 +83,15 @@ class Curve:
     verb: str
     lambdas: list[float]
     distances: list[float]
+    stretch: list[float] | None = None   # `stretch_distance` per λ (two or more actions)
 
     @property
     def spearman(self) -> float:
         return spearman(self.lambdas, self.distances)
+
+    @property
+    def stretch_spearman(self) -> float:
+        return spearman(self.lambdas, self.stretch) if self.stretch else float("nan")
 
 
 def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=(50, 50, 50),
@@ -100,12 +105,18 @@ def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=
     if ref.local_actions[action] is None:
         raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
     c_k = joints_latent(pipe, ref.local_actions[action])
+    timed = None
+    if k > 1:  # the same take read on the action's own stretch, what `timed` pulls toward
+        timed = timed_local_latents(pipe, ref.local_actions)
     lams = lambda_sweep(n_values, max_value)
-    dists = []
+    dists, stretch = [], []
     for lam in lams:
         res = pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames)
-        dists.append(float(np.linalg.norm(action_latent(pipe, res.features) - c_k)))
-    return Curve(text, action, parsed.graph.actions[action].verb, lams, dists)
+        z = action_latent(pipe, res.features)
+        dists.append(float(np.linalg.norm(z - c_k)))
+        if timed is not None:
+            stretch.append(stretch_distance(z, *timed, action))
+    return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch or None)
 
 
 @dataclass
@@ -128,6 +139,24 @@ class ControllabilitySummary:
     def mean_distance_by_step(self) -> list[float]:
         """Mean distance at each sweep position (λ_k = 0, 0.5, 1, 1.5, 2), relative to λ=0."""
         d = np.array([c.distances for c in self.curves])
+        return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
+
+    # the same on each action's own stretch (curves of two or more actions)
+    def _stretched(self) -> list[Curve]:
+        return [c for c in self.curves if c.stretch]
+
+    def stretch_mean_ci(self) -> tuple[float, float]:
+        s = np.array([c.stretch_spearman for c in self._stretched()])
+        s = s[np.isfinite(s)]
+        return mean_ci(s) if s.size else (float("nan"), float("nan"))
+
+    @property
+    def stretch_share_on_target(self) -> float:
+        s = np.array([c.stretch_spearman for c in self._stretched()])
+        return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
+
+    def stretch_distance_by_step(self) -> list[float]:
+        d = np.array([c.stretch for c in self._stretched()])
         return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
 
 

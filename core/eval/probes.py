@@ -496,7 +496,8 @@ def markdown(report: ProbeReport) -> str:
     n = sum(f.takes for f in fams)
     lines += ["", f"Overall: {_f(report.overall)} of {n} generated takes pass (target ≥ {TARGET_OVERALL}); "
                   f"{fam_ok} of {len(fams)} families ≥ {TARGET_FAMILY}. Seeds {report.info.get('seeds')}, "
-                  f"steps {report.info.get('steps')}, length: {report.info.get('length')}.", "",
+                  f"steps {report.info.get('steps')}, length: {report.info.get('length')}"
+                  + (f", guidance {report.info['guidance']}" if report.info.get("guidance") else "") + ".", "",
               "| Family | wording | parsed verb | pass |", "|---|---|---|---|"]
     for f in fams:
         for w in f.wordings:
@@ -588,11 +589,22 @@ def main(argv=None) -> int:
                     help="let the model choose each take's length (default: the median length of the family's real clips)")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
+                    help="override the model's guidance settings, e.g. specific_rho=0")
     ap.add_argument("--json", default=None, help="also write the report as JSON here")
     ap.add_argument("--results", default=None, help="also write the markdown table into this file (docs/RESULTS.md)")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
+    if args.guidance:
+        from core.models.config import GuidanceConfig
+
+        from .cli_args import guidance_override
+
+        try:  # a wrong key fails here, before minutes of loading
+            guidance_override(GuidanceConfig(), args.guidance)
+        except ValueError as e:
+            ap.error(str(e))
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
 
     import torch
@@ -619,10 +631,14 @@ def main(argv=None) -> int:
 
                 model = args.model or str(root / "models" / "default")
                 pipe = GuidedMotionPipeline.from_pretrained(model, device=args.device, num_threads=args.threads)
+                if args.guidance:
+                    from .cli_args import guidance_override
+
+                    pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
                 results = probe_generated(pipe, cal, families=fams, seeds=range(args.seeds), steps=args.steps,
                                           model_length=args.model_length, log=log)
                 report = ProbeReport(results, "generated", {
-                    "model": model, "seeds": args.seeds, "steps": list(args.steps),
+                    "model": model, "seeds": args.seeds, "steps": list(args.steps), "guidance": args.guidance,
                     "length": "the model's" if args.model_length else "median of the family's real clips"})
         except (ValueError, FileNotFoundError) as e:
             print(f"core.eval probes: {e}", file=sys.stderr)

@@ -49,11 +49,19 @@ def controllability_lines(report: Report) -> str:
            f"{len(c.curves)} sweeps (λ_k = 0, 0.5, 1, 1.5, 2, the others at their GAT weights); "
            f"{100 * c.share_on_target:.0f}% of sweeps "
            f"<= -0.9 (target); mean distance relative to λ_k = 0: [{rel}]."]
+    if c.stretch_distance_by_step():
+        s_mean, s_ci = c.stretch_mean_ci()
+        s_rel = ", ".join(f"{d:.3f}" for d in c.stretch_distance_by_step())
+        out.append(f"On each action's own stretch (what `timed` guidance pulls toward; model placement "
+                   f"{report.info.get('placement', '?')}): Spearman {s_mean:.3f} ± {s_ci:.3f}, "
+                   f"{100 * c.stretch_share_on_target:.0f}% of sweeps <= -0.9; mean distance relative to λ_k = 0: [{s_rel}].")
     for cv in c.curves:
         d = ", ".join(f"{x:.3f}" for x in cv.distances)
         lam = ", ".join(f"{x:.3f}" for x in cv.lambdas)
+        st = f"; on its stretch [{', '.join(f'{x:.3f}' for x in cv.stretch)}], Spearman {cv.stretch_spearman:.2f}" \
+            if cv.stretch else ""
         out.append(f"- {cv.text!r}, action {cv.action} ({cv.verb}): λ [{lam}] → distance [{d}], "
-                   f"Spearman {cv.spearman:.2f}")
+                   f"Spearman {cv.spearman:.2f}{st}")
     return "\n".join(out)
 
 
@@ -92,9 +100,13 @@ def to_json(report: Report) -> dict:
     ctrl = None
     if c is not None:
         mean, ci = c.mean_ci()
+        s_mean, s_ci = c.stretch_mean_ci()
         ctrl = {"spearman_mean": mean, "spearman_ci": ci, "share_on_target": c.share_on_target,
+                "stretch_spearman_mean": s_mean, "stretch_spearman_ci": s_ci,
+                "stretch_share_on_target": c.stretch_share_on_target,
                 "curves": [{"text": cv.text, "action": cv.action, "verb": cv.verb, "lambdas": cv.lambdas,
-                            "distances": cv.distances, "spearman": cv.spearman} for cv in c.curves]}
+                            "distances": cv.distances, "spearman": cv.spearman, "stretch": cv.stretch,
+                            "stretch_spearman": cv.stretch_spearman} for cv in c.curves]}
     return {"rows": [asdict(r) for r in report.rows], "recon_errors": report.recon_errors,
             "controllability": ctrl, "info": report.info}
 

@@ -112,7 +112,9 @@ class GuidanceConfig:
     # "timed": action k pulls only the latent tokens of its own stretch of the take (the actions
     # follow each other, each as long as its local action), toward its reference re-timed to that
     # stretch; "whole": every token toward every reference (the paper's Eq. 4 read literally).
-    placement: str = "whole"
+    # "timed" keeps the rest of a sequence when one action's λ is raised (docs/GUIDANCE.md,
+    # fourteenth session).
+    placement: str = "timed"
     # "timed" with two or more actions only: rho of the same pull one level down, each stretch of
     # the specific level toward its action's specific-level local action (the action level alone
     # cannot draw a short gesture between two others, docs/GUIDANCE.md); the same lambda_k, so

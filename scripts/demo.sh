@@ -11,8 +11,9 @@ OUT="${GM_DEMO_OUT:-$ROOT/out/demo}"
 mkdir -p "$OUT"
 # The model alone walks and bows but drops the raise between them. The walk's and the raise's
 # sliders at 1, each action pulling only its own stretch (the shipped model's placement, "λ Pulls:
-# Own Stretch" in the panel; named here so the demo says what it shows), give the three in order. With GM_DEMO_PROMPT set, GM_DEMO_LAMBDA (VERB=W+VERB=W) and GM_DEMO_COMPARE
-# (VERB=A,VERB=B) name its actions.
+# Own Stretch" in the panel; named here so the demo says what it shows), give the three in order.
+# With GM_DEMO_PROMPT set, GM_DEMO_LAMBDA (VERB=W+VERB=W) and GM_DEMO_COMPARE (VERB=A,VERB=B) name
+# its actions.
 if [ -z "${GM_DEMO_PROMPT:-}" ]; then
     LAMBDA="${GM_DEMO_LAMBDA-walk=1+raise=1}" COMPARE="${GM_DEMO_COMPARE-raise=0,raise=1}"
 else

@@ -119,8 +119,24 @@ def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=
     return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch or None)
 
 
+def _spearman_mean_ci(s: np.ndarray) -> tuple[float, float]:
+    s = s[np.isfinite(s)]  # a flat sweep (NaN) is left out of the mean ...
+    return mean_ci(s) if s.size else (float("nan"), float("nan"))
+
+
+def _share_on_target(s: np.ndarray) -> float:
+    # ... and counts as a miss
+    return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
+
+
+def _relative_by_step(d: np.ndarray) -> list[float]:
+    return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
+
+
 @dataclass
 class ControllabilitySummary:
+    """The sweeps, read on the take (`distances`) and on each action's own stretch (`stretch`,
+    what `timed` guidance pulls toward; curves of two or more actions)."""
     curves: list[Curve]
 
     @property
@@ -128,36 +144,28 @@ class ControllabilitySummary:
         return np.array([c.spearman for c in self.curves])
 
     def mean_ci(self) -> tuple[float, float]:
-        s = self.spearmans[np.isfinite(self.spearmans)]
-        return mean_ci(s) if s.size else (float("nan"), float("nan"))
+        return _spearman_mean_ci(self.spearmans)
 
     @property
     def share_on_target(self) -> float:
-        s = self.spearmans
-        return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
+        return _share_on_target(self.spearmans)
 
     def mean_distance_by_step(self) -> list[float]:
         """Mean distance at each sweep position (λ_k = 0, 0.5, 1, 1.5, 2), relative to λ=0."""
-        d = np.array([c.distances for c in self.curves])
-        return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
+        return _relative_by_step(np.array([c.distances for c in self.curves]))
 
-    # the same on each action's own stretch (curves of two or more actions)
-    def _stretched(self) -> list[Curve]:
-        return [c for c in self.curves if c.stretch]
+    def _stretch_spearmans(self) -> np.ndarray:
+        return np.array([c.stretch_spearman for c in self.curves if c.stretch])
 
     def stretch_mean_ci(self) -> tuple[float, float]:
-        s = np.array([c.stretch_spearman for c in self._stretched()])
-        s = s[np.isfinite(s)]
-        return mean_ci(s) if s.size else (float("nan"), float("nan"))
+        return _spearman_mean_ci(self._stretch_spearmans())
 
     @property
     def stretch_share_on_target(self) -> float:
-        s = np.array([c.stretch_spearman for c in self._stretched()])
-        return float(np.mean(np.nan_to_num(s, nan=1.0) <= TARGET_SPEARMAN)) if s.size else float("nan")
+        return _share_on_target(self._stretch_spearmans())
 
     def stretch_distance_by_step(self) -> list[float]:
-        d = np.array([c.stretch for c in self._stretched()])
-        return list((d / np.maximum(d[:, :1], 1e-12)).mean(0)) if d.size else []
+        return _relative_by_step(np.array([c.stretch for c in self.curves if c.stretch]))
 
 
 def controllability(pipe, prompts, *, seed: int = 0, steps=(50, 50, 50), n_frames=None,

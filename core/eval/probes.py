@@ -596,10 +596,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
+    from .cli_args import guidance_override
+
     if args.guidance:
         from core.models.config import GuidanceConfig
-
-        from .cli_args import guidance_override
 
         try:  # a wrong key fails here, before minutes of loading
             guidance_override(GuidanceConfig(), args.guidance)
@@ -632,8 +632,6 @@ def main(argv=None) -> int:
                 model = args.model or str(root / "models" / "default")
                 pipe = GuidedMotionPipeline.from_pretrained(model, device=args.device, num_threads=args.threads)
                 if args.guidance:
-                    from .cli_args import guidance_override
-
                     pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
                 results = probe_generated(pipe, cal, families=fams, seeds=range(args.seeds), steps=args.steps,
                                           model_length=args.model_length, log=log)

@@ -76,6 +76,18 @@ def stretch_distance(latent: np.ndarray, timed: torch.Tensor, weights: torch.Ten
     return float(((z - timed[action]).pow(2).sum(-1) * weights[action]).sum().sqrt())
 
 
+def take_distances(pipe, features: list[np.ndarray], local_joints: list[np.ndarray],
+                   action: int) -> tuple[list[float], list[float]]:
+    """Each take's distance to local action `action` (`local_joints`: every action's, as the
+    pipeline returned them), read on the whole take (‖VAE_a(take) − c_k‖) and on that action's own
+    stretch (`stretch_distance`); each take is encoded once."""
+    c_k = joints_latent(pipe, local_joints[action])
+    timed, weights = timed_local_latents(pipe, local_joints)
+    latents = [action_latent(pipe, f) for f in features]
+    return ([float(np.linalg.norm(z - c_k)) for z in latents],
+            [stretch_distance(z, timed, weights, action) for z in latents])
+
+
 @dataclass
 class Curve:
     text: str
@@ -104,19 +116,12 @@ def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=
     ref = pipe.generate(text, seed=seed, steps=steps, n_frames=n_frames)
     if ref.local_actions[action] is None:
         raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
-    c_k = joints_latent(pipe, ref.local_actions[action])
-    timed = None
-    if k > 1:  # the same take read on the action's own stretch, what `timed` pulls toward
-        timed = timed_local_latents(pipe, ref.local_actions)
     lams = lambda_sweep(n_values, max_value)
-    dists, stretch = [], []
-    for lam in lams:
-        res = pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames)
-        z = action_latent(pipe, res.features)
-        dists.append(float(np.linalg.norm(z - c_k)))
-        if timed is not None:
-            stretch.append(stretch_distance(z, *timed, action))
-    return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch or None)
+    features = [pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames).features
+                for lam in lams]
+    dists, stretch = take_distances(pipe, features, ref.local_actions, action)
+    # one action: its stretch is the whole take, nothing more to read
+    return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch if k > 1 else None)
 
 
 def _spearman_mean_ci(s: np.ndarray) -> tuple[float, float]:

@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllability import (action_latent, joints_latent, lambda_sweep, spearman, stretch_distance,
-                              timed_local_latents)
+from .controllability import lambda_sweep, spearman, take_distances
 from .footskate import contacts_from_features, foot_skating_ratio
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -52,11 +51,7 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
     lams = lambda_sweep(n_values, max_value)
     takes = [pipe.generate(text, lambdas={action: lam}, seed=seed, n_frames=n_frames, steps=steps, foot_lock=foot_lock)
              for lam in lams]
-    c_k = joints_latent(pipe, takes[-1].local_actions[action])
-    latents = [action_latent(pipe, t.features) for t in takes]
-    dists = [float(np.linalg.norm(z - c_k)) for z in latents]
-    timed, token_w = timed_local_latents(pipe, takes[-1].local_actions)
-    stretch = [stretch_distance(z, timed, token_w, action) for z in latents]
+    dists, stretch = take_distances(pipe, [t.features for t in takes], takes[-1].local_actions, action)
     std = pipe.std.cpu().numpy()
     mean = pipe.mean.cpu().numpy()
     skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)) for t in takes]

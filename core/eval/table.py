@@ -49,9 +49,10 @@ def controllability_lines(report: Report) -> str:
            f"{len(c.curves)} sweeps (λ_k = 0, 0.5, 1, 1.5, 2, the others at their GAT weights); "
            f"{100 * c.share_on_target:.0f}% of sweeps "
            f"<= -0.9 (target); mean distance relative to λ_k = 0: [{rel}]."]
-    if c.stretch_distance_by_step():
+    by_step = c.stretch_distance_by_step()
+    if by_step:
         s_mean, s_ci = c.stretch_mean_ci()
-        s_rel = ", ".join(f"{d:.3f}" for d in c.stretch_distance_by_step())
+        s_rel = ", ".join(f"{d:.3f}" for d in by_step)
         out.append(f"On each action's own stretch (what `timed` guidance pulls toward; model placement "
                    f"{report.info.get('placement', '?')}): Spearman {s_mean:.3f} ± {s_ci:.3f}, "
                    f"{100 * c.stretch_share_on_target:.0f}% of sweeps <= -0.9; mean distance relative to λ_k = 0: [{s_rel}].")

@@ -318,3 +318,44 @@ def test_clip_labels_group_equivalent_captions():
     assert te.clip_label("Mdataset-2_walk-turn-left_active_001_w1") == "walk-turn-right_active"  # mirrored
     same = duplicate_mask(torch.eye(4), 2.0, labels=["walk_proud", "walk_proud", None, None])
     assert same[0, 1] and not same[2, 3] and not same[0, 2]
+
+
+@pytest.mark.slow  # ~2 x 3 clips x 2 generations at 2/2/2 steps on a tiny model: a few seconds
+def test_tab4_over_caption_draws_on_a_random_model(tmp_path, hml3d_ref, capsys):
+    """`python -m core.eval tab4`: every draw scores the complex clips with and without guidance,
+    the paired change is computed within each draw, the block lands in the results file once, and
+    inputs it cannot use are refused with what to do."""
+    from core.eval.__main__ import main
+    from core.eval.tab4 import BEGIN
+    from core.models import save_random_model
+
+    data = _mini_dataset(tmp_path / "data", hml3d_ref)
+    model = save_random_model(tmp_path / "model", preset="tiny")
+    _model(0).save(tmp_path / "ev")
+    results = tmp_path / "RESULTS.md"
+    results.write_text("# Results\n\nIntro kept.\n")
+    base = ["tab4", "--model", str(model), "--evaluator", str(tmp_path / "ev"), "--data", str(data),
+            "--steps", "2,2,2", "--threads", "1"]
+    assert main(base + ["--draws", "2", "--json", str(tmp_path / "t.json"), "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    for row in ["| real |", "| no guidance (λ = 0) |", "| local-action guidance |", "| guided vs unguided, paired |"]:
+        assert row in out, row
+    assert "3 complex clips × 2 draws" in out
+    numbers = json.loads((tmp_path / "t.json").read_text())
+    assert len(numbers["draws"]) == 2 and numbers["info"]["clips"] == 3
+    for d in numbers["draws"]:
+        assert d["fid_unguided"] > 0 and d["fid_guided"] > 0
+        assert d["fid_change"] == pytest.approx(d["fid_guided"] / d["fid_unguided"] - 1)
+        assert d["top3_gain"] == pytest.approx(d["top3_guided"] - d["top3_unguided"])
+    gains = [d["top3_gain"] for d in numbers["draws"]]
+    assert numbers["summary"]["top3_gain"][0] == pytest.approx(np.mean(gains))
+    assert numbers["met"]["top3"] == (np.mean(gains) >= 0.05)
+    assert main(base + ["--draws", "2", "--results", str(results)]) == 0
+    text = results.read_text()
+    assert "Intro kept." in text and text.count(BEGIN) == 1 and "--draws 2" in text
+    capsys.readouterr()
+    assert main(base + ["--draws", "1"]) == 2
+    assert "draws must be at least 2" in capsys.readouterr().err
+    (data / "test.txt").write_text("clip000\nclip001\n")   # no multi-action clip left
+    assert main(base + ["--draws", "2"]) == 2
+    assert "complex (multi-action) clip" in capsys.readouterr().err

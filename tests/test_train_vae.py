@@ -383,3 +383,36 @@ def test_hand_term_sees_a_lost_swing_not_a_root_shift(ref_clips):
     swing_n = (swing - torch.as_tensor(mean)) / torch.as_tensor(std)
     _, lost = loss(x, swing_n, mask, mu, logvar)            # the reconstruction misses the swing
     assert float(lost["hand"]) > 0.002
+
+
+def test_init_from_a_trained_vae_fine_tunes_its_decoder_in_a_new_run(tmp_path, hml3d_ref):
+    """--init-from FINAL --decoder-only: a new stage folder starts from a trained VAE's weights, keeps
+    its encoder, Mean/Std and latent scale (the data folder's Mean/Std changed since), trains the
+    decoder; wrong combinations and folders are refused with what to do."""
+    data, run, base, env, _ = _cli_run(tmp_path, hml3d_ref, "specific")
+    src = run / "vae_specific" / "final"
+    first = load_file(str(src / "model.safetensors"))
+    scale = json.loads((src / "config.json").read_text())["latent_scale"]
+    mean, std = np.load(data / "Mean.npy"), np.load(data / "Std.npy")
+    np.save(data / "Mean.npy", (mean + 0.5 * std).astype(mean.dtype))
+    new = [a if a != str(run) else str(tmp_path / "runs2") for a in base]
+    r = subprocess.run(new + ["--init-from", str(src), "--decoder-only", "--max-steps", "3"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    final = tmp_path / "runs2" / "vae_specific" / "final"
+    after = load_file(str(final / "model.safetensors"))
+    changed = {k for k in first if not torch.equal(first[k], after[k])}
+    vae = load_trained_vae(final)
+    enc = {id(p) for p in vae.encoder_parameters()}
+    enc_names = {n for n, p in vae.named_parameters() if id(p) in enc}
+    assert changed and enc_names and not changed & enc_names, sorted(changed & enc_names)
+    assert json.loads((final / "config.json").read_text())["latent_scale"] == scale
+    assert torch.equal(load_file(str(final / "normalization.safetensors"))["mean"],
+                       load_file(str(src / "normalization.safetensors"))["mean"])
+    assert "weights from" in (tmp_path / "runs2" / "vae_specific" / "train.log").read_text()
+    for extra, msg in [(["--init-from", str(src), "--resume"], "give one of them"),
+                       (["--init-from", str(tmp_path / "nowhere")], "missing; give a VAE's final/ folder"),
+                       (["--decoder-only"], "give --resume or --init-from")]:
+        r = subprocess.run(new + extra + ["--max-steps", "1"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=120, env=env)
+        assert r.returncode != 0 and msg in r.stderr, (extra, r.stderr[-500:])

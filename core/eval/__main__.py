@@ -1,7 +1,8 @@
 """python -m core.eval --model models/default --split test [--reps 20] [--data DIR] ...
 
 Subcommands: `python -m core.eval probes ...` (prompt probes, core/eval/probes.py), `slider` (the λ sweep
-on the final motion, core/eval/slider.py) and
+on the final motion, core/eval/slider.py), `tab4` (the complex subset over several caption draws,
+core/eval/tab4.py) and
 `python -m core.eval boundaries ...` (core/eval/boundaries.py); each takes its own options.
 
 Without a subcommand it prints one markdown table (real motion, VAE reconstruction per level, generated without and with
@@ -27,7 +28,8 @@ def _steps(text: str) -> tuple[int, int, int]:
     return steps_arg(text)
 
 
-SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries", "slider": "core.eval.slider"}
+SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries", "slider": "core.eval.slider",
+               "tab4": "core.eval.tab4"}
 
 
 def main(argv=None) -> int:

@@ -534,18 +534,10 @@ def write_results(path, body: str, command: str) -> Path:
     """Put the table between this module's markers in `path` (appended when they are missing)."""
     from datetime import datetime, timezone
 
-    path = Path(path)
+    from core.eval.table import replace_block
+
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    block = "\n".join([BEGIN, f"Command: `{command}`  ", f"Date: {date}", "", body, END])
-    text = path.read_text(encoding="utf-8") if path.is_file() else "# Results\n\n"
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + block + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text, encoding="utf-8")
-    return path
+    return replace_block(path, BEGIN, END, [f"Command: `{command}`  ", f"Date: {date}", "", body])
 
 
 # --------------------------------------------------------------------------- CLI

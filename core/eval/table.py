@@ -112,18 +112,23 @@ def to_json(report: Report) -> dict:
             "controllability": ctrl, "info": report.info}
 
 
-def write_results(path, body: str, *, command: str, date: str, model: str, evaluator: str, data: str) -> Path:
-    """Replace the text between the markers in `path` (created with a heading if missing)."""
+def replace_block(path, begin: str, end: str, lines: list[str]) -> Path:
+    """Put `lines` between the markers `begin` and `end` in `path`, replacing what was there
+    (appended when the markers are missing; the file is created with a heading)."""
     path = Path(path)
-    block = "\n".join([BEGIN, f"Command: `{command}`  ", f"Date: {date}  ",
-                       f"Model: `{model}`; evaluator: `{evaluator}`; data: `{data}`", "", body, END])
+    block = "\n".join([begin, *lines, end])
     text = path.read_text(encoding="utf-8") if path.is_file() else "# Results\n\n"
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        tail = rest.split(END, 1)[1]
-        text = head + block + tail
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        text = head + block + rest.split(end, 1)[1]
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def write_results(path, body: str, *, command: str, date: str, model: str, evaluator: str, data: str) -> Path:
+    """Replace the evaluation's block in `path` (created with a heading if missing)."""
+    return replace_block(path, BEGIN, END, [f"Command: `{command}`  ", f"Date: {date}  ",
+                                            f"Model: `{model}`; evaluator: `{evaluator}`; data: `{data}`", "", body])

@@ -326,9 +326,20 @@ class VAETrainer:
                              f"{st.get('model_config')}, not {self.mcfg.to_dict()}; use the same --config")
         self.state.update({k: st[k] for k in ("epoch", "batch", "step", "train_seconds", "history", "epoch_sums",
                                               "schedule_steps", "best_val_feat", "bad_feat_epochs", "restart",
-                                              "decoder_only") if k in st})
+                                              "decoder_only", "init_from", "latent_scale") if k in st})
         if self.state.get("decoder_only"):
             self.freeze_encoder()
+
+    def start_from(self, init: dict, keep_latent_scale: bool) -> None:
+        """Step 0 from a trained VAE's weights (`read_init`); `keep_latent_scale`: export its scale
+        instead of re-measuring it (the frozen encoder's latent space is the one downstream stages know)."""
+        from core.models.weights import load_weights
+
+        load_weights(Path(init["folder"]) / "model.safetensors", self.model)
+        self.state["init_from"] = str(init["folder"])
+        if keep_latent_scale:
+            self.state["latent_scale"] = init["latent_scale"]
+        self.log(f"[vae/{self.level}] weights from {init['folder']}")
 
     def freeze_encoder(self) -> None:
         """Train the decoder only from here on: the encoder, hence the latent space (and the latent
@@ -409,7 +420,9 @@ class VAETrainer:
             return {}
         n = self.tcfg.latent_scale_clips if final else min(256, self.tcfg.latent_scale_clips)
         scale_clips = [self.train_clips[i] for i in range(min(n, len(self.train_clips)))]
-        scale = latent_std(self.model, scale_clips, device=self.device)
+        scale = self.state.get("latent_scale")  # kept from --init-from --decoder-only
+        if scale is None:
+            scale = latent_std(self.model, scale_clips, device=self.device)
         cfg = VAEConfig.from_dict({**self.mcfg.to_dict(), "latent_scale": scale})
         folder = self.out_dir / "final"
         folder.mkdir(parents=True, exist_ok=True)
@@ -446,6 +459,25 @@ def load_trained_vae(final_dir: str | os.PathLike, device: str = "cpu") -> Motio
     return model.to(device).eval()
 
 
+def read_init(folder: Path, level: str, mcfg: VAEConfig) -> dict:
+    """A trained VAE's final/ folder for --init-from: its weights, Mean/Std and latent scale. The
+    recipe's model config must describe the same network (the latent scale aside)."""
+    need = [folder / n for n in ("config.json", "model.safetensors", NORMALIZATION)]
+    missing = [p.name for p in need if not p.is_file()]
+    if missing:
+        raise SystemExit(f"--init-from {folder}: {', '.join(missing)} missing; give a VAE's final/ folder "
+                         f"(e.g. runs/default/vae_{level}/final, or one made by `python -m core.train vaes-from-model`)")
+    cfg = json.loads(need[0].read_text())
+    own = {k: v for k, v in cfg.items() if k != "latent_scale"}
+    want = {k: v for k, v in mcfg.to_dict().items() if k != "latent_scale"}
+    if own != want:
+        diff = sorted(k for k in set(own) | set(want) if own.get(k) != want.get(k))
+        raise SystemExit(f"--init-from {folder}: its model config differs from the recipe's in {diff}; "
+                         "use the recipe it was trained with")
+    return {"folder": folder, "norm": read_normalization(need[2]),
+            "latent_scale": float(cfg["latent_scale"])}
+
+
 # --------------------------------------------------------------------------- CLI
 
 def add_arguments(p) -> None:
@@ -456,17 +488,26 @@ def add_arguments(p) -> None:
     p.add_argument("--encoder-too", action="store_true",
                    help="with --resume of a decoder-only checkpoint: train the encoder again (a new latent space: "
                         "the diffusion stage must be re-run after it)")
+    p.add_argument("--init-from", default=None, metavar="FINAL_DIR",
+                   help="start from a trained VAE of this level (a final/ folder: config.json, model.safetensors, "
+                        "normalization.safetensors) with a fresh optimizer and schedule; with --decoder-only the "
+                        "encoder, its Mean/Std and its latent scale stay as they are, so the new decoder drops "
+                        "into a model whose diffusion was trained on that VAE's latents")
     add_run_arguments(p, "vae_<level>", "configs/vae_small.json")
 
 
 def main(args) -> int:
     check_run_arguments(args)  # before the clips are read
-    if args.decoder_only and not args.resume:
-        raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume too")
     if args.encoder_too and (args.decoder_only or not args.resume):
         raise SystemExit("--encoder-too un-freezes a resumed decoder-only run's encoder: give --resume, "
                          "without --decoder-only")
+    if args.init_from is not None and args.resume:
+        raise SystemExit("--init-from starts a new stage from a trained VAE; --resume continues this stage's own "
+                         "checkpoint: give one of them")
+    if args.decoder_only and not (args.resume or args.init_from):
+        raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume or --init-from too")
     mcfg, tcfg = load_recipe(args.config, args.level)
+    init = read_init(Path(args.init_from), args.level, mcfg) if args.init_from is not None else None
     if args.threads is not None:
         tcfg.threads = args.threads
     if args.seed is not None:
@@ -487,6 +528,8 @@ def main(args) -> int:
             print(f"[vae/{args.level}] {data}'s Mean/Std differ from the ones this stage was trained with "
                   f"({stored}); the stage keeps its own", flush=True)
         mean, std = own
+    if init is not None:  # the trained VAE's own Mean/Std: its encoder and decoder learnt them
+        mean, std = init["norm"]
     train_clips = DatasetClips(data, "train", norm=(mean, std))
     val_clips = DatasetClips(data, "val", norm=(mean, std))
     if len(val_clips) > tcfg.val_clips:
@@ -494,6 +537,8 @@ def main(args) -> int:
     trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",
                          level=args.level, data_dir=data, resume=args.resume, device=args.device,
                          command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
+    if init is not None and trainer.state["step"] == 0:
+        trainer.start_from(init, keep_latent_scale=args.decoder_only)
     if args.decoder_only:
         trainer.freeze_encoder()
     if args.encoder_too:

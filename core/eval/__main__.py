@@ -81,23 +81,13 @@ def main(argv=None) -> int:
 
 def _evaluate(args, argv) -> int:
     from core.eval.benchmark import Settings, run
-    from core.eval.evaluator import Evaluator
+    from core.eval.cli_args import load_scoring_inputs
     from core.eval.table import render, to_json, write_results
-    from core.eval.testset import load_split
-    from core.pipeline import GuidedMotionPipeline
 
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
     try:
-        pipe = GuidedMotionPipeline.from_pretrained(args.model, device=args.device, num_threads=args.threads)
-        evaluator = Evaluator.from_pretrained(args.evaluator)
-        if getattr(pipe.text_encoder, "name", None) == evaluator.cfg.text_encoder:
-            evaluator.use_sentence_encoder(pipe.text_encoder)  # one MiniLM in memory, loaded once
-        if args.guidance:
-            from core.eval.cli_args import guidance_override
-
-            pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
-            pipe.clear_cache()
-        clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
+        pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split,
+                                                     device=args.device, threads=args.threads, guidance=args.guidance)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval: {e}", file=sys.stderr)
         return 2

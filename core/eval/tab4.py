@@ -165,19 +165,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
-        from core.eval.evaluator import Evaluator
-        from core.eval.testset import load_split
-        from core.pipeline import GuidedMotionPipeline
+        from core.eval.cli_args import load_scoring_inputs
 
-        pipe = GuidedMotionPipeline.from_pretrained(args.model, device="cpu", num_threads=args.threads)
-        if args.guidance:
-            from core.eval.cli_args import guidance_override
-
-            pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
-        evaluator = Evaluator.from_pretrained(args.evaluator)
-        if getattr(pipe.text_encoder, "name", None) == evaluator.cfg.text_encoder:
-            evaluator.use_sentence_encoder(pipe.text_encoder)
-        clips = load_split(args.data, args.split, max_frames=pipe.cfg.max_frames)
+        pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split, device="cpu",
+                                                     threads=args.threads, guidance=args.guidance)
         report = run(pipe, evaluator, clips, draws=args.draws, seed=args.seed, steps=args.steps, limit=args.limit,
                      log=log)
     except (ValueError, FileNotFoundError) as e:

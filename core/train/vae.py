@@ -418,11 +418,12 @@ class VAETrainer:
             if self.world > 1:
                 dist.barrier()
             return {}
-        n = self.tcfg.latent_scale_clips if final else min(256, self.tcfg.latent_scale_clips)
-        scale_clips = [self.train_clips[i] for i in range(min(n, len(self.train_clips)))]
-        scale = self.state.get("latent_scale")  # kept from --init-from --decoder-only
+        scale = self.state.get("latent_scale")  # kept from --init-from --decoder-only: nothing to measure
+        n_scale = 0
         if scale is None:
-            scale = latent_std(self.model, scale_clips, device=self.device)
+            n = self.tcfg.latent_scale_clips if final else min(256, self.tcfg.latent_scale_clips)
+            n_scale = min(n, len(self.train_clips))
+            scale = latent_std(self.model, [self.train_clips[i] for i in range(n_scale)], device=self.device)
         cfg = VAEConfig.from_dict({**self.mcfg.to_dict(), "latent_scale": scale})
         folder = self.out_dir / "final"
         folder.mkdir(parents=True, exist_ok=True)
@@ -430,7 +431,7 @@ class VAETrainer:
         last_train = self.state["history"][-1]["train"] if self.state["history"] else {}
         metrics = {"level": self.level, "epoch": self.state["epoch"], "step": self.state["step"],
                    "train_seconds": round(self.state["train_seconds"], 1), "latent_scale": scale,
-                   "latent_scale_clips": len(scale_clips), "val": val, "train_last_epoch": last_train}
+                   "latent_scale_clips": n_scale, "val": val, "train_last_epoch": last_train}
         save_weights(folder / "model.safetensors", self.model, metadata={"format": "guidedmotion-vae/1", "level": self.level})
         save_weights(folder / "normalization.safetensors",
                      {"mean": torch.from_numpy(self.mean), "std": torch.from_numpy(self.std)})
@@ -537,7 +538,7 @@ def main(args) -> int:
     trainer = VAETrainer(mcfg, tcfg, train_clips, val_clips, mean, std, run / f"vae_{args.level}",
                          level=args.level, data_dir=data, resume=args.resume, device=args.device,
                          command=[Path(sys.executable).name, "-m", "core.train", *sys.argv[1:]])
-    if init is not None and trainer.state["step"] == 0:
+    if init is not None:  # never with --resume (refused above): a new stage at step 0
         trainer.start_from(init, keep_latent_scale=args.decoder_only)
     if args.decoder_only:
         trainer.freeze_encoder()

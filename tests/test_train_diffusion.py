@@ -434,3 +434,62 @@ def test_recipe_reads_key_sets_the_levels_node_kinds(tmp_path):
     bad.write_text(json.dumps({"preset": "tiny", "reads": {"global": [0, 1]}}))
     with pytest.raises(ValueError, match="must map levels"):
         load_recipe(bad, vaes)
+
+
+def test_length_rule_per_verb_sequence():
+    """A prompt of several actions whose verb sequence the training captions hold lasts that
+    sequence's median length (the data's "walks forward, then turns left" is one ~106-frame clip,
+    not a walk plus a turn); other sequences keep the sum of the verbs' lengths; fewer than three
+    items behind a sequence give no entry."""
+    from types import SimpleNamespace
+
+    from core.graph import parse
+    from core.models.config import LengthConfig
+    from core.train.diffusion import fit_length_rule
+
+    caps = ["a person walks forward", "a person turns left", "a person bows",
+            "a person walks forward, then turns left", "a person walks forward, then bows"]
+    graphs = [parse(c) for c in caps]
+    assert [a.verb for a in graphs[3].actions] == ["walk", "turn"]
+    items = [(140, 0), (150, 0), (144, 0), (80, 1), (84, 1), (82, 1), (96, 2), (90, 2), (93, 2),
+             (100, 3), (106, 3), (112, 3), (170, 4), (175, 4)]
+    table = SimpleNamespace(lengths=[n for n, _ in items], item_captions=[[c] for _, c in items], graphs=graphs)
+    rule = fit_length_rule(table, LengthConfig(max_frames=300))
+    assert rule.per_sequence == {"walk>turn": 106.0}          # walk>bow: two items only
+    assert rule.predict_graph(graphs[3]) == 106
+    assert rule.predict_graph(graphs[4]) == 144 + 93 - 10      # the per-verb sum, less one cross-fade
+    assert rule.predict_graph(graphs[0]) == 144
+    assert LengthConfig.from_dict(rule.to_dict()) == rule
+    old = {k: v for k, v in rule.to_dict().items() if k != "per_sequence"}   # a folder from before
+    assert LengthConfig.from_dict(old).predict_graph(graphs[3]) == 144 + 82 - 10
+
+
+def test_length_stage_refits_a_folder(run_and_data, tmp_path, capsys):
+    """`python -m core.train length` writes the rule the diffusion stage fits into a folder's
+    config.json, from the run's cache or by parsing the captions (the same rule either way), and
+    refuses data the folder was not trained on."""
+    import shutil
+
+    from core.models.config import GuidedMotionConfig
+    from core.train.__main__ import main
+
+    r, data, first = _trained_and_exported(run_and_data, tmp_path)
+    fitted = GuidedMotionConfig.from_json(first / "config.json").length
+    cfg = json.loads((first / "config.json").read_text())
+    cfg["length"] = {k: v for k, v in cfg["length"].items() if k not in ("per_sequence", "per_verb")}
+    atomic_write_json(first / "config.json", cfg)
+    second = tmp_path / "second"
+    shutil.copytree(first, second)
+    assert main(["length", "--model", str(first), "--data", str(data), "--run", str(r)]) == 0
+    assert main(["length", "--model", str(second), "--data", str(data)]) == 0   # parses the captions
+    out = capsys.readouterr().out
+    assert "diffusion cache" in out and "parsing" in out
+    a, b = (GuidedMotionConfig.from_json(f / "config.json").length for f in (first, second))
+    assert a == b == fitted
+    man = json.loads((first / "manifest.json").read_text())
+    assert man["length_rule"]["command"].startswith("python -m core.train length --model")
+    other = tmp_path / "other"
+    shutil.copytree(data, other)
+    (other / "train.txt").write_text("clip00\n")
+    with pytest.raises(SystemExit, match="not the data"):
+        main(["length", "--model", str(first), "--data", str(other)])

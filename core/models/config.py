@@ -144,13 +144,21 @@ class GuidanceConfig:
         return _from_dict(cls, d, "GuidanceConfig")
 
 
+def sequence_key(verbs) -> str:
+    """The `LengthConfig.per_sequence` key of a verb sequence: "walk>turn"."""
+    return ">".join(verbs)
+
+
 @dataclass
 class LengthConfig:
-    """Frames predicted from the graph when n_frames is None. With `per_verb` (mean frames of one
+    """Frames predicted from the graph when n_frames is None. With `per_verb` (median frames of one
     action of that verb in the training set, fitted by the diffusion stage) a take lasts the sum of
-    its actions' typical lengths (raise ~ 49 frames, bow ~ 93, walk ~ 149 in the Bandai data);
-    verbs the table lacks, or old model folders without it, fall back to the linear rule in the
-    number of actions and specifics."""
+    its actions' typical lengths (raise ~ 49 frames, bow ~ 93, walk ~ 149 in the Bandai data).
+    `per_sequence` ("walk>turn": frames) comes first for prompts of several actions whose verb
+    sequence the training captions hold: the data describes one walk-turn clip (~106 frames) as
+    "walks forward, then turns left", and the sum of a walk and a turn (196) decodes the clip's
+    turning rate over twice its time, a 200-degree spin. Verbs the tables lack, or old model
+    folders without them, fall back to the linear rule in the number of actions and specifics."""
     intercept: float = 60.0
     per_action: float = 40.0
     per_specific: float = 0.0
@@ -158,9 +166,12 @@ class LengthConfig:
     max_frames: int = 196
     per_verb: dict = field(default_factory=dict)
     overlap: float = 0.0        # frames shared by consecutive actions (cross-fades in compositions)
+    per_sequence: dict = field(default_factory=dict)
 
     def predict(self, n_actions: int, n_specifics: int, verbs=None) -> int:
-        if verbs and self.per_verb:
+        if verbs and len(verbs) > 1 and sequence_key(verbs) in self.per_sequence:
+            n = float(self.per_sequence[sequence_key(verbs)])
+        elif verbs and self.per_verb:
             fallback = self.intercept + self.per_action
             n = sum(float(self.per_verb.get(v, fallback)) for v in verbs) - self.overlap * (len(verbs) - 1)
         else:

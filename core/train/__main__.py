@@ -1,4 +1,4 @@
-"""`python -m core.train vae|diffusion|export|vaes-from-model ...` (also under `torchrun`, one process per GPU).
+"""`python -m core.train vae|diffusion|export|vaes-from-model|length ...` (also under `torchrun`, one process per GPU).
 
 A stage module `core.train.<stage>` provides either `add_arguments(parser)` + `main(namespace)`
 (as `core.train.vae` does) or just `main(argv: list[str])`."""
@@ -13,6 +13,7 @@ STAGES = {
     "diffusion": "train the three denoisers",
     "export": "assemble a model folder from a run",
     "vaes-from-model": "seed a run's VAE stages from a model folder exported with --full",
+    "length": "refit a model folder's length rule on its training data",
 }
 
 

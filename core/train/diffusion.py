@@ -41,7 +41,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from ..dataclass_dict import from_dict
-from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset
+from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset, sequence_key
 from ..models.guidedmotion import GuidedMotion
 from ..models.io import NORMALIZATION
 from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, read_normalization,
@@ -314,25 +314,56 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
                          lat["names"], text[1], text[2])
 
 
-def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 10.0) -> LengthConfig:
-    """Least squares frames ~ 1 + actions + specifics over (item, caption) pairs, plus the median
+def cached_captions(run: Path, data: Path, split: str, encoder_name: str):
+    """lengths, item_captions and graphs of `split` from RUN's diffusion cache (its JSON halves
+    only, no tensors), or None when the cache is missing or was built from other data / VAEs."""
+    from types import SimpleNamespace
+
+    from ..graph import SemanticGraph
+
+    folder = run / "diffusion" / "cache"
+    text_key, lat_key = cache_keys(run, data, split, encoder_name)
+    try:
+        lat = json.loads((folder / f"latents_{split}.json").read_text())
+        text = json.loads((folder / f"text_{split}.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if (lat.get("version"), lat.get("key"), text.get("version"), text.get("key")) != \
+            (CACHE_VERSION, lat_key, CACHE_VERSION, text_key):
+        return None
+    index = {c: i for i, c in enumerate(text["captions"])}
+    return SimpleNamespace(lengths=lat["lengths"], item_captions=[[index[c] for c in cs] for cs in lat["captions"]],
+                           graphs=[SemanticGraph.from_dict(g) for g in text["graphs"]])
+
+SEQUENCE_MIN_ITEMS = 3  # items (not captions: one item has 8) behind a per_sequence length
+
+
+def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 10.0,
+                    min_items: int = SEQUENCE_MIN_ITEMS) -> LengthConfig:
+    """Least squares frames ~ 1 + actions + specifics over (item, caption) pairs, the median
     length of one action per verb (from single-action captions): a take lasts the sum of its
-    actions' typical lengths, less `overlap` frames per join (the compositions' cross-fade)."""
-    rows, ys, per_verb = [], [], {}
-    for n, caps in zip(cache.lengths, cache.item_captions):
+    actions' typical lengths, less `overlap` frames per join (the compositions' cross-fade); and
+    the median length per verb sequence of several actions that the captions of at least
+    `min_items` items hold (LengthConfig.per_sequence)."""
+    rows, ys, per_verb, per_seq = [], [], {}, {}
+    for item, (n, caps) in enumerate(zip(cache.lengths, cache.item_captions)):
         for c in caps:
             g = cache.graphs[c]
             rows.append([1.0, len(g.actions), len(g.specifics)])
             ys.append(float(n))
             if len(g.actions) == 1:
                 per_verb.setdefault(g.actions[0].verb, []).append(float(n))
+            elif len(g.actions) > 1:
+                per_seq.setdefault(sequence_key([a.verb for a in g.actions]), []).append((item, float(n)))
     if len(rows) < 3:
         return base
     coef, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(ys), rcond=None)
     table = {v: round(float(np.median(ns)), 1) for v, ns in sorted(per_verb.items()) if len(ns) >= 3}
+    seqs = {k: round(float(np.median([n for _, n in v])), 1) for k, v in sorted(per_seq.items())
+            if len({i for i, _ in v}) >= min_items}
     return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
                         min_frames=base.min_frames, max_frames=base.max_frames, per_verb=table,
-                        overlap=overlap if table else 0.0)
+                        overlap=overlap if table else 0.0, per_sequence=seqs)
 
 
 def content_class(name: str) -> str:

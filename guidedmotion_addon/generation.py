@@ -415,7 +415,8 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     take = settings.takes.add()
     take.name, take.number = action.name, number
     take.action, take.target = action, target
-    take.prompt, take.seed, take.n_frames = ctx["prompt"], ctx["seed"], ctx["n_frames"]
+    # the take's real length (Auto asks the model for it), so a regeneration keeps it
+    take.prompt, take.seed, take.n_frames = ctx["prompt"], ctx["seed"], len(output.joints)
     take.steps = json.dumps(ctx["steps"])
     take.lambdas = json.dumps([round(float(x), 4) for x in (output.lambdas or [])])
     take.variants = json.dumps({str(k): int(v) for k, v in (ctx.get("variants") or {}).items()})

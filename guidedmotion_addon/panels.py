@@ -17,7 +17,10 @@ def draw_generate(layout, context):
     col.prop(settings, "prompt", text="")
     row = col.row(align=True)
     row.prop(settings, "duration_unit", text="")
-    row.prop(settings, "seconds" if settings.duration_unit == "SECONDS" else "frames", text="")
+    if settings.duration_unit == "AUTO":
+        row.label(text="Length from the prompt")
+    else:
+        row.prop(settings, "seconds" if settings.duration_unit == "SECONDS" else "frames", text="")
     if settings.duration_unit == "FRAMES":
         fps = context.scene.render.fps / context.scene.render.fps_base
         if settings.frames / fps * MODEL_FPS > MAX_MODEL_FRAMES:

@@ -89,8 +89,11 @@ def _take_selected(self, context):
 class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does, e.g. 'a person walks forward then sits down'")
     duration_unit: EnumProperty(
-        name="Unit", items=[("SECONDS", "Seconds", ""), ("FRAMES", "Frames", "Frames at the scene's frame rate")],
-        default="SECONDS",
+        name="Unit",
+        items=[("AUTO", "Auto", "As long as the training data's takes of these actions (the model's length "
+                                "rule). The model draws rates, so a turn turns further the longer the take"),
+               ("SECONDS", "Seconds", ""), ("FRAMES", "Frames", "Frames at the scene's frame rate")],
+        default="AUTO",
     )
     seconds: FloatProperty(name="Duration", default=6.0, min=1.0, max=MAX_MODEL_FRAMES / MODEL_FPS,
                            unit="TIME_ABSOLUTE", precision=2)
@@ -145,10 +148,13 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     info: StringProperty(name="Info")
 
 
-def model_frames(settings, scene) -> int:
-    """The duration in the model's 20 fps frames; raises UserError past 9.8 s."""
+def model_frames(settings, scene) -> int | None:
+    """The duration in the model's 20 fps frames (None for Auto: the model's own length for the
+    prompt); raises UserError past 9.8 s."""
     from .errors import UserError
 
+    if settings.duration_unit == "AUTO":
+        return None
     if settings.duration_unit == "FRAMES":
         fps = scene.render.fps / scene.render.fps_base
         seconds = settings.frames / fps

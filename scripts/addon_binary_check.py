@@ -27,6 +27,7 @@ prefs = bpy.context.preferences.addons[ADDON].preferences
 prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = "WORKER", a.python, a.model, "CPU"
 settings = bpy.context.scene.guidedmotion
 settings.prompt, settings.seconds, settings.steps_preset, settings.seed = a.prompt, 3.0, "DRAFT", 5
+settings.duration_unit = "SECONDS"
 users_before = sorted(x.name for x in bpy.data.actions)
 
 out = {"blender": bpy.app.version_string, "python": sys.version.split()[0]}

@@ -31,6 +31,7 @@ def gm(model_dir, worker_python):
     prefs.worker_python, prefs.model_dir, prefs.device = str(worker_python), str(model_dir), "CPU"
     settings = bpy.context.scene.guidedmotion
     settings.prompt, settings.seconds, settings.steps_preset = PROMPT, 2.0, "DRAFT"
+    settings.duration_unit = "SECONDS"
     yield mod, prefs, settings
     mod.jobs.SLOT.cancel(wait=30)
     addon_utils.disable(MODULE, default_set=True)

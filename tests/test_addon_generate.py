@@ -50,6 +50,7 @@ def gm(addon):
     bpy.ops.wm.read_homefile(use_empty=True)
     settings = bpy.context.scene.guidedmotion
     settings.prompt, settings.seconds, settings.steps_preset, settings.seed = PROMPT, 2.0, "DRAFT", 7
+    settings.duration_unit = "SECONDS"
     yield addon, settings
     addon.jobs.SLOT.cancel(wait=30)
     addon.jobs.SLOT.clear()
@@ -81,6 +82,30 @@ def test_parse_fills_one_slider_per_action_with_the_gat_weights(gm):
     assert [a.gat_weight for a in settings.actions] == pytest.approx([a.lam for a in settings.actions])
     assert all(a.enabled and a.variant == 0 for a in settings.actions)
     assert settings.parsed_prompt == PROMPT and settings.error == ""
+
+
+def test_auto_duration_is_the_models_length_and_regenerate_keeps_it(gm, model_dir):
+    """Duration Auto (the default) asks the model for the prompt's length (its length rule); the
+    take records the frames it got, so a regeneration at the same seed draws the same take."""
+    from core.graph import parse as parse_graph
+    from core.models.config import GuidedMotionConfig
+
+    addon, settings = gm
+    settings.duration_unit = "AUTO"
+    expected = GuidedMotionConfig.from_json(model_dir / "config.json").length.predict_graph(parse_graph(PROMPT))
+    assert expected != 40  # not the 2 s the fixture sets
+    parse(addon, settings)
+    assert generate(addon) == "DONE", settings.error
+    first = settings.takes[-1]
+    assert first.n_frames == expected
+    assert generate(addon, regenerate=True) == "DONE", settings.error
+    second = settings.takes[-1]
+    assert second.n_frames == expected and second.action != first.action
+    from blender_ops.keyframes import action_fcurves
+
+    a, b = (np.concatenate([[k.co[1] for k in fc.keyframe_points] for fc in action_fcurves(t.action)])
+            for t in (first, second))
+    assert a.shape == b.shape and np.allclose(a, b)
 
 
 def test_generate_and_regenerate_make_new_actions_and_keep_history(gm):

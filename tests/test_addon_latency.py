@@ -68,6 +68,7 @@ def test_click_to_keyframes_and_main_thread_stall(model_dir, kind, capsys, worke
         prefs.backend, prefs.worker_python, prefs.model_dir, prefs.device = kind, str(worker_python), str(model_dir), "CPU"
         settings = bpy.context.scene.guidedmotion
         settings.prompt, settings.seconds = PROMPT, 9.8
+        settings.duration_unit = "SECONDS"
         slice_s = addon.generation.FINISH_SLICE_SECONDS
         assert bpy.ops.guidedmotion.parse() == {"FINISHED"}  # warms the backend, as a user's Parse would
         rows = []

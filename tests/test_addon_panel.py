@@ -112,7 +112,14 @@ def addon():
 def test_generate_panel_fresh(addon):
     log = draw("GUIDEDMOTION_PT_generate")
     props = [e[3] for e in log if e[0] == "prop"]
-    assert props[:3] == ["prompt", "duration_unit", "seconds"]
+    assert props[:2] == ["prompt", "duration_unit"] and "seconds" not in props and "frames" not in props
+    assert "Length from the prompt" in labels(log)   # Auto: the model's length for the prompt
+    settings = bpy.context.scene.guidedmotion
+    assert settings.duration_unit == "AUTO" and addon.properties.model_frames(settings, bpy.context.scene) is None
+    settings.duration_unit = "SECONDS"
+    assert [e[3] for e in draw("GUIDEDMOTION_PT_generate") if e[0] == "prop"][:3] == ["prompt", "duration_unit", "seconds"]
+    assert addon.properties.model_frames(settings, bpy.context.scene) == 120   # 6 s at 20 fps
+    settings.duration_unit = "AUTO"
     assert {"seed", "steps_preset", "target", "create_armature"} <= set(props)
     assert len(ops(log, "guidedmotion.parse")) == 1 and len(ops(log, "guidedmotion.random_seed")) == 1
     gen, regen = ops(log, "guidedmotion.generate")

@@ -84,15 +84,13 @@ def test_parse_fills_one_slider_per_action_with_the_gat_weights(gm):
     assert settings.parsed_prompt == PROMPT and settings.error == ""
 
 
-def test_auto_duration_is_the_models_length_and_regenerate_keeps_it(gm, model_dir):
+def test_auto_duration_is_the_models_length_and_regenerate_keeps_it(gm):
     """Duration Auto (the default) asks the model for the prompt's length (its length rule); the
     take records the frames it got, so a regeneration at the same seed draws the same take."""
-    from core.graph import parse as parse_graph
-    from core.models.config import GuidedMotionConfig
-
     addon, settings = gm
     settings.duration_unit = "AUTO"
-    expected = GuidedMotionConfig.from_json(model_dir / "config.json").length.predict_graph(parse_graph(PROMPT))
+    config = addon.session.config_from_context(bpy.context)   # the backend asked directly (no torch here)
+    expected = len(addon.session.SESSION.get(config).generate(PROMPT, seed=7, n_frames=None, steps=(2, 2, 2)).joints)
     assert expected != 40  # not the 2 s the fixture sets
     parse(addon, settings)
     assert generate(addon) == "DONE", settings.error

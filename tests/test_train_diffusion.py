@@ -493,3 +493,8 @@ def test_length_stage_refits_a_folder(run_and_data, tmp_path, capsys):
     (other / "train.txt").write_text("clip00\n")
     with pytest.raises(SystemExit, match="not the data"):
         main(["length", "--model", str(first), "--data", str(other)])
+    with pytest.raises(SystemExit, match="is not a folder"):
+        main(["length", "--model", str(first), "--data", str(data), "--run", str(tmp_path / "nowhere")])
+    shutil.rmtree(r / "vae_motion")   # a run without its VAEs: no usable cache, the captions are parsed
+    assert main(["length", "--model", str(second), "--data", str(data), "--run", str(r)]) == 0
+    assert "parsing" in capsys.readouterr().out

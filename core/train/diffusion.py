@@ -322,8 +322,8 @@ def cached_captions(run: Path, data: Path, split: str, encoder_name: str):
     from ..graph import SemanticGraph
 
     folder = run / "diffusion" / "cache"
-    text_key, lat_key = cache_keys(run, data, split, encoder_name)
     try:
+        text_key, lat_key = cache_keys(run, data, split, encoder_name)  # reads RUN's VAE files
         lat = json.loads((folder / f"latents_{split}.json").read_text())
         text = json.loads((folder / f"text_{split}.json").read_text())
     except (OSError, json.JSONDecodeError):

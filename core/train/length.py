@@ -10,6 +10,7 @@ caption of the split is parsed (about 15 ms each: some 15 minutes for the Bandai
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 from pathlib import Path
 from types import SimpleNamespace
@@ -39,8 +40,6 @@ def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = Fa
     """Fit the rule on DATA's split and write it into MODEL_DIR's config.json (and a note in its
     manifest.json). A data folder other than the one the manifest records is refused unless
     `force`: the lengths must be those of the data the denoisers learnt."""
-    import json
-
     model_dir, data = Path(model_dir), Path(data)
     cfg_path, man_path = model_dir / "config.json", model_dir / "manifest.json"
     for need in (cfg_path, man_path):
@@ -52,6 +51,9 @@ def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = Fa
         raise SystemExit(f"{data} is not the data {model_dir} was trained on (its manifest records "
                          f"{manifest.get('data_dir')!r}, {manifest['data_hash'][:19]}..., this folder "
                          f"{dh[:19]}...): pass that folder, or --force to fit on this one anyway")
+    if run is not None and not Path(run).is_dir():
+        raise SystemExit(f"--run {run} is not a folder: give the run whose diffusion cache to read, or leave "
+                         "--run out to parse the captions")
     cfg = GuidedMotionConfig.from_json(cfg_path)
     table = cached_captions(Path(run), data, split, cfg.text_encoder) if run is not None else None
     if table is None:

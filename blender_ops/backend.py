@@ -70,7 +70,7 @@ class InProcessBackend(Backend):
     def parse(self, text: str) -> dict:
         parsed = self.pipeline.parse(text)
         return {"actions": _actions(parsed.graph, parsed.weights, parsed.known),
-                "graph": parsed.graph.to_dict()}
+                "graph": parsed.graph.to_dict(), "frames": parsed.n_frames}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
                  n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,

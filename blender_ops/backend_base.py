@@ -122,7 +122,8 @@ class Backend:
         raise NotImplementedError
 
     def parse(self, text: str) -> dict:
-        """{"actions": [{verb, text, local_description, weight, span, known}], "graph": {...}}."""
+        """{"actions": [{verb, text, local_description, weight, span, known}], "graph": {...},
+        "frames": the model's length for the prompt (None from a worker that does not say)}."""
         raise NotImplementedError
 
     def generate(self, text: str, lambdas=None, seed: int = 0, n_frames=None, steps=(50, 50, 50),

@@ -244,7 +244,7 @@ class WorkerBackend(Backend):
 
     def parse(self, text: str) -> dict:
         reply, _ = self._request({"type": "parse", "text": text})
-        return {"actions": reply["actions"], "graph": reply["graph"]}
+        return {"actions": reply["actions"], "graph": reply["graph"], "frames": reply.get("frames")}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
                  n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,

@@ -60,6 +60,7 @@ class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
     weights: list[float]       # GAT guiding weight e~_k per action (the sliders' defaults)
     known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
+    n_frames: int = 0          # the take's length when generate() is given none (the model's length rule)
 
 
 @dataclass
@@ -227,7 +228,8 @@ class GuidedMotionPipeline:
         with torch.inference_mode():
             p = self._prompt(text)
         k = len(p.graph.actions)
-        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()], self.known_verbs(p.graph))
+        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()], self.known_verbs(p.graph),
+                            self._n_frames(p.graph, None))
 
     def known_verbs(self, graph) -> list:
         """Per action: whether the training data had its verb (None: the model has no vocabulary.json)."""

@@ -186,7 +186,7 @@ class Server:
                 parsed = self.pipe.parse(header["text"])
                 self.out.send({"type": "result", "id": rid,
                                "actions": _graph_actions(parsed.graph, parsed.weights, parsed.known),
-                               "graph": parsed.graph.to_dict()})
+                               "graph": parsed.graph.to_dict(), "frames": parsed.n_frames})
             elif kind == "generate":
                 self._generate(rid, header, arrays, cancel)
             elif kind == "preview":  # a PNG strip for Blender Pythons without matplotlib

@@ -105,8 +105,10 @@ def start_parse(context) -> Job:
     return job
 
 
-def fill_actions(settings, prompt: str, actions: list[dict]):
-    """One row (text, λ slider at the GAT weight, toggle, variant) per action of the graph."""
+def fill_actions(settings, prompt: str, actions: list[dict], frames=None):
+    """One row (text, λ slider at the GAT weight, toggle, variant) per action of the graph; `frames`:
+    the model's length for the prompt (what Auto gives), shown beside the duration."""
+    settings.parsed_frames = int(frames or 0)
     settings.actions.clear()
     for a in actions:
         item = settings.actions.add()
@@ -128,7 +130,7 @@ def finish_parse(context, job: Job):
     state, ctx = job.state, SLOT.context
     SLOT.clear()
     if state == DONE:
-        fill_actions(settings, ctx["prompt"], job.result["actions"])
+        fill_actions(settings, ctx["prompt"], job.result["actions"], job.result.get("frames"))
         _show_done(settings, f"Parsed {len(settings.actions)} action(s)")
     elif state == CANCELLED:
         _show_done(settings, "Parse cancelled")
@@ -409,7 +411,7 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     action[TAKE_TAG] = number
     settings.take_counter = number
     if parsed is not None:
-        fill_actions(settings, ctx["prompt"], parsed["actions"])
+        fill_actions(settings, ctx["prompt"], parsed["actions"], parsed.get("frames"))
     elif output.actions and settings.parsed_prompt == ctx["prompt"]:
         _update_known(settings, output.actions)
     take = settings.takes.add()

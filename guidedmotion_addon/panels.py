@@ -18,7 +18,8 @@ def draw_generate(layout, context):
     row = col.row(align=True)
     row.prop(settings, "duration_unit", text="")
     if settings.duration_unit == "AUTO":
-        row.label(text="Length from the prompt")
+        frames = settings.parsed_frames if settings.parsed_prompt == settings.prompt else 0
+        row.label(text=f"{frames / MODEL_FPS:.1f} s from the prompt" if frames else "Length from the prompt")
     else:
         row.prop(settings, "seconds" if settings.duration_unit == "SECONDS" else "frames", text="")
     if settings.duration_unit == "FRAMES":

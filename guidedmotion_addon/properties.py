@@ -130,6 +130,7 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     actions: CollectionProperty(type=GUIDEDMOTION_PG_action)
     active_action: IntProperty()
     parsed_prompt: StringProperty(description="The prompt the action list belongs to")
+    parsed_frames: IntProperty(description="The model's length for the parsed prompt (Auto duration), 0: unknown")
 
     takes: CollectionProperty(type=GUIDEDMOTION_PG_take)
     active_take: IntProperty(update=_take_selected)

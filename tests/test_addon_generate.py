@@ -93,6 +93,7 @@ def test_auto_duration_is_the_models_length_and_regenerate_keeps_it(gm):
     expected = len(addon.session.SESSION.get(config).generate(PROMPT, seed=7, n_frames=None, steps=(2, 2, 2)).joints)
     assert expected != 40  # not the 2 s the fixture sets
     parse(addon, settings)
+    assert settings.parsed_frames == expected   # the panel shows it beside "Auto"
     assert generate(addon) == "DONE", settings.error
     first = settings.takes[-1]
     assert first.n_frames == expected

@@ -120,6 +120,11 @@ def test_generate_panel_fresh(addon):
     assert [e[3] for e in draw("GUIDEDMOTION_PT_generate") if e[0] == "prop"][:3] == ["prompt", "duration_unit", "seconds"]
     assert addon.properties.model_frames(settings, bpy.context.scene) == 120   # 6 s at 20 fps
     settings.duration_unit = "AUTO"
+    settings.prompt = "a person walks forward then jumps"
+    addon.generation.fill_actions(settings, settings.prompt, [{"verb": "walk", "text": "walks", "weight": 0.5}], 106)
+    assert "5.3 s from the prompt" in labels(draw("GUIDEDMOTION_PT_generate"))
+    settings.prompt = "a person bows"   # another prompt than the parsed one: no length shown
+    assert "Length from the prompt" in labels(draw("GUIDEDMOTION_PT_generate"))
     assert {"seed", "steps_preset", "target", "create_armature"} <= set(props)
     assert len(ops(log, "guidedmotion.parse")) == 1 and len(ops(log, "guidedmotion.random_seed")) == 1
     gen, regen = ops(log, "guidedmotion.generate")

@@ -73,6 +73,7 @@ def test_predicted_length_in_range(pipe):
     r = pipe.generate(TEXT, steps=FAST)
     assert 40 <= len(r.joints) <= 196
     assert len(r.joints) == pipe.cfg.length.predict(2, len(r.graph.specifics))
+    assert pipe.parse(TEXT).n_frames == len(r.joints)   # what the panel shows for Auto
 
 
 def test_same_seed_identical_other_seed_differs(pipe, model_dir):

@@ -288,6 +288,9 @@ def test_protocol_2_variants_ranges_known(raw_worker, model_dir, ref_joints, tmp
     assert raw_worker.hello["protocol"] == PROTOCOL == 2 and raw_worker.ready["type"] == "ready"
     parsed, _ = raw_worker.request({"type": "parse", "text": "a person juggles then sits down"})
     assert [a["known"] for a in parsed["actions"]] == [False, True]  # the random model's vocabulary.json
+    text = "a person juggles then sits down"
+    assert parsed["frames"] == len(GuidedMotionPipeline.from_pretrained(model_dir, device="cpu").generate(
+        text, steps=(2, 2, 2)).joints)   # the length a null n_frames gets
 
     req = {"type": "generate", "text": PROMPT, "seed": 3, "n_frames": 40, "steps": [4, 4, 4],
            "n_variants": 2, "variants": {"0": 1}, "lambdas": {"1": 0.8}}

@@ -169,8 +169,9 @@ class LengthConfig:
     per_sequence: dict = field(default_factory=dict)
 
     def predict(self, n_actions: int, n_specifics: int, verbs=None) -> int:
-        if verbs and len(verbs) > 1 and sequence_key(verbs) in self.per_sequence:
-            n = float(self.per_sequence[sequence_key(verbs)])
+        seq = self.per_sequence.get(sequence_key(verbs)) if verbs and len(verbs) > 1 else None
+        if seq is not None:
+            n = float(seq)
         elif verbs and self.per_verb:
             fallback = self.intercept + self.per_action
             n = sum(float(self.per_verb.get(v, fallback)) for v in verbs) - self.overlap * (len(verbs) - 1)

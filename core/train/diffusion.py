@@ -226,14 +226,20 @@ def _save_text(folder: Path, split: str, key: str, captions, graphs, feats) -> N
                                                      "offsets": offsets, "graphs": [g.to_dict() for g in graphs]})
 
 
+def _cache_meta(path: Path, key: str) -> dict | None:
+    """A cache file's JSON half, or None when it is missing or of another version / key."""
+    if not path.is_file():
+        return None
+    meta = json.loads(path.read_text())
+    return meta if meta.get("version") == CACHE_VERSION and meta.get("key") == key else None
+
+
 def _load_text(folder: Path, split: str, key: str):
     from ..graph import SemanticGraph
 
-    meta_p, ten_p = folder / f"text_{split}.json", folder / f"text_{split}.safetensors"
-    if not (meta_p.is_file() and ten_p.is_file()):
-        return None
-    meta = json.loads(meta_p.read_text())
-    if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+    ten_p = folder / f"text_{split}.safetensors"
+    meta = _cache_meta(folder / f"text_{split}.json", key)
+    if meta is None or not ten_p.is_file():
         return None
     nf, off = load_file(str(ten_p))["node_features"].float(), meta["offsets"]
     feats = [nf[off[i]: off[i + 1]] for i in range(len(off) - 1)]
@@ -248,11 +254,9 @@ def _save_latents(folder: Path, split: str, key: str, lat: dict) -> None:
 
 
 def _load_latents(folder: Path, split: str, key: str):
-    meta_p, ten_p = folder / f"latents_{split}.json", folder / f"latents_{split}.safetensors"
-    if not (meta_p.is_file() and ten_p.is_file()):
-        return None
-    meta = json.loads(meta_p.read_text())
-    if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+    ten_p = folder / f"latents_{split}.safetensors"
+    meta = _cache_meta(folder / f"latents_{split}.json", key)
+    if meta is None or not ten_p.is_file():
         return None
     t = load_file(str(ten_p))
     return {"latents": {l: t[f"z_{l}"] for l in LEVELS}, "lengths": meta["lengths"], "captions": meta["captions"],
@@ -324,16 +328,16 @@ def cached_captions(run: Path, data: Path, split: str, encoder_name: str):
     folder = run / "diffusion" / "cache"
     try:
         text_key, lat_key = cache_keys(run, data, split, encoder_name)  # reads RUN's VAE files
-        lat = json.loads((folder / f"latents_{split}.json").read_text())
-        text = json.loads((folder / f"text_{split}.json").read_text())
+        lat = _cache_meta(folder / f"latents_{split}.json", lat_key)
+        text = _cache_meta(folder / f"text_{split}.json", text_key)
     except (OSError, json.JSONDecodeError):
         return None
-    if (lat.get("version"), lat.get("key"), text.get("version"), text.get("key")) != \
-            (CACHE_VERSION, lat_key, CACHE_VERSION, text_key):
+    if lat is None or text is None:
         return None
     index = {c: i for i, c in enumerate(text["captions"])}
     return SimpleNamespace(lengths=lat["lengths"], item_captions=[[index[c] for c in cs] for cs in lat["captions"]],
                            graphs=[SemanticGraph.from_dict(g) for g in text["graphs"]])
+
 
 SEQUENCE_MIN_ITEMS = 3  # items (not captions: one item has 8) behind a per_sequence length
 

@@ -5,7 +5,7 @@ the model was trained on, and write it into DIR/config.json. No weight changes.
 The diffusion stage fits the same rule (`fit_length_rule`) when it trains; this stage brings a
 folder trained before a change of the rule up to date. With `--run`, the captions' parsed graphs
 come from RUN's diffusion cache (seconds) when it was built from DATA; otherwise every unique
-caption of the split is parsed (about 15 ms each: some 15 minutes for the Bandai build).
+caption of the split is parsed (`core.graph.parse_many`, as the diffusion stage does).
 """
 from __future__ import annotations
 
@@ -23,14 +23,14 @@ from .diffusion import cached_captions, fit_length_rule
 def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> SimpleNamespace:
     """lengths, item_captions (indices) and graphs of the split, parsed here (no cache)."""
     from ..data import MotionTextDataset
-    from ..graph import parse
+    from ..graph import parse_many
 
     ds = MotionTextDataset(data, split, max_frames=max_frames, normalize=False, seed=0)
     lengths = [min(it["end"] - it["start"], max_frames) for it in ds.items]
     unique = sorted({c for it in ds.items for c, _ in it["captions"]})
     log(f"[length] parsing {len(unique)} captions of {data}/{split} (no usable cache)")
     index = {c: i for i, c in enumerate(unique)}
-    graphs = [parse(c) for c in unique]
+    graphs = parse_many(unique)
     return SimpleNamespace(lengths=lengths, graphs=graphs,
                            item_captions=[[index[c] for c, _ in it["captions"]] for it in ds.items])
 

@@ -193,7 +193,7 @@ def start_generate(context, regenerate: bool = False) -> Job:
         return {"parsed": parsed, "output": output, "solved": solved}
 
     job = SLOT.start("regenerate" if regenerate else "generate", work, {
-        "prompt": prompt, "seed": seed, "n_frames": n_frames, "steps": list(steps),
+        "prompt": prompt, "seed": seed, "steps": list(steps),
         "target": target.name if target is not None else "", "scene": context.scene.name,
         "variants": variants or {},
     })

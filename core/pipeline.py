@@ -111,15 +111,17 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
     return torch.device("cpu")
 
 
-def _make_guide(refs: torch.Tensor, ref_w: torch.Tensor, cfg, lengths=None) -> LocalActionGuide:
+def _make_guide(refs: torch.Tensor, ref_w: torch.Tensor, cfg, lengths=None, lambdas=None) -> LocalActionGuide:
     """The guide over one level's references (K, V, Q, D) with weights (K, V); with `lengths`
-    (timed) each reference is re-timed to, and confined to, its action's stretch."""
+    (timed) each reference is re-timed to, and confined to, its action's stretch. `lambdas` (K,):
+    each action's λ, which sets how long its variants pull (`GuidanceConfig.lambda_window`)."""
     k, n_var, q, d = refs.shape
+    lam = None if lambdas is None else lambdas.reshape(k, 1).expand(k, n_var).reshape(1, k * n_var)
     token_w = None
     if lengths is not None:
         refs, token_w = timed_references(refs, lengths)
         token_w = token_w[:, None].expand(k, n_var, -1).reshape(1, k * n_var, -1)
-    return LocalActionGuide(refs.reshape(1, k * n_var, q, d), ref_w.reshape(1, k * n_var), cfg, token_w)
+    return LocalActionGuide(refs.reshape(1, k * n_var, q, d), ref_w.reshape(1, k * n_var), cfg, token_w, lam)
 
 
 def _lru_put(cache: OrderedDict, key, value):
@@ -598,14 +600,14 @@ class GuidedMotionPipeline:
                         else:
                             ref_w[i, v] = w[i]
                     gs, timed = self.cfg.guidance, placement == "timed"
-                    guide = _make_guide(local["refs"], ref_w, gs, local["lengths"] if timed else None)
+                    guide = _make_guide(local["refs"], ref_w, gs, local["lengths"] if timed else None, w)
                     if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
                         ref_w_s = ref_w.clone()
                         if self.model.parts["vae_specific"] != "full":  # no VAE_s encoder: a clip has no reference
                             ref_w_s[list(clips)] = 0.0
                         guide_s = _make_guide(refs_s, ref_w_s, dataclasses.replace(gs, rho=gs.specific_rho),
-                                              local["lengths"])
+                                              local["lengths"], w)
                 all_joints = self._local_joints(local)
                 local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t

@@ -4,7 +4,7 @@ import threading
 import pytest
 import torch
 
-from core.diffusion.guidance import LocalActionGuide, energy, rho_at, timed_references
+from core.diffusion.guidance import LocalActionGuide, energy, rho_at, timed_references, window_end
 from core.diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
 from core.diffusion.scheduler import add_noise, make_scheduler, predict_x0
 from core.models.config import DenoiserConfig, GuidanceConfig, SchedulerConfig
@@ -128,6 +128,37 @@ def test_rho_schedule_and_window():
     assert rho_at(cfg, 5, 25, 0.5) == pytest.approx(0.1)  # fewer steps, larger steps: same total pull
     assert rho_at(GuidanceConfig(rho=0.1, schedule="sqrt_alpha_bar"), 0, 50, 0.25) == pytest.approx(0.05)
     assert rho_at(GuidanceConfig(rho=0.1, schedule="constant"), 49, 50, 0.25) == pytest.approx(0.1)
+
+
+def test_lambda_sets_how_long_each_reference_pulls():
+    """lambda_window L: reference k pulls during the first min(1, |λ_k| / L) of the guided window."""
+    z_t, eps, refs, ab = _guide_inputs(4)
+    z_prev = z_t * 0.9
+    cfg, whole = GuidanceConfig(rho=0.05, lambda_window=2.0), GuidanceConfig(rho=0.05, lambda_window=0)
+    lam = torch.tensor([[1.0, 2.0]])
+    guide = LocalActionGuide(refs, lam, cfg)
+    assert window_end(cfg, lam).tolist() == [[0.5, 1.0]] and window_end(whole, lam).tolist() == [[1.0, 1.0]]
+    step = lambda g, i: g.apply(z_prev, z_t, eps, ab, i, 50)  # noqa: E731
+    # inside both windows: the fixed window's step bit for bit; past λ 1's half: only λ 2 pulls
+    assert torch.equal(step(guide, 10), step(LocalActionGuide(refs, lam, whole), 10))
+    assert torch.equal(step(guide, 30), step(LocalActionGuide(refs, torch.tensor([[0.0, 2.0]]), whole), 30))
+    assert not torch.equal(step(guide, 49), z_prev)                    # λ = L: every step
+    assert torch.equal(step(LocalActionGuide(refs, torch.tensor([[1.0, 0.4]]), cfg), 25), z_prev)  # both ended
+    assert torch.equal(step(LocalActionGuide(refs, torch.tensor([[4.0, 4.0]]), cfg), 49),
+                       step(LocalActionGuide(refs, torch.tensor([[4.0, 4.0]]), whole), 49))  # past L: all
+    # an action's weight shared among its variants: the window follows the action's λ
+    shared = torch.tensor([[0.5, 0.5]])
+    assert torch.equal(step(LocalActionGuide(refs, shared, cfg), 20), z_prev)           # λ read as 0.5
+    assert not torch.equal(step(LocalActionGuide(refs, shared, cfg, lambdas=lam[:, :1].expand(1, 2)), 20), z_prev)
+    # inside a narrower guided window [0.2, 0.6): λ 1 pulls over [0.2, 0.4)
+    narrow = GuidanceConfig(rho=0.05, start=0.2, end=0.6, lambda_window=2.0)
+    one = LocalActionGuide(refs[:, :1], torch.ones(1, 1), narrow)
+    assert not torch.equal(step(one, 15), z_prev) and torch.equal(step(one, 20), z_prev)
+    with pytest.raises(ValueError, match="lambdas must be"):
+        LocalActionGuide(refs, lam, cfg, lambdas=torch.ones(1, 3))
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="lambda_window must be finite"):
+            GuidanceConfig(lambda_window=bad)
 
 
 def _sample(den, conds, guide=None, steps=10, seed=7, **kw):

@@ -119,6 +119,25 @@ def test_timed_placement_moves_each_action_on_its_own_tokens(pipe, model_dir):
                           pipe.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
 
 
+def test_lambda_window_sets_how_long_an_action_pulls(pipe, model_dir):
+    """lambda_window 2: λ = 2 pulls over every step, as the fixed window (0, the default) does, bit
+    for bit; λ = 1 pulls over the first half only, so it differs from the fixed window's λ = 1; the
+    variants of an action share its window."""
+    assert GuidanceConfig().lambda_window == 0.0 and pipe.cfg.guidance.lambda_window == 0.0
+    loaded = load_model(model_dir)
+    loaded.config.guidance.lambda_window = 2.0
+    windowed = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    fixed = pipe
+    for placement in ("whole", "timed"):
+        kw = dict(seed=4, n_frames=50, steps=(6, 6, 6), ranges=False, placement=placement)
+        assert np.array_equal(windowed.generate(TEXT, lambdas=[2.0, 2.0], **kw).joints,
+                              fixed.generate(TEXT, lambdas=[2.0, 2.0], **kw).joints)
+        assert not np.array_equal(windowed.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints,
+                                  fixed.generate(TEXT, lambdas=[1.0, 1.0], **kw).joints)
+    kw = dict(seed=4, n_frames=50, steps=(6, 6, 6), ranges=False, n_variants=2, lambdas=[2.0, 2.0])
+    assert np.array_equal(windowed.generate(TEXT, **kw).joints, fixed.generate(TEXT, **kw).joints)
+
+
 def test_placement_per_call(pipe, model_dir):
     """generate(placement=) overrides the model's setting for one take only: the same motion as a
     model folder whose config says so; the result records it; a bad value is an error naming both."""
@@ -196,7 +215,7 @@ def test_timed_specific_level_pull(pipe, model_dir, hml3d_ref, tmp_path):
     full.config.guidance.specific_rho = 0.5
     timed_full.clear_cache()
     assert not np.array_equal(timed_full.generate(TEXT, **clip_kw).joints, expected)
-    with pytest.raises(ValueError, match="specific_rho must be >= 0"):
+    with pytest.raises(ValueError, match="specific_rho and lambda_window must be finite and >= 0"):
         GuidanceConfig(specific_rho=-0.1)
 
 

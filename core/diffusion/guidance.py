@@ -7,7 +7,9 @@ predicted clean latent z0_hat(z_t) ("x0", the default) or z_t itself ("zt"). For
 noise prediction is held constant in the gradient (no backward pass through the denoiser):
 grad = 2 (z0_hat - c_k) / sqrt(a_bar_t). rho_t = rho * s(t) * 50 / n_steps inside the step window,
 0 outside; s = 1, a_bar_t or sqrt(a_bar_t). The 50 / n_steps factor keeps the total pull of a
-draft (fewer steps) like that of the default 50 steps. docs/GUIDANCE.md has the measurements.
+draft (fewer steps) like that of the default 50 steps. With `lambda_window` L > 0, reference k
+pulls only during the first min(1, |lambda_k| / L) of that window: lambda sets how much of the
+denoising the local action shapes. docs/GUIDANCE.md has the measurements.
 
 Guard: one step moves z0_hat (x0) or z_t (zt) toward the weighted mean of the references by the
 fraction f = 2 rho_t sum_k |w_k| (/ a_bar_t for x0, an upper bound). Past f = 1 it overshoots, past
@@ -75,14 +77,24 @@ def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
     return cfg.rho * scale * REFERENCE_STEPS / n_steps
 
 
+def window_end(cfg: GuidanceConfig, lam: torch.Tensor) -> torch.Tensor:
+    """Where each reference's pull stops, as a fraction of the sampling steps: the guided window
+    [start, end) cut to its first min(1, |lambda| / lambda_window) (lambda_window 0: all of it)."""
+    share = torch.ones_like(lam) if cfg.lambda_window == 0 else (lam.abs() / cfg.lambda_window).clamp(max=1.0)
+    return cfg.start + (cfg.end - cfg.start) * share
+
+
 @dataclass
 class LocalActionGuide:
     """References c_k (B, K, Q, D), per-reference weights w_k (B, K) and, optionally, per-token
-    weights (B, K, Q) that confine reference k to its tokens (`timed_references`)."""
+    weights (B, K, Q) that confine reference k to its tokens (`timed_references`) and each
+    reference's action lambda (B, K) that sets its window (`window_end`; None: the weights, which
+    are the lambdas unless an action's weight is shared among its variants)."""
     refs: torch.Tensor
     weights: torch.Tensor
     cfg: GuidanceConfig
     token_weights: torch.Tensor | None = None
+    lambdas: torch.Tensor | None = None
 
     def __post_init__(self):
         if self.refs.dim() != 4 or self.weights.shape != self.refs.shape[:2]:
@@ -91,28 +103,36 @@ class LocalActionGuide:
         if self.token_weights is not None and self.token_weights.shape != self.refs.shape[:3]:
             raise ValueError(f"guide: token_weights must be (B, K, Q) = {tuple(self.refs.shape[:3])}, "
                              f"got {tuple(self.token_weights.shape)}")
+        if self.lambdas is not None and self.lambdas.shape != self.weights.shape:
+            raise ValueError(f"guide: lambdas must be (B, K) = {tuple(self.weights.shape)}, got {tuple(self.lambdas.shape)}")
+        lam = self.weights if self.lambdas is None else self.lambdas
+        self._end = window_end(self.cfg, lam.detach().double().cpu())
 
-    def _weights(self, dtype) -> torch.Tensor:
-        """(B, K, Q or 1, 1): w_k, times the token weights when given."""
-        w = self.weights.to(dtype)[..., None, None]
+    def _weights(self, dtype, frac: float | None = None) -> torch.Tensor:
+        """(B, K, Q or 1, 1): w_k, times the token weights when given; at step fraction `frac`,
+        0 for the references whose window has ended."""
+        w = self.weights
+        if frac is not None:
+            w = w * (frac < self._end).to(w.device, w.dtype)  # w * 1 == w bit for bit
+        w = w.to(dtype)[..., None, None]
         if self.token_weights is not None:
             w = w * self.token_weights.to(dtype)[..., None]
         return w
 
-    def gradient(self, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float) -> torch.Tensor:
-        """sum_k w_k grad_{z_t} E(c_k, z_t) (B, Q, D), rho not applied."""
+    def gradient(self, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float, frac: float | None = None) -> torch.Tensor:
+        """sum_k w_k grad_{z_t} E(c_k, z_t) (B, Q, D), rho not applied (`frac`: see `_weights`)."""
         if self.cfg.energy == "zt":
             diff = z_t[:, None] - self.refs
             dz = 1.0
         else:
             diff = predict_x0(z_t, eps, a_bar)[:, None] - self.refs
             dz = 1.0 / a_bar ** 0.5
-        return (2.0 * dz) * (self._weights(z_t.dtype) * diff).sum(1)
+        return (2.0 * dz) * (self._weights(z_t.dtype, frac) * diff).sum(1)
 
-    def step_fraction(self, rho: float, a_bar: float) -> torch.Tensor:
+    def step_fraction(self, rho: float, a_bar: float, frac: float | None = None) -> torch.Tensor:
         """(B,) fraction of the way to the references' weighted mean that one step with rho_t = rho
         moves z0_hat ("x0", bounded above: the exact value has sqrt(a_bar_t a_bar_t-1)) or z_t ("zt")."""
-        total = self._weights(torch.float32).abs().sum(1).amax(dim=(1, 2))   # the most-pulled token
+        total = self._weights(torch.float32, frac).abs().sum(1).amax(dim=(1, 2))   # the most-pulled token
         return 2.0 * rho * total / (a_bar if self.cfg.energy == "x0" else 1.0)
 
     def apply(self, z_prev: torch.Tensor, z_t: torch.Tensor, eps: torch.Tensor, a_bar: float,
@@ -120,8 +140,9 @@ class LocalActionGuide:
         rho = rho_at(self.cfg, step, n_steps, a_bar)
         if rho == 0.0:
             return z_prev
-        update = rho * self.gradient(z_t, eps, a_bar)
-        frac = self.step_fraction(rho, a_bar).to(z_prev.device)
+        at = step / max(n_steps, 1)
+        update = rho * self.gradient(z_t, eps, a_bar, at)
+        frac = self.step_fraction(rho, a_bar, at).to(z_prev.device)
         if bool((frac > MAX_PULL).any()):  # scaled only where it would overshoot: others stay bit-equal
             scale = torch.where(frac > MAX_PULL, MAX_PULL / frac.clamp_min(1e-30), torch.ones_like(frac))
             update = update * scale.to(update.dtype)[:, None, None]

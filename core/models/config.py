@@ -7,6 +7,7 @@ scheduler, classifier-free guidance, local-action guidance and the length rule.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -120,6 +121,13 @@ class GuidanceConfig:
     # cannot draw a short gesture between two others, docs/GUIDANCE.md); the same lambda_k, so
     # lambda = 0 stays unguided. 0: off.
     specific_rho: float = 0.05
+    # > 0: the λ at which an action's pull lasts the whole guided window; a smaller λ_k pulls only
+    # during the first λ_k / lambda_window of it (the noisy steps, which set the motion's shape),
+    # so the slider keeps moving the take up to that λ instead of reaching the pull's floor by
+    # λ ≈ 0.5. It costs the guidance's gain on multi-action prompts at the GAT weights, which
+    # needs the whole window, so it is off (docs/GUIDANCE.md, eighteenth session). 0: every λ
+    # pulls over the whole window.
+    lambda_window: float = 0.0
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -129,8 +137,8 @@ class GuidanceConfig:
                              f"got {self.schedule!r}")
         if not (0.0 <= self.start <= self.end <= 1.0):
             raise ValueError(f"GuidanceConfig: need 0 <= start <= end <= 1, got {self.start}, {self.end}")
-        if self.rho < 0 or self.specific_rho < 0:
-            raise ValueError("GuidanceConfig: rho and specific_rho must be >= 0")
+        if not all(math.isfinite(x) and x >= 0 for x in (self.rho, self.specific_rho, self.lambda_window)):
+            raise ValueError("GuidanceConfig: rho, specific_rho and lambda_window must be finite and >= 0")
         if not 0.0 < self.local_steps <= 1.0:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
         if self.placement not in PLACEMENTS:

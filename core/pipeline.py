@@ -58,7 +58,7 @@ MAX_VARIANTS = 16  # local-action samples per action; each one costs a row of th
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
-    weights: list[float]       # GAT guiding weight e~_k per action (the sliders' defaults)
+    weights: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: renormalised, sequence_shares)
     known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
     n_frames: int = 0          # the take's length when generate() is given none (the model's length rule)
 
@@ -226,12 +226,19 @@ class GuidedMotionPipeline:
             _lru_put(self._prompts, text, hit)
         return hit
 
+    def _default_lambdas(self, prompt: _Prompt) -> list[float]:
+        """Each action's λ when the caller gives none: its GAT weight ẽ_k, renormalised over the
+        actions of a sequence (`GuidanceConfig.sequence_shares`)."""
+        w = [float(x) for x in prompt.weights[0, :len(prompt.graph.actions)].cpu()]
+        total = sum(w)
+        if self.cfg.guidance.sequence_shares and len(w) > 1 and total > 0:
+            w = [x / total for x in w]
+        return w
+
     def parse(self, text: str) -> ParsedPrompt:
         with torch.inference_mode():
             p = self._prompt(text)
-        k = len(p.graph.actions)
-        return ParsedPrompt(p.graph, [float(w) for w in p.weights[0, :k].cpu()], self.known_verbs(p.graph),
-                            self._n_frames(p.graph, None))
+        return ParsedPrompt(p.graph, self._default_lambdas(p), self.known_verbs(p.graph), self._n_frames(p.graph, None))
 
     def known_verbs(self, graph) -> list:
         """Per action: whether the training data had its verb (None: the model has no vocabulary.json)."""
@@ -568,7 +575,7 @@ class GuidedMotionPipeline:
             prompt = self._prompt(text)
             graph = prompt.graph
             k = len(graph.actions)
-            gat_w = [float(w) for w in prompt.weights[0, :k].cpu()]
+            gat_w = self._default_lambdas(prompt)
             weights = self._resolve_lambdas(graph, gat_w, lambdas)
             placement = self._placement(placement)
             chosen = self._resolve_variants(graph, variant, variants, n_variants)

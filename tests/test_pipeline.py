@@ -52,10 +52,25 @@ def test_random_model_is_seeded(tmp_path, model_dir):
     assert any(not torch.equal(a[k], c[k]) for k in keys)
 
 
-def test_parse_gives_gat_weights(pipe):
+def test_parse_gives_gat_weights(pipe, model_dir):
+    """The sliders' defaults: a sequence's GAT weights renormalised over its actions
+    (sequence_shares, the default), one action's raw; generate() with no λ uses the same."""
     p = pipe.parse(TEXT)
     assert [a.verb for a in p.graph.actions] == ["walk", "sit down"]
     assert len(p.weights) == 2 and all(0.0 < w < 1.0 for w in p.weights)
+    assert sum(p.weights) == pytest.approx(1.0)
+    loaded = load_model(model_dir)
+    loaded.config.guidance.sequence_shares = False
+    raw_pipe = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    raw = raw_pipe.parse(TEXT).weights
+    assert sum(raw) < 1.0 and p.weights == pytest.approx([w / sum(raw) for w in raw], rel=1e-6)
+    one = "a person walks forward"
+    assert pipe.parse(one).weights == raw_pipe.parse(one).weights and pipe.parse(one).weights[0] < 1.0
+    kw = dict(seed=5, n_frames=40, steps=FAST, ranges=False)
+    assert np.array_equal(pipe.generate(TEXT, **kw).joints, raw_pipe.generate(TEXT, lambdas=p.weights, **kw).joints)
+    assert not np.array_equal(pipe.generate(TEXT, **kw).joints, raw_pipe.generate(TEXT, **kw).joints)
+    with pytest.raises(ValueError, match="sequence_shares must be true or false"):
+        GuidanceConfig(sequence_shares="yes")
 
 
 def test_generate_result(pipe):

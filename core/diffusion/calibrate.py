@@ -40,7 +40,7 @@ def measure(pipe, text: str, seed: int, settings: list[GuidanceConfig], steps=(5
     z_m, z_m_loc = pipe._motion_level(text, prompt, lp, auto, seed, steps, 1, None, None)
     local = pipe._local_set(text, prompt, lp, z_m_loc, auto, seed, steps, 1, {}, None, None)
     refs = local["refs"].reshape(1, k, *local["refs"].shape[2:])
-    w = prompt.weights[:, :k].float()
+    w = torch.tensor([pipe._default_lambdas(prompt)], dtype=torch.float32, device=pipe.device)  # what generate() uses
     noise_a = pipe._noise("action", [derive_seed(seed, 1)])
     noise_s = pipe._noise("specific", [derive_seed(seed, 2)])
 

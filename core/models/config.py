@@ -128,6 +128,12 @@ class GuidanceConfig:
     # needs the whole window, so it is off (docs/GUIDANCE.md, eighteenth session). 0: every λ
     # pulls over the whole window.
     lambda_window: float = 0.0
+    # Two or more actions: their default λ are the GAT weights renormalised over the actions. The
+    # motion node's attention to itself is no action's share, and the raw weights can leave every
+    # action of a sequence near 0 (e.g. wave 0.00002, bow 0.08), i.e. unguided. One action keeps
+    # its raw weight: its local action is a draw of the prompt itself, and a full pull toward it
+    # narrows the seeds' spread (docs/GUIDANCE.md, sixteenth and eighteenth sessions).
+    sequence_shares: bool = True
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -143,6 +149,8 @@ class GuidanceConfig:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
         if self.placement not in PLACEMENTS:
             raise ValueError(f"GuidanceConfig: placement must be 'timed' or 'whole', got {self.placement!r}")
+        if not isinstance(self.sequence_shares, bool):
+            raise ValueError(f"GuidanceConfig: sequence_shares must be true or false, got {self.sequence_shares!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -262,7 +262,7 @@ class GuidedMotionPipeline:
         raise ValueError(f"{what}: {key!r} is neither an action index nor a verb of the prompt; "
                          f"its actions are {verbs}")
 
-    def _resolve_lambdas(self, graph, gat_weights: list[float], lambdas) -> list[float]:
+    def _resolve_lambdas(self, graph, defaults: list[float], lambdas) -> list[float]:
         k = len(graph.actions)
         verbs = [a.verb for a in graph.actions]
         given: dict[int, Any] = {}
@@ -280,7 +280,7 @@ class GuidedMotionPipeline:
                 raise ValueError(f"lambdas has {len(lambdas)} weight(s) but the prompt has {k} action(s) "
                                  f"{verbs}; give one weight per action or a dict")
             given = dict(enumerate(lambdas))
-        out = list(gat_weights)
+        out = list(defaults)
         lo, hi = LAMBDA_RANGE
         for i, w in given.items():
             try:
@@ -575,8 +575,7 @@ class GuidedMotionPipeline:
             prompt = self._prompt(text)
             graph = prompt.graph
             k = len(graph.actions)
-            gat_w = self._default_lambdas(prompt)
-            weights = self._resolve_lambdas(graph, gat_w, lambdas)
+            weights = self._resolve_lambdas(graph, self._default_lambdas(prompt), lambdas)
             placement = self._placement(placement)
             chosen = self._resolve_variants(graph, variant, variants, n_variants)
             T = self._n_frames(graph, n_frames)

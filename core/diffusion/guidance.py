@@ -106,13 +106,14 @@ class LocalActionGuide:
         if self.lambdas is not None and self.lambdas.shape != self.weights.shape:
             raise ValueError(f"guide: lambdas must be (B, K) = {tuple(self.weights.shape)}, got {tuple(self.lambdas.shape)}")
         lam = self.weights if self.lambdas is None else self.lambdas
-        self._end = window_end(self.cfg, lam.detach().double().cpu())
+        # None: no per-reference window (lambda_window 0), so a step adds no mask to the hot loop
+        self._end = window_end(self.cfg, lam.detach().double().cpu()) if self.cfg.lambda_window > 0 else None
 
     def _weights(self, dtype, frac: float | None = None) -> torch.Tensor:
         """(B, K, Q or 1, 1): w_k, times the token weights when given; at step fraction `frac`,
         0 for the references whose window has ended."""
         w = self.weights
-        if frac is not None:
+        if frac is not None and self._end is not None:
             w = w * (frac < self._end).to(w.device, w.dtype)  # w * 1 == w bit for bit
         w = w.to(dtype)[..., None, None]
         if self.token_weights is not None:

@@ -58,7 +58,7 @@ MAX_VARIANTS = 16  # local-action samples per action; each one costs a row of th
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
-    weights: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: renormalised, sequence_shares)
+    weights: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: shares, sequence_shares + share_floor)
     known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
     n_frames: int = 0          # the take's length when generate() is given none (the model's length rule)
 
@@ -227,12 +227,13 @@ class GuidedMotionPipeline:
         return hit
 
     def _default_lambdas(self, prompt: _Prompt) -> list[float]:
-        """Each action's λ when the caller gives none: its GAT weight ẽ_k, renormalised over the
-        actions of a sequence (`GuidanceConfig.sequence_shares`)."""
+        """Each action's λ when the caller gives none: its GAT weight ẽ_k; a sequence's are
+        renormalised over its actions (`GuidanceConfig.sequence_shares`) and mixed with equal
+        shares (`share_floor`)."""
         w = [float(x) for x in prompt.weights[0, :len(prompt.graph.actions)].cpu()]
-        total = sum(w)
-        if self.cfg.guidance.sequence_shares and len(w) > 1 and total > 0:
-            w = [x / total for x in w]
+        total, g = sum(w), self.cfg.guidance
+        if g.sequence_shares and len(w) > 1 and total > 0:
+            w = [(1.0 - g.share_floor) * x / total + g.share_floor / len(w) for x in w]
         return w
 
     def parse(self, text: str) -> ParsedPrompt:
@@ -606,6 +607,8 @@ class GuidedMotionPipeline:
                         else:
                             ref_w[i, v] = w[i]
                     gs, timed = self.cfg.guidance, placement == "timed"
+                    if k == 1 and gs.one_action_window > 0:
+                        gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
                     guide = _make_guide(local["refs"], ref_w, gs, local["lengths"] if timed else None, w)
                     if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)

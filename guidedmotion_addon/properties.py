@@ -23,7 +23,7 @@ class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
     verb: StringProperty(name="Verb")
     text: StringProperty(name="Text", description="The words of the prompt this action came from")
     local_description: StringProperty(name="Local Description")
-    gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action (a sequence's actions share 1)")
+    gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action (a sequence's actions share 1, half of it evenly)")
     lam: FloatProperty(
         name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance)",
         default=1.0, min=0.0, max=10.0, soft_max=2.0, precision=3,

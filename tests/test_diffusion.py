@@ -157,8 +157,9 @@ def test_lambda_sets_how_long_each_reference_pulls():
     with pytest.raises(ValueError, match="lambdas must be"):
         LocalActionGuide(refs, lam, cfg, lambdas=torch.ones(1, 3))
     for bad in (-1.0, float("inf"), float("nan")):
-        with pytest.raises(ValueError, match="lambda_window must be finite"):
-            GuidanceConfig(lambda_window=bad)
+        for key in ("lambda_window", "one_action_window"):
+            with pytest.raises(ValueError, match="lambda_window and one_action_window must be finite"):
+                GuidanceConfig(**{key: bad})
 
 
 def _sample(den, conds, guide=None, steps=10, seed=7, **kw):

@@ -54,16 +54,26 @@ def test_random_model_is_seeded(tmp_path, model_dir):
 
 def test_parse_gives_gat_weights(pipe, model_dir):
     """The sliders' defaults: a sequence's GAT weights renormalised over its actions
-    (sequence_shares, the default), one action's raw; generate() with no λ uses the same."""
+    (sequence_shares, the default) and mixed with equal shares (share_floor 0.5), one action's
+    raw; generate() with no λ uses the same."""
     p = pipe.parse(TEXT)
     assert [a.verb for a in p.graph.actions] == ["walk", "sit down"]
-    assert len(p.weights) == 2 and all(0.0 < w < 1.0 for w in p.weights)
+    assert len(p.weights) == 2 and all(0.25 <= w <= 0.75 for w in p.weights)
     assert sum(p.weights) == pytest.approx(1.0)
+    assert GuidanceConfig().share_floor == 0.5 and pipe.cfg.guidance.share_floor == 0.5
     loaded = load_model(model_dir)
     loaded.config.guidance.sequence_shares = False
     raw_pipe = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
     raw = raw_pipe.parse(TEXT).weights
-    assert sum(raw) < 1.0 and p.weights == pytest.approx([w / sum(raw) for w in raw], rel=1e-6)
+    assert sum(raw) < 1.0 and p.weights == pytest.approx([0.5 * w / sum(raw) + 0.25 for w in raw], rel=1e-6)
+    for floor, want in ((0.0, [w / sum(raw) for w in raw]), (1.0, [0.5, 0.5])):
+        m = load_model(model_dir)
+        m.config.guidance.share_floor = floor
+        got = GuidedMotionPipeline(m, pipe.text_encoder, pipe.device).parse(TEXT).weights
+        assert got == pytest.approx(want, rel=1e-6)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="share_floor must be in"):
+            GuidanceConfig(share_floor=bad)
     one = "a person walks forward"
     assert pipe.parse(one).weights == raw_pipe.parse(one).weights and pipe.parse(one).weights[0] < 1.0
     kw = dict(seed=5, n_frames=40, steps=FAST, ranges=False)
@@ -153,6 +163,25 @@ def test_lambda_window_sets_how_long_an_action_pulls(pipe, model_dir):
     assert np.array_equal(windowed.generate(TEXT, **kw).joints, fixed.generate(TEXT, **kw).joints)
 
 
+def test_one_action_window(pipe, model_dir):
+    """one_action_window 1 (the default): a one-action prompt's λ >= 1 pulls over every step, as
+    without it (0), bit for bit, and λ = 0.5 only over the first half, so it differs; a two-action
+    prompt keeps lambda_window (0), so one_action_window changes none of its takes."""
+    assert GuidanceConfig().one_action_window == 1.0 and pipe.cfg.guidance.one_action_window == 1.0
+    loaded = load_model(model_dir)
+    loaded.config.guidance.one_action_window = 0.0
+    off = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+    one = "a person walks forward"
+    kw = dict(seed=4, n_frames=50, steps=(6, 6, 6), ranges=False)
+    for lam in (1.0, 1.7):
+        assert np.array_equal(pipe.generate(one, lambdas=[lam], **kw).joints, off.generate(one, lambdas=[lam], **kw).joints)
+    half = pipe.generate(one, lambdas=[0.5], **kw).joints
+    assert not np.array_equal(half, off.generate(one, lambdas=[0.5], **kw).joints)
+    assert not np.array_equal(half, pipe.generate(one, lambdas=[0.0], **kw).joints)  # still guided
+    for lams in ([0.5, 0.3], [2.0, 0.0]):
+        assert np.array_equal(pipe.generate(TEXT, lambdas=lams, **kw).joints, off.generate(TEXT, lambdas=lams, **kw).joints)
+
+
 def test_placement_per_call(pipe, model_dir):
     """generate(placement=) overrides the model's setting for one take only: the same motion as a
     model folder whose config says so; the result records it; a bad value is an error naming both."""
@@ -230,7 +259,7 @@ def test_timed_specific_level_pull(pipe, model_dir, hml3d_ref, tmp_path):
     full.config.guidance.specific_rho = 0.5
     timed_full.clear_cache()
     assert not np.array_equal(timed_full.generate(TEXT, **clip_kw).joints, expected)
-    with pytest.raises(ValueError, match="specific_rho and lambda_window must be finite and >= 0"):
+    with pytest.raises(ValueError, match="specific_rho, lambda_window and one_action_window must be finite and >= 0"):
         GuidanceConfig(specific_rho=-0.1)
 
 

@@ -128,12 +128,24 @@ class GuidanceConfig:
     # needs the whole window, so it is off (docs/GUIDANCE.md, eighteenth session). 0: every λ
     # pulls over the whole window.
     lambda_window: float = 0.0
+    # > 0: the lambda_window of a one-action prompt (which then ignores lambda_window). Its local
+    # action is another draw of the prompt, so a pull over every step averages two draws and
+    # narrows the seeds' spread (MModality 0.431 unguided, 0.391 at 0); at 1 the GAT weight
+    # (0.4-0.8) pulls only in the noisy steps (0.415) and λ >= 1 is the whole window as before.
+    # Multi-action prompts, whose gain needs the whole window, keep lambda_window (docs/GUIDANCE.md,
+    # nineteenth session). 0: as lambda_window.
+    one_action_window: float = 1.0
     # Two or more actions: their default λ are the GAT weights renormalised over the actions. The
     # motion node's attention to itself is no action's share, and the raw weights can leave every
     # action of a sequence near 0 (e.g. wave 0.00002, bow 0.08), i.e. unguided. One action keeps
     # its raw weight: its local action is a draw of the prompt itself, and a full pull toward it
     # narrows the seeds' spread (docs/GUIDANCE.md, sixteenth and eighteenth sessions).
     sequence_shares: bool = True
+    # With sequence_shares: each of K actions gets at least share_floor / K of the sequence's
+    # whole pull, λ_k = (1 - share_floor) ẽ_k / Σ ẽ_j + share_floor / K (the shares still sum to
+    # 1). The GAT can leave an action of a sequence near 0 (wave 0.0002 beside a bow 0.9998), so
+    # that action is unguided unless its slider is dragged. 0: the GAT's shares alone.
+    share_floor: float = 0.5
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -143,8 +155,11 @@ class GuidanceConfig:
                              f"got {self.schedule!r}")
         if not (0.0 <= self.start <= self.end <= 1.0):
             raise ValueError(f"GuidanceConfig: need 0 <= start <= end <= 1, got {self.start}, {self.end}")
-        if not all(math.isfinite(x) and x >= 0 for x in (self.rho, self.specific_rho, self.lambda_window)):
-            raise ValueError("GuidanceConfig: rho, specific_rho and lambda_window must be finite and >= 0")
+        if not all(math.isfinite(x) and x >= 0 for x in (self.rho, self.specific_rho, self.lambda_window,
+                                                        self.one_action_window)):
+            raise ValueError("GuidanceConfig: rho, specific_rho, lambda_window and one_action_window must be finite and >= 0")
+        if not (math.isfinite(self.share_floor) and 0.0 <= self.share_floor <= 1.0):
+            raise ValueError(f"GuidanceConfig: share_floor must be in [0, 1], got {self.share_floor}")
         if not 0.0 < self.local_steps <= 1.0:
             raise ValueError("GuidanceConfig: local_steps must be in (0, 1]")
         if self.placement not in PLACEMENTS:

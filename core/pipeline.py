@@ -29,7 +29,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from .diffusion.guidance import LocalActionGuide, timed_references
+from .diffusion.guidance import LocalActionGuide, stretch_lengths, timed_references
 from .cancel import GenerationCancelled
 from .diffusion.sampler import derive_seed, initial_noise, sample_level
 from .diffusion.scheduler import make_scheduler
@@ -595,6 +595,7 @@ class GuidedMotionPipeline:
             t = time.perf_counter()
             guided = any(w != 0.0 for w in weights)
             guide, guide_s, local_joints, all_joints, local = None, None, [None] * k, None, None
+            stretch = None  # each action's share of the take under timed guidance (its frames)
             if k and (guided or clips or ranges):
                 local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants,
                                         clips, callback, cancel)
@@ -609,14 +610,16 @@ class GuidedMotionPipeline:
                     gs, timed = self.cfg.guidance, placement == "timed"
                     if k == 1 and gs.one_action_window > 0:
                         gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
-                    guide = _make_guide(local["refs"], ref_w, gs, local["lengths"] if timed else None, w)
+                    if timed and k > 1:
+                        stretch = stretch_lengths(local["lengths"], weights, gs.stretch_growth)
+                    guide = _make_guide(local["refs"], ref_w, gs, stretch if timed else None, w)
                     if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
                         ref_w_s = ref_w.clone()
                         if self.model.parts["vae_specific"] != "full":  # no VAE_s encoder: a clip has no reference
                             ref_w_s[list(clips)] = 0.0
                         guide_s = _make_guide(refs_s, ref_w_s, dataclasses.replace(gs, rho=gs.specific_rho),
-                                              local["lengths"], w)
+                                              stretch, w)
                 all_joints = self._local_joints(local)
                 local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
             timings["local"] = time.perf_counter() - t
@@ -648,7 +651,7 @@ class GuidedMotionPipeline:
                 action_ranges = []  # no actions
             else:
                 refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(all_joints, chosen)]
-                action_ranges = align_actions(joints, refs, lengths=[max(1, n) for n in local["lengths"]])
+                action_ranges = align_actions(joints, refs, lengths=[max(1, n) for n in (stretch or local["lengths"])])
             timings["ranges"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t0
         return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,

@@ -4,7 +4,7 @@ import threading
 import pytest
 import torch
 
-from core.diffusion.guidance import LocalActionGuide, energy, rho_at, timed_references, window_end
+from core.diffusion.guidance import LocalActionGuide, energy, rho_at, stretch_lengths, timed_references, window_end
 from core.diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
 from core.diffusion.scheduler import add_noise, make_scheduler, predict_x0
 from core.models.config import DenoiserConfig, GuidanceConfig, SchedulerConfig
@@ -90,6 +90,15 @@ def test_guided_step_lowers_energy(mode):
     e_before = (energy(predict_x0(z_t, eps, ab) if mode == "x0" else z_t, refs) * w).sum()
     e_after = (energy(predict_x0(guided, eps, ab) if mode == "x0" else guided, refs) * w).sum()
     assert e_after < e_before
+
+
+def test_stretch_lengths():
+    """λ <= 1 keeps each local action's length; past 1 it grows as λ ** growth; growth 0 never."""
+    assert stretch_lengths([100, 50], [0.3, 1.0], 1.5) == [100.0, 50.0]
+    assert stretch_lengths([100, 50], [1.0, 2.0], 1.5) == pytest.approx([100.0, 50 * 2 ** 1.5])
+    assert stretch_lengths([100, 50], [4.0, 2.0], 0.0) == [100.0, 50.0]
+    with pytest.raises(ValueError, match="2 lengths but 1 weights"):
+        stretch_lengths([100, 50], [1.0], 1.5)
 
 
 def test_timed_references_place_each_action_on_its_own_tokens():

@@ -55,37 +55,50 @@ def joints_latent(pipe, joints: np.ndarray) -> np.ndarray:
     return action_latent(pipe, joints_to_features(np.asarray(joints, dtype=np.float32)))
 
 
-def timed_local_latents(pipe, local_joints: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+def timed_local_latents(pipe, local_joints: list[np.ndarray], lambdas=None) -> tuple[torch.Tensor, torch.Tensor]:
     """The local actions' VAE_a latents re-timed to their stretches of the take, as `timed`
     guidance places them (core.diffusion.guidance.timed_references: the actions in prompt order,
-    each as long as its local action): references (K, Q, D) and token weights (K, Q)."""
-    from core.diffusion.guidance import timed_references
+    each as long as its local action, longer where its λ > 1 (`stretch_lengths`): `lambdas`, the
+    take's; None: every λ <= 1): references (K, Q, D) and token weights (K, Q)."""
+    from core.diffusion.guidance import stretch_lengths, timed_references
 
     d = pipe.cfg.denoiser("action")
     refs = torch.stack([torch.from_numpy(joints_latent(pipe, j)).view(d.num_tokens, d.latent_dim)
                         for j in local_joints])[:, None]
-    timed, w = timed_references(refs, [len(j) for j in local_joints])
+    lengths = [len(j) for j in local_joints]
+    if lambdas is not None:
+        lengths = stretch_lengths(lengths, lambdas, pipe.cfg.guidance.stretch_growth)
+    timed, w = timed_references(refs, lengths)
     return timed[:, 0], w
 
 
 def stretch_distance(latent: np.ndarray, timed: torch.Tensor, weights: torch.Tensor, action: int) -> float:
     """`timed`'s form of the distance: a take's VAE_a latent (`action_latent`, flattened) against
     action `action`'s re-timed local action (`timed_local_latents`), each token weighted by its
-    share of that action's stretch. With one action it is the plain distance."""
+    share of that action's stretch, scaled to the whole take's Q tokens (so a longer stretch is
+    not a larger distance). With one action it is the plain distance."""
     z = torch.from_numpy(latent).view(timed.shape[1:])
-    return float(((z - timed[action]).pow(2).sum(-1) * weights[action]).sum().sqrt())
+    w = weights[action]
+    return float(((z - timed[action]).pow(2).sum(-1) * w).sum().mul(len(w) / w.sum().clamp_min(1e-12)).sqrt())
 
 
 def take_distances(pipe, features: list[np.ndarray], local_joints: list[np.ndarray],
-                   action: int) -> tuple[list[float], list[float]]:
+                   action: int, lambdas=None) -> tuple[list[float], list[float]]:
     """Each take's distance to local action `action` (`local_joints`: every action's, as the
     pipeline returned them), read on the whole take (‖VAE_a(take) − c_k‖) and on that action's own
-    stretch (`stretch_distance`); each take is encoded once."""
+    stretch (`stretch_distance`, each take's stretches from its λ: `lambdas`, one list per take;
+    None: the local actions' own lengths); each take is encoded once."""
     c_k = joints_latent(pipe, local_joints[action])
-    timed, weights = timed_local_latents(pipe, local_joints)
     latents = [action_latent(pipe, f) for f in features]
-    return ([float(np.linalg.norm(z - c_k)) for z in latents],
-            [stretch_distance(z, timed, weights, action) for z in latents])
+    if lambdas is None:
+        lambdas = [None] * len(latents)
+    if len(lambdas) != len(latents):
+        raise ValueError(f"take_distances: {len(latents)} takes but {len(lambdas)} λ lists")
+    stretch = []
+    for z, lam in zip(latents, lambdas):
+        timed, weights = timed_local_latents(pipe, local_joints, lam)
+        stretch.append(stretch_distance(z, timed, weights, action))
+    return [float(np.linalg.norm(z - c_k)) for z in latents], stretch
 
 
 @dataclass
@@ -117,9 +130,9 @@ def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=
     if ref.local_actions[action] is None:
         raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
     lams = lambda_sweep(n_values, max_value)
-    features = [pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames).features
-                for lam in lams]
-    dists, stretch = take_distances(pipe, features, ref.local_actions, action)
+    takes = [pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames) for lam in lams]
+    dists, stretch = take_distances(pipe, [t.features for t in takes], ref.local_actions, action,
+                                    [t.lambdas if t.placement == "timed" else None for t in takes])
     # one action: its stretch is the whole take, nothing more to read
     return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch if k > 1 else None)
 

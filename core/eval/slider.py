@@ -10,7 +10,8 @@ stays at its GAT weight; same seed, so only λ changes) and these numbers are ke
 - dist ratio:  ‖VAE_a(take) − c_k‖ at λ = 2 over λ = 0, c_k = the action's local action (<= 0.75);
 - Spearman:    of that distance over the five λ (<= -0.9);
 - on its stretch: the same two against c_k re-timed to the action's own stretch of the take
-               (controllability.stretch_distance): what `timed` guidance pulls toward;
+               (controllability.stretch_distance): what `timed` guidance pulls toward; each take
+               on its own stretches (under `timed` a λ > 1 lengthens its action: stretch_growth);
 - skating:     foot skating (core.eval.footskate, the take's own contact flags) at λ = 2 and 0;
 - max feature: the largest |decoded feature| over every take, in std units of the data.
 
@@ -51,7 +52,8 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
     lams = lambda_sweep(n_values, max_value)
     takes = [pipe.generate(text, lambdas={action: lam}, seed=seed, n_frames=n_frames, steps=steps, foot_lock=foot_lock)
              for lam in lams]
-    dists, stretch = take_distances(pipe, [t.features for t in takes], takes[-1].local_actions, action)
+    dists, stretch = take_distances(pipe, [t.features for t in takes], takes[-1].local_actions, action,
+                                    [t.lambdas if t.placement == "timed" else None for t in takes])
     std = pipe.std.cpu().numpy()
     mean = pipe.mean.cpu().numpy()
     skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)) for t in takes]

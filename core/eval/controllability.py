@@ -60,16 +60,29 @@ def timed_local_latents(pipe, local_joints: list[np.ndarray], lambdas=None) -> t
     guidance places them (core.diffusion.guidance.timed_references: the actions in prompt order,
     each as long as its local action, longer where its λ > 1 (`stretch_lengths`): `lambdas`, the
     take's; None: every λ <= 1): references (K, Q, D) and token weights (K, Q)."""
+    return _retime(pipe, _local_latents(pipe, local_joints), local_joints, lambdas)
+
+
+def _local_latents(pipe, local_joints: list[np.ndarray]) -> torch.Tensor:
+    """(K, 1, Q, D): each local action's VAE_a latent (`joints_latent`), as tokens."""
+    d = pipe.cfg.denoiser("action")
+    return torch.stack([torch.from_numpy(joints_latent(pipe, j)).view(d.num_tokens, d.latent_dim)
+                        for j in local_joints])[:, None]
+
+
+def _retime(pipe, refs: torch.Tensor, local_joints, lambdas) -> tuple[torch.Tensor, torch.Tensor]:
     from core.diffusion.guidance import stretch_lengths, timed_references
 
-    d = pipe.cfg.denoiser("action")
-    refs = torch.stack([torch.from_numpy(joints_latent(pipe, j)).view(d.num_tokens, d.latent_dim)
-                        for j in local_joints])[:, None]
     lengths = [len(j) for j in local_joints]
     if lambdas is not None:
         lengths = stretch_lengths(lengths, lambdas, pipe.cfg.guidance.stretch_growth)
     timed, w = timed_references(refs, lengths)
     return timed[:, 0], w
+
+
+def take_lambdas(takes) -> list:
+    """Per take (MotionResult) the λ that placed its stretches: its own under `timed`, else None."""
+    return [t.lambdas if t.placement == "timed" else None for t in takes]
 
 
 def stretch_distance(latent: np.ndarray, timed: torch.Tensor, weights: torch.Tensor, action: int) -> float:
@@ -88,16 +101,14 @@ def take_distances(pipe, features: list[np.ndarray], local_joints: list[np.ndarr
     pipeline returned them), read on the whole take (‖VAE_a(take) − c_k‖) and on that action's own
     stretch (`stretch_distance`, each take's stretches from its λ: `lambdas`, one list per take;
     None: the local actions' own lengths); each take is encoded once."""
-    c_k = joints_latent(pipe, local_joints[action])
     latents = [action_latent(pipe, f) for f in features]
     if lambdas is None:
         lambdas = [None] * len(latents)
     if len(lambdas) != len(latents):
         raise ValueError(f"take_distances: {len(latents)} takes but {len(lambdas)} λ lists")
-    stretch = []
-    for z, lam in zip(latents, lambdas):
-        timed, weights = timed_local_latents(pipe, local_joints, lam)
-        stretch.append(stretch_distance(z, timed, weights, action))
+    refs = _local_latents(pipe, local_joints)  # encoded once, re-timed per take
+    c_k = refs[action, 0].flatten().numpy()
+    stretch = [stretch_distance(z, *_retime(pipe, refs, local_joints, lam), action) for z, lam in zip(latents, lambdas)]
     return [float(np.linalg.norm(z - c_k)) for z in latents], stretch
 
 
@@ -131,8 +142,7 @@ def controllability_curve(pipe, text: str, action: int, *, seed: int = 0, steps=
         raise ValueError(f"the pipeline returned no local action {action} for {text!r}")
     lams = lambda_sweep(n_values, max_value)
     takes = [pipe.generate(text, lambdas={action: lam}, seed=seed, steps=steps, n_frames=n_frames) for lam in lams]
-    dists, stretch = take_distances(pipe, [t.features for t in takes], ref.local_actions, action,
-                                    [t.lambdas if t.placement == "timed" else None for t in takes])
+    dists, stretch = take_distances(pipe, [t.features for t in takes], ref.local_actions, action, take_lambdas(takes))
     # one action: its stretch is the whole take, nothing more to read
     return Curve(text, action, parsed.graph.actions[action].verb, lams, dists, stretch if k > 1 else None)
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllability import lambda_sweep, spearman, take_distances
+from .controllability import lambda_sweep, spearman, take_distances, take_lambdas
 from .footskate import contacts_from_features, foot_skating_ratio
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,7 +53,7 @@ def sweep(pipe, text: str, action: int, *, seed: int = 0, n_frames: int = 140, s
     takes = [pipe.generate(text, lambdas={action: lam}, seed=seed, n_frames=n_frames, steps=steps, foot_lock=foot_lock)
              for lam in lams]
     dists, stretch = take_distances(pipe, [t.features for t in takes], takes[-1].local_actions, action,
-                                    [t.lambdas if t.placement == "timed" else None for t in takes])
+                                    take_lambdas(takes))
     std = pipe.std.cpu().numpy()
     mean = pipe.mean.cpu().numpy()
     skate = [foot_skating_ratio(t.joints, contacts_from_features(t.features)) for t in takes]

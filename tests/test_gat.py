@@ -242,3 +242,38 @@ def test_word_drop_only_in_training(graphs):
         assert kept.any() and not kept[(ids > 0).any(-1)].all()   # some bags changed, not all
     with pytest.raises(ValueError, match="word_drop"):
         GAT(16, 16, vocabulary=vocab, word_drop=1.0)
+
+
+def test_verb_drop_removes_a_verb_from_every_node(graphs):
+    """verb_drop makes an action's verb unknown in its action node and in the motion node at once
+    (as an unseen verb is at inference), leaves other words alone, and is off in evaluation."""
+    from core.models.words import drop_verbs
+    b = GraphBatch.from_graphs(graphs, features(graphs))
+    vocab = ["walk", "forward", "squat", "pick", "hand", "wave", "jump", "twice", "turn", "slowly"]
+    gat = model(16, 16, vocabulary=vocab, dropout=0.0, verb_drop=0.5)
+    bag = gat.words
+    ids = bag.ids(b.texts, b.x.shape[1])
+    is_action = b.node_kind == KIND_ACTION
+    walk, hand = bag.index["walk"], bag.index["hand"]
+    assert (ids[0, 0] == walk).any() and (ids[0, 0] == hand).any()   # the motion node holds both
+    always = drop_verbs(ids, is_action, 0.999999)
+    never = drop_verbs(ids, is_action, 0.0)
+    assert torch.equal(never, ids)
+    verbs = set(ids[is_action].flatten().tolist()) - {0}
+    assert walk in verbs and hand not in verbs
+    for v in verbs:
+        assert not (always == v).any()                  # gone from every node, motion node included
+    assert (always[0, 0] == hand).any()                 # a non-verb word stays
+    # p = 0.5: some verbs drop, not all
+    torch.manual_seed(0)
+    some = drop_verbs(ids, is_action, 0.5)
+    assert not torch.equal(some, ids) and not torch.equal(some, always)
+    with torch.no_grad():
+        for p in bag.parameters():
+            p.normal_()
+    out_eval = gat.eval()(b)
+    assert torch.equal(out_eval, gat.eval()(b))
+    torch.manual_seed(1)
+    assert not torch.allclose(gat.train()(b), out_eval)
+    with pytest.raises(ValueError, match="verb_drop"):
+        GAT(16, 16, vocabulary=vocab, verb_drop=1.0)

@@ -86,10 +86,20 @@ def test_roles_of_a_kick_with_body_part_and_manner():
     ("a person dances for a while", "ARGM-TMP", "for a while"),
     ("a girl waves wildly with both arms", "ARGM-MNR", "wildly"),   # the adverb hangs under "with"
     ("a girl waves wildly with both arms", "ARG2", "with both arms"),
+    # spaCy reads "to side" as an infinitive; the phrase is the whole idiom
+    ("a woman flaps her right hand from side to side", "ARGM-DIR", "from side to side"),
+    ("a man sways from side to side", "ARGM-DIR", "from side to side"),
+    ("a person walks from one side to the other", "ARGM-DIR", "from one side"),   # two roles, not an idiom
 ])
 def test_role_mapping(text, role, phrase):
     (action,) = parse(text).actions
     assert phrase in roles(action).get(role, []), roles(action)
+
+
+def test_local_description_keeps_from_side_to_side():
+    (wave, bow) = parse("a person waves the right hand from side to side, then bows").actions
+    assert wave.local_description == "a person waves the right hand from side to side"
+    assert bow.local_description == "a person bows"
 
 
 def test_local_description_is_regular():

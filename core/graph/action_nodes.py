@@ -217,6 +217,8 @@ def action_nodes(v: Any, doc: Any, text: str, actions: list[Any], frames: dict[i
             toks = _span_tokens(c, blocked_c, doc, limit)
             if not toks:
                 continue
+            if c.dep_ == "prep":
+                toks += _repeated_noun_tail(toks, doc, limit, action_ids | blocked)
             seen |= {t.i for t in toks}
             for part_role, part in _split_trailing_direction(c, role, toks, passive):
                 specifics.append((_specific(part_role, part, text), False))
@@ -274,6 +276,16 @@ def action_nodes(v: Any, doc: Any, text: str, actions: list[Any], frames: dict[i
             verb_spans=list(verb_spans),
         ))
     return out
+
+
+def _repeated_noun_tail(toks: list[Any], doc: Any, limit: int, taken: set[int]) -> list[Any]:
+    """'from side to side', 'from foot to foot': spaCy reads 'to side' as an infinitive clause of
+    the verb, which cut the phrase to 'from side'. The repeated noun after 'to' ends the phrase."""
+    j = toks[-1].i + 1
+    if (toks[0].lower_ != "from" or j + 1 >= len(doc) or doc[j].lower_ != "to"
+            or doc[j + 1].lower_ != toks[-1].lower_ or doc[j + 1].idx >= limit or {j, j + 1} & taken):
+        return []
+    return [doc[j], doc[j + 1]]
 
 
 _REPEATABLE_ROLES = frozenset({"ARGM-DIR", "ARGM-LOC", "ARG4", "ARG3", "OTHERS"})

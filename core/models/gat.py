@@ -86,7 +86,7 @@ class GAT(nn.Module):
     def __init__(self, in_dim: int, out_dim: int, n_edge_types: int = len(EDGE_TYPES),
                  dropout: float = 0.1, negative_slope: float = 0.2,
                  relation_weight: float = RELATION_WEIGHT, skip: bool = True, vocabulary: Sequence[str] = (),
-                 word_drop: float = 0.0):
+                 word_drop: float = 0.0, verb_drop: float = 0.0):
         super().__init__()
         self.in_dim, self.out_dim, self.n_edge_types = in_dim, out_dim, n_edge_types
         self.relation_weight = relation_weight
@@ -110,7 +110,7 @@ class GAT(nn.Module):
         self.reset_parameters()
         # Learned word embeddings added to every node's output (core.models.words): None = off.
         from .words import WordBag
-        self.words = WordBag(vocabulary, out_dim, word_drop=word_drop) if vocabulary else None
+        self.words = WordBag(vocabulary, out_dim, word_drop=word_drop, verb_drop=verb_drop) if vocabulary else None
 
     def reset_parameters(self) -> None:
         nn.init.xavier_uniform_(self.W.weight)
@@ -174,7 +174,8 @@ class GAT(nn.Module):
         if self.words is not None:
             if batch.texts is None:
                 raise ValueError("this GAT reads node words: build the GraphBatch with GraphBatch.from_graphs")
-            out = out + self.words(self.words.ids(batch.texts, x.shape[1]).to(x.device))
+            ids = self.words.ids(batch.texts, x.shape[1]).to(x.device)
+            out = out + self.words(ids, batch.node_kind == KIND_ACTION)
         return out * batch.mask[..., None]
 
     def guiding_weights(self, batch: GraphBatch) -> torch.Tensor:

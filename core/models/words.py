@@ -11,6 +11,11 @@ features still carry unseen wording.
 prompt with an unseen verb or adverb gives its node an empty bag, and without the drop the model
 never met an empty bag on a node that has words, so it fell back on whatever the other words
 implied (the left arm for "hoists his right arm").
+
+`verb_drop` (training only) makes an action's verb unknown everywhere at once, with that
+probability per action: in its action node and in every other node of the graph (the motion
+node's bag holds the whole sentence). An unseen verb ("flaps", "saunters") is missing from both;
+independent word drops of 0.15 left it out of both in 2 % of the rows only.
 """
 from __future__ import annotations
 
@@ -57,11 +62,14 @@ def node_texts(graph) -> list[str]:
 class WordBag(nn.Module):
     """Mean of learned word embeddings per node: (B, N, dim); zero for nodes without known words."""
 
-    def __init__(self, vocabulary: Sequence[str], dim: int, max_words: int = 24, word_drop: float = 0.0):
+    def __init__(self, vocabulary: Sequence[str], dim: int, max_words: int = 24, word_drop: float = 0.0,
+                 verb_drop: float = 0.0):
         super().__init__()
-        if not 0.0 <= word_drop < 1.0:
-            raise ValueError(f"word_drop must be in [0, 1), got {word_drop}")
+        for name, p in (("word_drop", word_drop), ("verb_drop", verb_drop)):
+            if not 0.0 <= p < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {p}")
         self.word_drop = float(word_drop)
+        self.verb_drop = float(verb_drop)
         self.vocabulary = list(vocabulary)
         self.index = {w: i + 1 for i, w in enumerate(self.vocabulary)}   # 0 = padding / unknown
         self.max_words = max_words
@@ -80,7 +88,10 @@ class WordBag(nn.Module):
                     out[b, n, : len(ids)] = torch.tensor(ids)
         return out
 
-    def forward(self, ids: torch.Tensor) -> torch.Tensor:
+    def forward(self, ids: torch.Tensor, is_action: torch.Tensor | None = None) -> torch.Tensor:
+        """`ids` (B, N, W) from `ids()`; `is_action` (B, N) bool marks the action nodes (for verb_drop)."""
+        if self.training and self.verb_drop > 0 and is_action is not None:
+            ids = drop_verbs(ids, is_action, self.verb_drop)
         if self.training and self.word_drop > 0:
             # torch's global generator: the trainer seeds it per batch, as for the other dropouts
             keep = torch.rand(ids.shape, device=ids.device) >= self.word_drop
@@ -88,3 +99,11 @@ class WordBag(nn.Module):
         e = self.emb(ids)                                   # (B, N, W, dim), padding rows are zero
         n = (ids > 0).sum(-1, keepdim=True).clamp_min(1).to(e.dtype)
         return e.sum(-2) / n
+
+
+def drop_verbs(ids: torch.Tensor, is_action: torch.Tensor, p: float) -> torch.Tensor:
+    """With probability p per action node, its words become unknown in every node of its graph."""
+    dropped = (torch.rand(is_action.shape, device=ids.device) < p) & is_action          # (B, N)
+    gone = torch.where(dropped[..., None], ids, torch.zeros_like(ids)).flatten(1)       # (B, N*W)
+    hit = (ids[..., None] == gone[:, None, None, :]).any(-1) & (ids > 0)                # (B, N, W)
+    return ids.masked_fill(hit, 0)

@@ -15,7 +15,7 @@ implied (the left arm for "hoists his right arm").
 `verb_drop` (training only) makes an action's verb unknown everywhere at once, with that
 probability per action: in its action node and in every other node of the graph (the motion
 node's bag holds the whole sentence). An unseen verb ("flaps", "saunters") is missing from both;
-independent word drops of 0.15 left it out of both in 2 % of the rows only.
+independent word drops of 0.15 left a verb out of both for about 2 % of the verbs only.
 """
 from __future__ import annotations
 

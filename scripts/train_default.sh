@@ -14,7 +14,8 @@ DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # The diffusion trains once, on the finished VAEs' latents (seventh session; before, it trained after
 # vae_specific and diffusion_specific re-fitted its specific level to the later VAE_s).
-# diffusion_restart and diffusion_specific (not in the default list) continue it: tried, not kept.
+# diffusion_restart, vae_specific_waves and diffusion_specific (not in the default list) continue
+# it: tried, not kept (docs/MODEL_NOTES.md).
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
@@ -46,15 +47,29 @@ FEET2_LR="${GM_FEET2_LR:-2e-4}"
 # space changes, so the diffusion stage comes after it (docs/MODEL_NOTES.md).
 HANDS_CONFIG="${GM_HANDS_CONFIG:-configs/vae_small_hands.json}"
 HANDS_RESTARTS="${GM_HANDS_RESTARTS:-3e-4:19000 2e-4:22000 2e-4:27000}"
+# vae_specific_waves (optional): VAE_s once more, from vae_specific's final/ with a fresh optimizer (step 0, in
+# its own folder RUN/waves), the wave clips drawn 3 times as often (WAVES_CONFIG's train.boost),
+# then warm restarts "LR:STEPS"; its final/ then replaces RUN/vae_specific/final (the one it started
+# from stays in RUN/waves/from). A new latent space: diffusion_specific re-fits φ_s after it.
+WAVES_CONFIG="${GM_WAVES_CONFIG:-configs/vae_small_waveboost.json}"
+WAVES_STEPS="${GM_WAVES_STEPS:-3000}"
+WAVES_RESTARTS="${GM_WAVES_RESTARTS:-2e-4:6000}"
 SPEC_STEPS="${GM_SPEC_STEPS:-3000}"
 SPEC_LR="${GM_SPEC_LR:-5e-4}"
 SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS" in turn
 # diffusion_specific (optional): only the specific denoiser, re-fitted from the diffusion stage's
-# weights to a VAE_s trained after it (how the sixth session's model was made).
-# The diffusion stage the export reads, and the classifier-free guidance scale stored in the folder:
-# lower at the motion and specific levels, where a high scale made the seeds too alike (MModality;
-# the sweeps in docs/MODEL_NOTES.md: 1.5 there until the tenth session, 1.25 since the eleventh)
-EXPORT_DIFFUSION="${GM_EXPORT_DIFFUSION:-diffusion}"
+# weights to a VAE_s trained after it, e.g. by vae_specific_waves (how the sixth session's model was
+# made; the twenty-second session's candidate).
+# The diffusion stage the export reads (default: diffusion_specific when it finished after the
+# diffusion stage, else diffusion; export refuses a stage whose VAEs changed since), and the
+# classifier-free guidance scale stored in the folder: lower at the motion and specific levels,
+# where a high scale made the seeds too alike (MModality; the sweeps in docs/MODEL_NOTES.md: 1.5
+# there until the tenth session, 1.25 since the eleventh)
+export_stage() {
+  if [[ -n "${GM_EXPORT_DIFFUSION:-}" ]]; then echo "$GM_EXPORT_DIFFUSION"
+  elif [[ "$RUN/diffusion_specific/final/manifest.json" -nt "$RUN/diffusion/final/manifest.json" ]]; then echo diffusion_specific
+  else echo diffusion; fi
+}
 CFG_DEFAULT='{"motion": 1.25, "action": 2.5, "specific": 1.25}'
 CFG_SCALE="${GM_CFG_SCALE:-$CFG_DEFAULT}"
 VAE_CONFIG="${GM_VAE_CONFIG:-configs/vae_small.json}"
@@ -93,6 +108,17 @@ for stage in $STAGES; do
           --run "$RUN" --resume $first --restart-lr "${r%%:*}" --max-steps "${r#*:}" --max-minutes "$VAE_MINUTES" "${TRAIN_ARGS[@]}"
         first=
       done ;;
+    vae_specific_waves)
+      W="$RUN/waves"
+      [[ -d "$W/from" ]] || { mkdir -p "$W" && cp -r "$RUN/vae_specific/final" "$W/from"; }
+      if [[ -d "$W/vae_specific/checkpoint" ]]; then start=(--resume); else start=(--init-from "$W/from"); fi
+      waves=($PY -m core.train vae --level specific --config "$WAVES_CONFIG" --data "$DATA" --run "$W"
+             --max-minutes "$VAE_MINUTES")
+      "${waves[@]}" "${start[@]}" --max-steps "$WAVES_STEPS" "${TRAIN_ARGS[@]}"
+      for r in $WAVES_RESTARTS; do
+        reached waves/vae_specific "${r#*:}" || "${waves[@]}" --resume --restart-lr "${r%%:*}" --max-steps "${r#*:}" "${TRAIN_ARGS[@]}"
+      done
+      rm -rf "$RUN/vae_specific/final" && cp -r "$W/vae_specific/final" "$RUN/vae_specific/final" ;;
     diffusion_specific)
       spec=($PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --stage diffusion_specific
             --init-from "$RUN/diffusion/final" --train-levels specific --lr "$SPEC_LR" --max-minutes "$DIFF_MINUTES")
@@ -112,7 +138,7 @@ for stage in $STAGES; do
     diffusion_restart) $PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --resume \
              --restart-lr "$DIFF_RESTART_LR" --max-steps "$DIFF_RESTART_STEPS" --max-minutes "$DIFF_MINUTES" "${TRAIN_ARGS[@]}" ;;
     # --full: the folder keeps every encoder, so it evaluates all VAE levels without this run
-    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 --full --diffusion-stage "$EXPORT_DIFFUSION" \
+    export) $PY -m core.train export --run "$RUN" --out "$MODEL_OUT" --fp16 --full --diffusion-stage "$(export_stage)" \
              --cfg-scale "$CFG_SCALE" ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac

@@ -31,20 +31,29 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            "GM_FEET2_STEPS": "8", "GM_HANDS_RESTARTS": "3e-4:10 2e-4:12", "GM_SPEC_STEPS": "2",
            "GM_SPEC_RESTARTS": "3e-4:4",
            "GM_FEET_CONFIG": "configs/vae_tiny.json", "GM_HANDS_CONFIG": "configs/vae_tiny.json",
-           # the default stages, in their order, plus the optional continuations of the diffusion
+           # the tiny fixture has no wave clip to boost
+           "GM_WAVES_CONFIG": "configs/vae_tiny.json", "GM_WAVES_STEPS": "2", "GM_WAVES_RESTARTS": "2e-4:4",
+           # the default stages, in their order, plus the optional ones (diffusion_restart, and VAE_s
+           # again with the waves boosted, then φ_s re-fitted to it)
            "GM_STAGES": "data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet "
-                        "vae_specific_feet2 vae_specific_hands diffusion diffusion_restart diffusion_specific export"}
+                        "vae_specific_feet2 vae_specific_hands diffusion diffusion_restart vae_specific_waves "
+                        "diffusion_specific export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "diffusion_restart",
                   "vae_specific_decoder", "vae_specific_feet", "vae_specific_feet2", "vae_specific_hands",
-                  "diffusion_specific", "export"):
+                  "vae_specific_waves", "diffusion_specific", "export"):
         assert f"== {stage}" in proc.stdout
 
-    for level, steps in (("motion", 2), ("action", 2), ("specific", 12)):
+    # RUN/vae_specific/final is vae_specific_waves's: 4 steps from a fresh optimizer
+    for level, steps in (("motion", 2), ("action", 2), ("specific", 4)):
         metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
         assert metrics["step"] == steps and np.isfinite(metrics["val"]["global_cm"])
+    hands = json.loads((run / "waves" / "from" / "metrics.json").read_text())
+    assert hands["step"] == 12   # what it started from: the hands stage's final/
+    wlog = (run / "waves" / "vae_specific" / "train.log").read_text()
+    assert f"weights from {run / 'waves' / 'from'}" in wlog and "warm restart at step 2" in wlog
     log = (run / "vae_specific" / "train.log").read_text()
     assert "decoder only from step 2" in log and "warm restart at step 4" in log and "warm restart at step 6" in log
     # vae_specific_hands: the encoder trains again from step 8, two restarts in turn
@@ -52,12 +61,12 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
     assert "warm restart at step 2" in (run / "diffusion" / "train.log").read_text()
     manifest = json.loads((model / "manifest.json").read_text())
     assert manifest["random"] is False and "diffusion" in manifest["stages"]
-    # the exported denoisers are the diffusion stage's, trained on the finished VAE_s's latents
+    # the export picks diffusion_specific (it finished after the diffusion stage): φ_s re-fitted on
+    # vae_specific_waves's latents, the GAT, φ_m and φ_a the diffusion stage's
     d = manifest["stages"]["diffusion"]
-    assert d.get("stage", "diffusion") == "diffusion" and "--stage" not in d["command"]
-    assert "--init-from" not in d["command"] and "train_levels" not in d
+    assert d["stage"] == "diffusion_specific" and d["train_levels"] == ["specific"]
+    assert d["init_from"] == str(run / "diffusion" / "final")
     assert json.loads((run / "diffusion" / "final" / "metrics.json").read_text())["step"] == 4   # + the restart
-    # the optional diffusion_specific re-fits the specific denoiser, starting from the diffusion stage
     spec = json.loads((run / "diffusion_specific" / "final" / "manifest.json").read_text())
     assert spec["train_levels"] == ["specific"] and spec["init_from"] == str(run / "diffusion" / "final")
     assert "warm restart at step 2" in (run / "diffusion_specific" / "train.log").read_text()
@@ -78,11 +87,13 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
     assert np.array_equal(res.joints, again.joints)
 
     # re-run: the finished warm-restart stages are skipped (not an error), the others resume as finished
-    env["GM_STAGES"] = "vae_specific_decoder vae_specific_feet2 vae_specific_hands diffusion_specific"
+    env["GM_STAGES"] = "vae_specific_decoder vae_specific_feet2 vae_specific_hands vae_specific_waves diffusion_specific"
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert proc.stdout.count("already at step") == 6   # the loop's line for diffusion_specific's first run, too
+    # the loop's line for the first run of vae_specific_waves and of diffusion_specific, too
+    assert proc.stdout.count("already at step") == 8
+    assert json.loads((run / "vae_specific" / "final" / "metrics.json").read_text())["step"] == 4
 
     # a diffusion retrain on the folder's VAEs, in a new run: the VAE stages come from the folder
     run2, model2 = tmp_path / "run2", tmp_path / "model2"

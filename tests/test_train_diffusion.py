@@ -98,6 +98,17 @@ def test_train_export_and_generate(run_and_data, tmp_path):
     assert r.joints.shape[1:] == (22, 3) and np.isfinite(r.joints).all()
     assert 40 <= len(r.joints) <= 196  # the fitted length rule, clipped
 
+    # A VAE whose encoder trained after the diffusion stage: export refuses it and says what to run.
+    import shutil
+    moved = tmp_path / "moved"
+    shutil.copytree(run, moved, ignore=shutil.ignore_patterns("cache", "checkpoint"))
+    vcfg = moved / "vae_specific" / "final" / "config.json"
+    vcfg.write_text(json.dumps({**json.loads(vcfg.read_text()), "latent_scale": 0.7}))
+    with pytest.raises(ValueError, match="not the VAE that diffusion was trained on.*diffusion_specific"):
+        load_trained_diffusion(moved)
+    assert main(["export", "--run", str(moved), "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
 
 def test_resume_continues_identically(run_and_data, tmp_path):
     import shutil

@@ -416,3 +416,45 @@ def test_init_from_a_trained_vae_fine_tunes_its_decoder_in_a_new_run(tmp_path, h
         r = subprocess.run(new + extra + ["--max-steps", "1"], cwd=ROOT, capture_output=True, text=True,
                            timeout=120, env=env)
         assert r.returncode != 0 and msg in r.stderr, (extra, r.stderr[-500:])
+
+
+class _NamedClips(list):
+    """Clips that know their dataset item names, as DatasetClips does."""
+
+    def __init__(self, clips, names):
+        super().__init__(clips)
+        self.names = list(names)
+
+
+def test_boost_draws_the_boosted_class_more_often(tmp_path, ref_clips):
+    from core.train.sampling import boosted_weights
+
+    clips, mean, std = ref_clips
+    names = ["Mdataset-1_wave-both-hands_active_001", "dataset-1_walk_active_001", "dataset-1_walk_sad_002",
+             "comp_000001", "dataset-2_run_happy_003", "Mdataset-1_wave-left-hand_proud_004"]
+    # The mirrored left wave is a right wave: boosting "wave-right-hand" weighs the last clip.
+    p = boosted_weights(names, {"wave-both-hands": 4.0, "wave-right-hand": 4.0})
+    assert np.allclose(p, np.array([4, 1, 1, 1, 1, 4]) / 12)
+    with pytest.raises(ValueError, match=r"wave-both-hand'\].*the classes are"):
+        boosted_weights(names, {"wave-both-hand": 3.0})
+    with pytest.raises(ValueError, match="positive"):
+        boosted_weights(names, {"walk": 0.0})
+
+    named = _NamedClips(clips, names)
+    tr = _trainer(tmp_path / "b", named, mean, std, boost={"wave-both-hands": 20.0, "wave-right-hand": 20.0})
+    draws = [i for e in range(20) for b in tr.epoch_batches(e) for i in b]
+    assert len(draws) == 20 * len(clips)
+    share = np.mean([i in (0, 5) for i in draws])
+    assert share > 0.85   # 40/44 expected; uniform draws would give 1/3
+    assert tr.epoch_batches(3) == _trainer(tmp_path / "c", named, mean, std,
+                                           boost={"wave-both-hands": 20.0, "wave-right-hand": 20.0}).epoch_batches(3)
+    plain = _trainer(tmp_path / "d", named, mean, std)
+    assert sorted(i for b in plain.epoch_batches(0) for i in b) == list(range(len(clips)))  # every clip once
+    with pytest.raises(ValueError, match="named clips"):
+        _trainer(tmp_path / "e", clips, mean, std, boost={"walk": 2.0})
+
+
+def test_boost_in_a_recipe_is_checked():
+    with pytest.raises(ValueError, match="boost must map"):
+        VAETrainConfig.from_dict({"boost": ["wave-both-hands"]})
+    assert VAETrainConfig.from_dict({"boost": {"walk": 2}}).boost == {"walk": 2}

@@ -47,6 +47,7 @@ from ..models.io import NORMALIZATION
 from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, read_normalization,
                      save_weights, seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
+from .sampling import content_class, sampling_weights
 
 CACHE_VERSION = 1
 LICENCE_NOTE = ("trained on the Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
@@ -370,20 +371,6 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
                         overlap=overlap if table else 0.0, per_sequence=seqs)
 
 
-def content_class(name: str) -> str:
-    """Sampling class of a dataset item: the Bandai content label (mirrored copies, "M..." names,
-    take the mirrored label), "composition" for the builder's multi-action sequences, else the name."""
-    from ..data.captions import mirror_label
-
-    if name.startswith("comp_"):
-        return "composition"
-    mirrored = name.startswith("M")
-    parts = (name[1:] if mirrored else name).split("_")
-    if len(parts) < 3:
-        return name
-    return mirror_label(parts[1]) if mirrored else parts[1]
-
-
 def vocabulary_summary(cache: TrainingCache) -> dict:
     """What the model was trained on: action verbs of the parsed captions and content labels, with counts."""
     verbs: dict[str, int] = {}
@@ -398,29 +385,6 @@ def vocabulary_summary(cache: TrainingCache) -> dict:
     return {"verbs": dict(sorted(verbs.items(), key=lambda kv: (-kv[1], kv[0]))),
             "content": dict(sorted(content.items(), key=lambda kv: (-kv[1], kv[0]))),
             "source": "Bandai-Namco Research Motion Dataset 1 and 2 (CC BY-NC 4.0), captions of core.data.captions"}
-
-
-def sampling_weights(names: list[str], power: float, comp_share: float = 0.0) -> np.ndarray:
-    """Per-item probabilities: compositions keep their natural share (or `comp_share` > 0 of the
-    draws, so more compositions in a build need not take rows from the single clips); single clips
-    of class c get weight n_c^-power among themselves (power 0.5: bow, 15 source clips, goes from
-    0.3 % to ~2 %)."""
-    if not 0.0 <= comp_share < 1.0:
-        raise ValueError(f"comp_share must be in [0, 1), got {comp_share}")
-    classes = [content_class(n) for n in names]
-    counts: dict[str, int] = {}
-    for c in classes:
-        counts[c] = counts.get(c, 0) + 1
-    is_comp = np.array([c == "composition" for c in classes])
-    w = np.array([counts[c] ** -power for c in classes], dtype=np.float64)
-    p = np.zeros(len(names))
-    if comp_share <= 0 or not is_comp.any() or is_comp.all():
-        comp_share = is_comp.mean()
-    if is_comp.any():
-        p[is_comp] = comp_share / is_comp.sum()
-    if (~is_comp).any():
-        p[~is_comp] = (1 - comp_share) * w[~is_comp] / w[~is_comp].sum()
-    return p / p.sum()
 
 
 # --------------------------------------------------------------------------- trainer
@@ -650,6 +614,14 @@ def load_trained_diffusion(run: Path, device="cpu", stage: str = "diffusion") ->
     cfg = GuidedMotionConfig.from_json(final / "config.json")
     model = GuidedMotion(cfg)
     vaes = load_vaes(Path(run))
+    # A VAE stage run after this one (an encoder that trained) moved the latent space its denoisers
+    # learnt: the model would decode noise-like latents without a word.
+    arch, changed = vae_mismatch(vaes, cfg)
+    if arch or changed:
+        lvl = (arch or sorted(changed))[0]
+        raise ValueError(f"{run}/vae_{lvl}/final is not the VAE that {stage} was trained on (it trained after it); "
+                         f"re-fit the denoisers on it (python -m core.train diffusion --run {run} --stage "
+                         f"diffusion_specific --init-from {final} --train-levels {lvl} ...) and export that stage")
     for lvl in LEVELS:
         model.vaes[lvl].load_state_dict(vaes[lvl].state_dict())
     load_weights(final / "model.safetensors", Trainable(model))

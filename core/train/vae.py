@@ -53,6 +53,9 @@ class VAETrainConfig:
     vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
     foot_weight: float = 0.0       # L1 on the feet's floor-plane displacement where the data has them planted
     hand_weight: float = 0.0       # L1 on the wrists' per-frame displacement relative to the root (a wave's swing)
+    # {content class: factor}: clips of that class drawn factor times as often (with replacement);
+    # empty = every clip once an epoch. Needs clips that know their names (DatasetClips).
+    boost: dict = field(default_factory=dict)
     grad_clip: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 3.0
@@ -69,6 +72,10 @@ class VAETrainConfig:
             raise ValueError(f"train config: lr_schedule must be 'constant' or 'cosine', got {cfg.lr_schedule!r}")
         if not 1 <= cfg.crop_min <= cfg.crop_max:
             raise ValueError(f"train config: need 1 <= crop_min ({cfg.crop_min}) <= crop_max ({cfg.crop_max})")
+        if not isinstance(cfg.boost, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
+                                                       for k, v in cfg.boost.items()):
+            raise ValueError(f"train config: boost must map content classes to factors, e.g. "
+                             f'{{"wave-both-hands": 3}}, got {cfg.boost!r}')
         return cfg
 
 
@@ -104,6 +111,11 @@ class DatasetClips:
 
     def __len__(self) -> int:
         return len(self.ds)
+
+    @property
+    def names(self) -> list[str]:
+        """Item names in index order (a timed caption's item is "NAME@start-end")."""
+        return [it["name"] for it in self.ds.items]
 
     def __getitem__(self, i: int) -> np.ndarray:
         item = self.ds[i]
@@ -304,6 +316,14 @@ class VAETrainer:
         self.loss = VAELoss(train_cfg, self.mean, self.std, model_cfg.nfeats).to(self.device)
         self.sampler = DistributedSampler(range(len(train_clips)), num_replicas=self.world, rank=self.rank,
                                           shuffle=True, seed=train_cfg.seed, drop_last=False)
+        self.weights = None
+        if train_cfg.boost:
+            names = getattr(train_clips, "names", None)
+            if names is None:
+                raise ValueError("train config: boost draws clips by content class, which needs named clips "
+                                 "(core.train.vae.DatasetClips)")
+            from core.train.sampling import boosted_weights
+            self.weights = boosted_weights(names, train_cfg.boost)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [],
                       "level": level, "model_config": model_cfg.to_dict(), "train_config": asdict(train_cfg)}
         # Early stop on the val feature loss: the global joint error swings with the
@@ -364,10 +384,17 @@ class VAETrainer:
                       state=self.state)
 
     def epoch_batches(self, epoch: int) -> list[list[int]]:
-        self.sampler.set_epoch(epoch)
-        order = list(iter(self.sampler))
         B = self.tcfg.batch_size
-        return [order[i: i + B] for i in range(0, len(order), B)]
+        if self.weights is None:
+            self.sampler.set_epoch(epoch)
+            order = list(iter(self.sampler))
+            return [order[i: i + B] for i in range(0, len(order), B)]
+        # Boosted: an epoch is len(train) draws with replacement, the same on every rank, split by rank.
+        rng = np.random.default_rng([self.tcfg.seed, epoch])
+        order = rng.choice(len(self.weights), size=len(self.weights), p=self.weights).tolist()
+        G = B * self.world
+        chunks = [order[i: i + G] for i in range(0, len(order), G)]
+        return [c[self.rank::self.world] or c[:1] for c in chunks]
 
     # ----------------------------------------------------------------- steps
     def train_step(self, idx: list[int], epoch: int, batch: int) -> dict:

@@ -1,0 +1,62 @@
+"""Which training items a stage draws how often: content classes of the Bandai build's item names,
+class-balanced weights (the diffusion stage) and boosted classes (a VAE stage that must learn a
+rare detail, e.g. the waves' swing)."""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+
+def content_class(name: str) -> str:
+    """Sampling class of a dataset item: the Bandai content label (mirrored copies, "M..." names,
+    take the mirrored label), "composition" for the builder's multi-action sequences, else the name."""
+    from ..data.captions import mirror_label
+
+    if name.startswith("comp_"):
+        return "composition"
+    mirrored = name.startswith("M")
+    parts = (name[1:] if mirrored else name).split("_")
+    if len(parts) < 3:
+        return name
+    return mirror_label(parts[1]) if mirrored else parts[1]
+
+
+def sampling_weights(names: Sequence[str], power: float, comp_share: float = 0.0) -> np.ndarray:
+    """Per-item probabilities: compositions keep their natural share (or `comp_share` > 0 of the
+    draws, so more compositions in a build need not take rows from the single clips); single clips
+    of class c get weight n_c^-power among themselves (power 0.5: bow, 15 source clips, goes from
+    0.3 % to ~2 %)."""
+    if not 0.0 <= comp_share < 1.0:
+        raise ValueError(f"comp_share must be in [0, 1), got {comp_share}")
+    classes = [content_class(n) for n in names]
+    counts: dict[str, int] = {}
+    for c in classes:
+        counts[c] = counts.get(c, 0) + 1
+    is_comp = np.array([c == "composition" for c in classes])
+    w = np.array([counts[c] ** -power for c in classes], dtype=np.float64)
+    p = np.zeros(len(names))
+    if comp_share <= 0 or not is_comp.any() or is_comp.all():
+        comp_share = is_comp.mean()
+    if is_comp.any():
+        p[is_comp] = comp_share / is_comp.sum()
+    if (~is_comp).any():
+        p[~is_comp] = (1 - comp_share) * w[~is_comp] / w[~is_comp].sum()
+    return p / p.sum()
+
+
+def boosted_weights(names: Sequence[str], boost: Mapping[str, float]) -> np.ndarray:
+    """Per-item probabilities where an item of content class c weighs boost[c] (others 1), e.g.
+    {"wave-both-hands": 3}: each wave clip drawn three times as often as another clip. A class
+    that no item has is a typo, not a no-op."""
+    classes = [content_class(n) for n in names]
+    present = set(classes)
+    missing = sorted(set(boost) - present)
+    if missing:
+        raise ValueError(f"boost names content class(es) {missing} that no training item has; "
+                         f"the classes are {sorted(present)}")
+    bad = {c: f for c, f in boost.items() if not (float(f) > 0 and np.isfinite(float(f)))}
+    if bad:
+        raise ValueError(f"boost factors must be positive numbers, got {bad}")
+    w = np.array([float(boost.get(c, 1.0)) for c in classes], dtype=np.float64)
+    return w / w.sum()

@@ -47,7 +47,7 @@ from ..models.io import NORMALIZATION
 from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, read_normalization,
                      save_weights, seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
-from .sampling import content_class, sampling_weights
+from .sampling import content_class, rank_batches, sampling_weights, weighted_order
 
 CACHE_VERSION = 1
 LICENCE_NOTE = ("trained on the Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
@@ -481,14 +481,11 @@ class DiffusionTrainer:
 
     def epoch_batches(self, epoch: int) -> list[list[int]]:
         """This rank's share of each global batch (batch_size items per rank)."""
-        rng = np.random.default_rng([self.tcfg.seed, epoch])
         if self.weights is None:
-            order = rng.permutation(len(self.train_cache)).tolist()
+            order = np.random.default_rng([self.tcfg.seed, epoch]).permutation(len(self.train_cache)).tolist()
         else:   # class-balanced: an epoch is len(train) draws with replacement
-            order = rng.choice(len(self.train_cache), size=len(self.train_cache), p=self.weights).tolist()
-        G = self.tcfg.batch_size * self.world
-        chunks = [order[i: i + G] for i in range(0, len(order), G)]
-        return [c[self.rank::self.world] or c[:1] for c in chunks]
+            order = weighted_order(self.weights, self.tcfg.seed, epoch)
+        return rank_batches(order, self.tcfg.batch_size, self.rank, self.world)
 
     def _sync_grads(self) -> None:
         for p in self.params:

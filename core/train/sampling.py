@@ -60,3 +60,17 @@ def boosted_weights(names: Sequence[str], boost: Mapping[str, float]) -> np.ndar
         raise ValueError(f"boost factors must be positive numbers, got {bad}")
     w = np.array([float(boost.get(c, 1.0)) for c in classes], dtype=np.float64)
     return w / w.sum()
+
+
+def weighted_order(p: np.ndarray, seed: int, epoch: int) -> list[int]:
+    """One epoch of a weighted stage: len(p) item indices drawn with replacement by `p`, the same
+    for a given seed and epoch on every rank."""
+    return np.random.default_rng([seed, epoch]).choice(len(p), size=len(p), p=p).tolist()
+
+
+def rank_batches(order: Sequence[int], batch_size: int, rank: int, world: int) -> list[list[int]]:
+    """This rank's share of each global batch of `order` (batch_size items per rank); a global
+    batch too short to give every rank an item gives its first one to the ranks left without."""
+    g = batch_size * world
+    chunks = [list(order[i: i + g]) for i in range(0, len(order), g)]
+    return [c[rank::world] or c[:1] for c in chunks]

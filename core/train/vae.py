@@ -29,6 +29,7 @@ from core.models.io import NORMALIZATION
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, read_normalization,
                                save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
+from core.train.sampling import boosted_weights, rank_batches, weighted_order
 
 ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
 RIC_CHANNELS = slice(4, 67)      # 21 x 3 root-invariant joint positions
@@ -322,7 +323,6 @@ class VAETrainer:
             if names is None:
                 raise ValueError("train config: boost draws clips by content class, which needs named clips "
                                  "(core.train.vae.DatasetClips)")
-            from core.train.sampling import boosted_weights
             self.weights = boosted_weights(names, train_cfg.boost)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [],
                       "level": level, "model_config": model_cfg.to_dict(), "train_config": asdict(train_cfg)}
@@ -390,11 +390,7 @@ class VAETrainer:
             order = list(iter(self.sampler))
             return [order[i: i + B] for i in range(0, len(order), B)]
         # Boosted: an epoch is len(train) draws with replacement, the same on every rank, split by rank.
-        rng = np.random.default_rng([self.tcfg.seed, epoch])
-        order = rng.choice(len(self.weights), size=len(self.weights), p=self.weights).tolist()
-        G = B * self.world
-        chunks = [order[i: i + G] for i in range(0, len(order), G)]
-        return [c[self.rank::self.world] or c[:1] for c in chunks]
+        return rank_batches(weighted_order(self.weights, self.tcfg.seed, epoch), B, self.rank, self.world)
 
     # ----------------------------------------------------------------- steps
     def train_step(self, idx: list[int], epoch: int, batch: int) -> dict:

@@ -14,9 +14,10 @@ DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
 # The diffusion trains once, on the finished VAEs' latents (seventh session; before, it trained after
 # vae_specific and diffusion_specific re-fitted its specific level to the later VAE_s).
-# diffusion_restart, vae_specific_waves and diffusion_specific (not in the default list) continue
-# it: tried, not kept (docs/MODEL_NOTES.md).
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands diffusion export}"
+# vae_specific_waves is in the default list since the twenty-fourth session (the shipped VAE_s);
+# diffusion_restart and diffusion_specific (not in it) continue the diffusion: tried, not kept
+# (docs/MODEL_NOTES.md).
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands vae_specific_waves diffusion export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
 # the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
@@ -47,10 +48,10 @@ FEET2_LR="${GM_FEET2_LR:-2e-4}"
 # space changes, so the diffusion stage comes after it (docs/MODEL_NOTES.md).
 HANDS_CONFIG="${GM_HANDS_CONFIG:-configs/vae_small_hands.json}"
 HANDS_RESTARTS="${GM_HANDS_RESTARTS:-3e-4:19000 2e-4:22000 2e-4:27000}"
-# vae_specific_waves (optional): VAE_s once more, from vae_specific's final/ with a fresh optimizer (step 0, in
+# vae_specific_waves: VAE_s once more, from vae_specific's final/ with a fresh optimizer (step 0, in
 # its own folder RUN/waves), the wave clips drawn 3 times as often (WAVES_CONFIG's train.boost),
 # then warm restarts "LR:STEPS"; its final/ then replaces RUN/vae_specific/final (the one it started
-# from stays in RUN/waves/from). A new latent space: diffusion_specific re-fits φ_s after it.
+# from stays in RUN/waves/from). A new latent space, so the diffusion stage comes after it.
 WAVES_CONFIG="${GM_WAVES_CONFIG:-configs/vae_small_waveboost.json}"
 WAVES_STEPS="${GM_WAVES_STEPS:-3000}"
 WAVES_RESTARTS="${GM_WAVES_RESTARTS:-2e-4:6000}"

@@ -407,7 +407,8 @@ class GuidedMotionPipeline:
                     name=None, callback=None, cancel=None):
         cond, uncond = self.model.cfg_conditions(level, prompt_V, kinds, prev)
         return sample_level(self.model.denoisers[level], cond, uncond, z_T, scheduler=scheduler, steps=steps,
-                            cfg_scale=self.cfg.guidance_scale(level), eta=self.cfg.scheduler.eta, guide=guide,
+                            cfg_scale=self.cfg.guidance_scale(level), cfg_interval=self.cfg.guidance_interval(level),
+                            eta=self.cfg.scheduler.eta, guide=guide,
                             level=name or level, callback=callback, cancel=cancel,
                             prediction_type=self.cfg.prediction_type)
 

@@ -291,3 +291,14 @@ def test_prev_pred_feeds_the_level_above_s_estimate():
     assert (est0 - lat["motion"]).abs().mean() < 0.1 * lat["motion"].abs().mean()
     with pytest.raises(ValueError, match="prev_pred must be in"):
         dataclasses.replace(cfg, prev_pred=1.5)
+
+
+def test_cfg_interval_limits_guidance_to_its_steps(den, conds):
+    # [0, 1] is CFG at every step (the default, bit for bit); an empty interval is the condition
+    # alone, i.e. scale 1; a partial one lies between and differs from both
+    full = _sample(den, conds, cfg_scale=3.0)
+    assert torch.equal(full, _sample(den, conds, cfg_scale=3.0, cfg_interval=(0.0, 1.0)))
+    none = _sample(den, conds, cfg_scale=3.0, cfg_interval=(0.0, 0.0))
+    assert torch.equal(none, _sample(den, conds, cfg_scale=1.0))
+    part = _sample(den, conds, cfg_scale=3.0, cfg_interval=(0.0, 0.5))
+    assert not torch.equal(part, full) and not torch.equal(part, none)

@@ -272,6 +272,8 @@ def test_eval_cli_on_a_random_model(tmp_path, hml3d_ref, capsys):
     table = [ln for ln in out.splitlines() if ln.startswith("| Real motion")][0].split("|")
     assert table[2].strip() == "4" and table[6].strip() == "0 (ref.)"  # --limit 4 applies to every row
     assert "4 of 12 test clips in every row" in out
+    # the real row's MModality: the 12 clips share 4 captions, 3 clips each (different windows of one take)
+    assert float(table[9].split("±")[0]) > 0 and "(4 captions with two or more clips)" in out
     text = results.read_text()
     assert "Intro kept." in text and text.count(BEGIN) == 1 and "--steps 2,2,2" in text
     assert text.count(END) == 1 and "Generated, local-action guidance" in text

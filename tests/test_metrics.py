@@ -171,6 +171,27 @@ def test_multimodality_gaussian_expectation():
         metrics.multimodality(gens[0], rng=rng)
 
 
+def test_same_caption_spread_reads_only_shared_captions():
+    rng = np.random.default_rng(3)
+    d, sigma = 8, 0.5
+    keys, feats = [], []
+    for g in range(300):                      # 300 captions, 2-5 takes each, far apart
+        c = rng.normal(scale=10.0, size=d)
+        for _ in range(int(rng.integers(2, 6))):
+            keys.append(("take", g))
+            feats.append(c + sigma * rng.normal(size=d))
+    for s in range(50):                       # captions of one clip: no pair, not counted
+        keys.append(("single", s))
+        feats.append(rng.normal(scale=10.0, size=d))
+    mean, ci, n = metrics.same_caption_spread(np.array(feats), keys)
+    assert n == 300 and 0 < ci < 0.05
+    assert mean == pytest.approx(sigma * np.sqrt(2) * _mean_chi(d), rel=0.03)   # all pairs: no self-pairs
+    mean, ci, n = metrics.same_caption_spread(np.array(feats[-50:]), keys[-50:])
+    assert n == 0 and np.isnan(mean)
+    with pytest.raises(ValueError, match="N keys"):
+        metrics.same_caption_spread(np.array(feats), keys[:-1])
+
+
 def test_mean_ci():
     m, ci = metrics.mean_ci([1.0, 2.0, 3.0, 4.0])
     assert m == 2.5
@@ -299,6 +320,8 @@ def test_slider_sweep_on_a_random_model(tmp_path):
     with pytest.raises(ValueError, match="out of range"):
         slider.sweep(pipe, "a person walks forward", 3, n_frames=40, steps=(2, 2, 2))
     assert slider.main(["--model", str(tmp_path / "m"), "--guidance", "strength=2"]) == 2  # a clear error
+    with pytest.raises(SystemExit):   # argparse names the form --cfg-interval wants
+        slider.main(["--model", str(tmp_path / "m"), "--cfg-interval", "0:2"])
 
 
 def test_stretch_distance(tmp_path):

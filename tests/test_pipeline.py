@@ -576,3 +576,31 @@ def test_per_level_cfg_scale(model_dir):
     assert GuidedMotionConfig.from_dict(json.loads(json.dumps(d))).guidance_scale("specific") == 1.0
     with pytest.raises(ValueError, match="one per level"):
         GuidedMotionConfig.from_dict({**d, "cfg_scale": {"motion": 2.0}})
+
+
+def test_cfg_interval_config_and_cli(model_dir):
+    import argparse
+    import dataclasses
+
+    from core.eval.cli_args import add_cfg_args, apply_cfg_args
+    from core.models.config import GuidedMotionConfig
+
+    pipe = GuidedMotionPipeline.from_pretrained(model_dir, device="cpu")
+    assert pipe.cfg.guidance_interval("motion") == (0.0, 1.0)     # folders without the key: CFG everywhere
+    one = pipe.generate(TEXT, seed=4, n_frames=40, steps=FAST, ranges=False).joints
+    ap = argparse.ArgumentParser()
+    add_cfg_args(ap)
+    assert apply_cfg_args(pipe, ap.parse_args([])) == {}
+    set_ = apply_cfg_args(pipe, ap.parse_args(["--cfg-interval", "0:0.5,0:1,0:1"]))
+    assert set_ == {"cfg_interval": {"motion": [0.0, 0.5], "action": [0.0, 1.0], "specific": [0.0, 1.0]}}
+    assert pipe.cfg.guidance_interval("motion") == (0.0, 0.5)
+    assert not np.array_equal(pipe.generate(TEXT, seed=4, n_frames=40, steps=FAST, ranges=False).joints, one)
+    d = pipe.cfg.to_dict()
+    assert GuidedMotionConfig.from_dict(json.loads(json.dumps(d))).guidance_interval("motion") == (0.0, 0.5)
+    for bad in ([0.5, 0.2], [0, 2], {"motion": [0, 1]}, [0, 0.5, 1]):
+        with pytest.raises(ValueError, match="cfg_interval must be"):
+            dataclasses.replace(pipe.cfg, cfg_interval=bad)
+    for bad in (["--cfg-interval", "0.6:0.2"], ["--cfg-interval", "0:1,0:1"], ["--cfg-scale", "0"],
+                ["--cfg-scale", "1,2"]):
+        with pytest.raises(SystemExit):
+            ap.parse_args(bad)

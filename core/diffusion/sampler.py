@@ -37,8 +37,10 @@ def initial_noise(seeds: list[int], shape: tuple[int, ...], device, dtype=torch.
 def sample_level(denoiser: Denoiser, cond: Condition, uncond: Condition | None, z_T: torch.Tensor, *,
                  scheduler: DDIMScheduler, steps: int, cfg_scale: float = 7.5, eta: float = 0.0,
                  guide: LocalActionGuide | None = None, level: str = "", callback: Callable | None = None,
-                 cancel=None, prediction_type: str = "epsilon") -> torch.Tensor:
-    """Run `steps` DDIM steps from z_T (B, Q, D). ``uncond`` None (or cfg_scale 1) disables CFG.
+                 cancel=None, prediction_type: str = "epsilon",
+                 cfg_interval: tuple[float, float] = (0.0, 1.0)) -> torch.Tensor:
+    """Run `steps` DDIM steps from z_T (B, Q, D). ``uncond`` None (or cfg_scale 1) disables CFG;
+    ``cfg_interval`` [lo, hi] of t / T limits it to those steps (the others run the condition alone).
     The denoiser's output (of `prediction_type`) is combined for CFG, then turned into the noise
     estimate that the DDIM step and the guidance read (CFG is linear, so the order is the same)."""
     if steps < 1:
@@ -49,16 +51,18 @@ def sample_level(denoiser: Denoiser, cond: Condition, uncond: Condition | None, 
     both = Condition.cat([cond, uncond]) if use_cfg else cond
     z = z_T
     timesteps = scheduler.timesteps
+    T = scheduler.config.num_train_timesteps
+    lo, hi = cfg_interval
     for i, t in enumerate(timesteps):
         if is_cancelled(cancel):
             raise GenerationCancelled(f"generation cancelled at the {level} level, step {i}/{steps}")
         with torch.no_grad():
-            if use_cfg:
+            if use_cfg and lo <= int(t) / T <= hi:
                 e = denoiser(torch.cat([z, z]), t, both)
                 e_c, e_u = e[:B], e[B:]
                 eps = e_u + cfg_scale * (e_c - e_u)
             else:
-                eps = denoiser(z, t, both)
+                eps = denoiser(z, t, cond)
             a_bar = float(scheduler.alphas_cumprod[int(t)])
             eps = to_epsilon(eps, z, a_bar, prediction_type)
             z_prev = scheduler.step(eps, t, z, eta=eta).prev_sample

@@ -33,6 +33,8 @@ SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries
 
 
 def main(argv=None) -> int:
+    from core.eval.cli_args import add_cfg_args
+
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in SUBCOMMANDS:
         import importlib
@@ -60,6 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
                     help="override the model's guidance settings for this run, e.g. placement=timed,rho=0.005 "
                          "(keys of core.models.config.GuidanceConfig)")
+    add_cfg_args(ap)
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: these small models run fastest so, even more so on a shared machine)")
@@ -81,13 +84,14 @@ def main(argv=None) -> int:
 
 def _evaluate(args, argv) -> int:
     from core.eval.benchmark import Settings, run
-    from core.eval.cli_args import load_scoring_inputs
+    from core.eval.cli_args import apply_cfg_args, load_scoring_inputs
     from core.eval.table import render, to_json, write_results
 
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
     try:
         pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split,
                                                      device=args.device, threads=args.threads, guidance=args.guidance)
+        apply_cfg_args(pipe, args)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval: {e}", file=sys.stderr)
         return 2

@@ -191,6 +191,12 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
     main = [clips[i] for i in main_idx]
     rows = [sc.score("Real motion", main_idx, sc.real_z[main_idx], texts=None,
                      skate=_skate([c.features for c in main], [c.joints for c in main]), reference=True)]
+    # the real row's MModality: takes of the whole split that share a caption (same content and
+    # style, or the same composition) spread this much; the generated rows' seeds read against it
+    real_mm, real_mm_ci, real_mm_groups = metrics.same_caption_spread(
+        sc.real_z, [(c.captions[0], len(c.actions)) for c in clips])
+    if real_mm_groups:
+        rows[0].mmodality = (real_mm, real_mm_ci)
     recon_err = {}
     vaes = full_vaes(pipe.model, vae_run, pipe.device, log)
     skipped = [lvl for lvl in LEVELS if lvl not in vaes]
@@ -207,7 +213,7 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
         log(f"[eval] no VAE reconstruction row for {skipped}: the model folder has no encoder there"
             + ("; the run given is not this model's (above)" if vae_run is not None else
                "; pass --vae-run RUN (the training run, e.g. runs/default)"))
-    report = Report(rows, recon_err, None, {"vae_levels_skipped": skipped})
+    report = Report(rows, recon_err, None, {"vae_levels_skipped": skipped, "real_mm_captions": real_mm_groups})
     if not s.generate:
         report.info.update({"clips": len(main_idx), "clips_available": len(clips),
                             "seconds": round(time.perf_counter() - t_start, 1)})
@@ -286,6 +292,6 @@ def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, v
         "steps": list(s.steps), "reps": s.reps, "seconds": round(time.perf_counter() - t_start, 1),
         "generation_seconds": round(gen_seconds, 1), "mmodality_seconds": round(mm_seconds, 1),
         "controllability_seconds": round(ctrl_seconds, 1), "vae_levels_skipped": skipped,
-        "placement": pipe.cfg.guidance.placement,
+        "placement": pipe.cfg.guidance.placement, "real_mm_captions": real_mm_groups,
     })
     return report

@@ -32,6 +32,53 @@ def guidance_override(current, spec: str):
     return GuidanceConfig.from_dict(d)
 
 
+LEVEL_ORDER = ("motion", "action", "specific")
+
+
+def cfg_scale_arg(text: str):
+    """"s" or "m,a,s" -> one classifier-free guidance scale, or {level: scale}."""
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (1, 3) or min(v) <= 0:
+        raise argparse.ArgumentTypeError(f"--cfg-scale wants one positive number or three m,a,s (e.g. 1.25,2.5,1.25), "
+                                         f"got {text!r}")
+    return v[0] if len(v) == 1 else dict(zip(LEVEL_ORDER, v))
+
+
+def cfg_interval_arg(text: str):
+    """"lo:hi" or "lo:hi,lo:hi,lo:hi" (motion, action, specific) -> where CFG applies, as t / T."""
+    try:
+        spans = [[float(x) for x in part.split(":")] for part in text.split(",")]
+    except ValueError:
+        spans = []
+    if len(spans) not in (1, 3) or not all(len(p) == 2 and 0 <= p[0] <= p[1] <= 1 for p in spans):
+        raise argparse.ArgumentTypeError(f"--cfg-interval wants lo:hi with 0 <= lo <= hi <= 1, once or per level "
+                                         f"m,a,s (e.g. 0:0.7 or 0:0.7,0:1,0:1), got {text!r}")
+    return spans[0] if len(spans) == 1 else dict(zip(LEVEL_ORDER, spans))
+
+
+def add_cfg_args(ap: argparse.ArgumentParser) -> None:
+    """--cfg-scale / --cfg-interval: the model's classifier-free guidance, overridden for one run."""
+    ap.add_argument("--cfg-scale", type=cfg_scale_arg, default=None, metavar="S|M,A,S",
+                    help="classifier-free guidance scale, one or per level (default: the model's)")
+    ap.add_argument("--cfg-interval", type=cfg_interval_arg, default=None, metavar="LO:HI[,LO:HI,LO:HI]",
+                    help="apply CFG only where t/T is in [lo, hi], one span or per level (default: the model's)")
+
+
+def apply_cfg_args(pipe, args) -> dict:
+    """Set the parsed --cfg-scale / --cfg-interval on `pipe` (validated by the config); what was set."""
+    import dataclasses
+
+    over = {k: v for k, v in (("cfg_scale", getattr(args, "cfg_scale", None)),
+                              ("cfg_interval", getattr(args, "cfg_interval", None))) if v is not None}
+    if over:
+        pipe.cfg = dataclasses.replace(pipe.cfg, **over)
+        pipe.clear_cache()
+    return over
+
+
 def load_scoring_inputs(model: str, evaluator: str, data: str, split: str, *, device="auto", threads=None,
                         guidance: str | None = None):
     """(pipeline, evaluator, clips of `split`) for a CLI that scores generated takes: the pipeline

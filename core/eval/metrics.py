@@ -162,6 +162,29 @@ def multimodality(feats, *, n_pairs: int = MMODALITY_PAIRS, rng: np.random.Gener
     return float(np.linalg.norm(f[rows, i] - f[rows, j], axis=-1).mean())
 
 
+def same_caption_spread(feats, keys) -> tuple[float, float, int]:
+    """Real data's own MModality: feats (N, D) of real clips, keys (N,) their caption; for every
+    caption that two or more clips share, the mean distance over all pairs of them. Returns the
+    mean over those captions, its 95 % half-width over them, and how many there are (0: no
+    caption is shared, mean NaN). What the model's seed spread for one text can be read against."""
+    f = np.asarray(feats, dtype=np.float64)
+    if f.ndim != 2 or len(f) != len(keys):
+        raise ValueError(f"same_caption_spread needs (N, D) embeddings and N keys, got {f.shape} and {len(keys)}")
+    groups: dict = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(k, []).append(i)
+    per = []
+    for idx in groups.values():
+        if len(idx) >= 2:
+            g = f[idx]
+            d = np.linalg.norm(g[:, None] - g[None], axis=-1)
+            per.append(d[np.triu_indices(len(idx), 1)].mean())
+    if not per:
+        return float("nan"), 0.0, 0
+    mean, ci = mean_ci(per)
+    return mean, ci, len(per)
+
+
 # ----------------------------------------------------------------------------- repetitions
 def mean_ci(values) -> tuple[float, float]:
     """Mean and 95% confidence half-width over repetitions: 1.96 * std / sqrt(n) (T2M, ddof=0)."""

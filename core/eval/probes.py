@@ -562,6 +562,8 @@ def main(argv=None) -> int:
     import argparse
     import shlex
 
+    from .cli_args import add_cfg_args, apply_cfg_args
+
     root = Path(__file__).resolve().parents[2]
     ap = argparse.ArgumentParser(prog="python -m core.eval probes",
                                  description="Prompt probes: a geometric check per motion family, calibrated on real clips.")
@@ -583,6 +585,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
                     help="override the model's guidance settings, e.g. specific_rho=0")
+    add_cfg_args(ap)
     ap.add_argument("--json", default=None, help="also write the report as JSON here")
     ap.add_argument("--results", default=None, help="also write the markdown table into this file (docs/RESULTS.md)")
     args = ap.parse_args(argv)
@@ -625,10 +628,11 @@ def main(argv=None) -> int:
                 pipe = GuidedMotionPipeline.from_pretrained(model, device=args.device, num_threads=args.threads)
                 if args.guidance:
                     pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
+                cfg_over = apply_cfg_args(pipe, args)
                 results = probe_generated(pipe, cal, families=fams, seeds=range(args.seeds), steps=args.steps,
                                           model_length=args.model_length, log=log)
                 report = ProbeReport(results, "generated", {
-                    "model": model, "seeds": args.seeds, "steps": list(args.steps), "guidance": args.guidance,
+                    "model": model, "seeds": args.seeds, "steps": list(args.steps), "guidance": args.guidance, **cfg_over,
                     "length": "the model's" if args.model_length else "median of the family's real clips"})
         except (ValueError, FileNotFoundError) as e:
             print(f"core.eval probes: {e}", file=sys.stderr)

@@ -89,6 +89,8 @@ def summarize(sweeps: list[dict]) -> dict:
 
 
 def main(argv=None) -> int:
+    from .cli_args import add_cfg_args, apply_cfg_args, guidance_override
+
     ap = argparse.ArgumentParser(prog="python -m core.eval slider", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
@@ -99,14 +101,15 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write every sweep here")
     ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
                     help="override the model's guidance settings, e.g. placement=timed,specific_rho=0.05")
+    add_cfg_args(ap)
     args = ap.parse_args(argv)
     from ..pipeline import GuidedMotionPipeline
-    from .cli_args import guidance_override
 
     try:
         pipe = GuidedMotionPipeline.from_pretrained(args.model, device="cpu", num_threads=args.threads)
         if args.guidance:
             pipe.cfg.guidance = guidance_override(pipe.cfg.guidance, args.guidance)
+        apply_cfg_args(pipe, args)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval slider: {e}", file=sys.stderr)
         return 2

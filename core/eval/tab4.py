@@ -146,7 +146,7 @@ def to_json(report: Tab4Report) -> dict:
 
 
 def main(argv=None) -> int:
-    from core.eval.cli_args import steps_arg
+    from core.eval.cli_args import add_cfg_args, apply_cfg_args, steps_arg
 
     ap = argparse.ArgumentParser(prog="python -m core.eval tab4", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
@@ -159,6 +159,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=steps_arg, default=(10, 10, 20), help="DDIM steps per level m,a,s")
     ap.add_argument("--guidance", default=None, metavar="KEY=VALUE,...",
                     help="override the model's guidance settings, e.g. placement=whole")
+    add_cfg_args(ap)
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: the pipeline's choice)")
     ap.add_argument("--json", default=None, help="also write the numbers here")
     ap.add_argument("--results", default=None, help="also write the table into this markdown file (docs/RESULTS.md)")
@@ -169,12 +170,13 @@ def main(argv=None) -> int:
 
         pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split, device="cpu",
                                                      threads=args.threads, guidance=args.guidance)
+        cfg_over = apply_cfg_args(pipe, args)
         report = run(pipe, evaluator, clips, draws=args.draws, seed=args.seed, steps=args.steps, limit=args.limit,
                      log=log)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval tab4: {e}", file=sys.stderr)
         return 2
-    report.info.update(split=args.split, guidance=args.guidance)
+    report.info.update(split=args.split, guidance=args.guidance, **cfg_over)
     body = render(report)
     print(body)
     if args.json:

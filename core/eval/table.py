@@ -78,6 +78,9 @@ def settings_line(report: Report) -> str:
                   f"controllability {i['controllability_seconds']} s)"]
     else:
         parts.append(f"time {i.get('seconds')} s; generated rows skipped")
+    if i.get("real_mm_captions"):
+        parts.append(f"real MModality: all pairs of the split's real clips that share a caption "
+                     f"({i['real_mm_captions']} captions with two or more clips)")
     if i.get("vae_levels_skipped"):
         parts.append(f"no VAE reconstruction row for {', '.join(i['vae_levels_skipped'])} (the model folder "
                      "holds no encoder there, and no training run of this model was given or found)")

@@ -21,6 +21,12 @@ LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
 # The level whose latent conditions the next one (teacher-forced in training).
 PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
 PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
+
+
+def _is_span(v) -> bool:
+    """[lo, hi] with 0 <= lo <= hi <= 1."""
+    return (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)
+            and 0.0 <= v[0] <= v[1] <= 1.0)
 # Where an action's guidance pulls (GuidanceConfig.placement, generate(placement=)): "whole" take,
 # or "timed", each action's own stretch in prompt order.
 PLACEMENTS = ("whole", "timed")
@@ -246,6 +252,10 @@ class GuidedMotionConfig:
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     length: LengthConfig = field(default_factory=LengthConfig)
     cfg_scale: float | dict = 7.5   # one scale, or {level: scale} for motion / action / specific
+    # Where CFG applies, as [lo, hi] of t / T (one pair, or {level: pair}); outside it a step uses the
+    # conditional prediction alone. Guidance at the noisiest steps is what pulls every seed of a
+    # text onto one motion; [0, 1] is CFG at every step.
+    cfg_interval: list | dict = field(default_factory=lambda: [0.0, 1.0])
     cond_drop: float = 0.1
     nfeats: int = 263
     fps: int = 20
@@ -292,6 +302,11 @@ class GuidedMotionConfig:
         if set(scales) != set(LEVELS) or not all(isinstance(v, (int, float)) and v > 0 for v in scales.values()):
             raise ValueError(f"GuidedMotionConfig: cfg_scale must be a positive number or one per level "
                              f"{{{', '.join(repr(lvl) + ': ...' for lvl in LEVELS)}}}, got {self.cfg_scale!r}")
+        spans = self.cfg_interval if isinstance(self.cfg_interval, dict) else {lvl: self.cfg_interval for lvl in LEVELS}
+        if set(spans) != set(LEVELS) or not all(_is_span(v) for v in spans.values()):
+            raise ValueError(f"GuidedMotionConfig: cfg_interval must be [lo, hi] with 0 <= lo <= hi <= 1 (fractions of "
+                             f"the diffusion's timesteps), or one such pair per level "
+                             f"{{{', '.join(repr(lvl) + ': [lo, hi]' for lvl in LEVELS)}}}, got {self.cfg_interval!r}")
         if self.prediction_type not in PREDICTION_TYPES:
             raise ValueError(f"GuidedMotionConfig: prediction_type must be one of {PREDICTION_TYPES}, "
                              f"got {self.prediction_type!r}")
@@ -307,6 +322,11 @@ class GuidedMotionConfig:
     def guidance_scale(self, level: str) -> float:
         """The classifier-free guidance scale of `level`."""
         return float(self.cfg_scale[level] if isinstance(self.cfg_scale, dict) else self.cfg_scale)
+
+    def guidance_interval(self, level: str) -> tuple[float, float]:
+        """[lo, hi] of t / T where `level` applies classifier-free guidance."""
+        lo, hi = self.cfg_interval[level] if isinstance(self.cfg_interval, dict) else self.cfg_interval
+        return float(lo), float(hi)
 
     def denoiser(self, level: str) -> DenoiserConfig:
         return getattr(self, f"denoiser_{level}")

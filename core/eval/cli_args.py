@@ -32,7 +32,7 @@ def guidance_override(current, spec: str):
     return GuidanceConfig.from_dict(d)
 
 
-LEVEL_ORDER = ("motion", "action", "specific")
+LEVEL_ORDER = ("motion", "action", "specific")   # core.models.config.LEVELS; not imported: it pulls in torch
 
 
 def cfg_scale_arg(text: str):
@@ -71,8 +71,7 @@ def apply_cfg_args(pipe, args) -> dict:
     """Set the parsed --cfg-scale / --cfg-interval on `pipe` (validated by the config); what was set."""
     import dataclasses
 
-    over = {k: v for k, v in (("cfg_scale", getattr(args, "cfg_scale", None)),
-                              ("cfg_interval", getattr(args, "cfg_interval", None))) if v is not None}
+    over = {k: v for k, v in (("cfg_scale", args.cfg_scale), ("cfg_interval", args.cfg_interval)) if v is not None}
     if over:
         pipe.cfg = dataclasses.replace(pipe.cfg, **over)
         pipe.clear_cache()

@@ -562,7 +562,7 @@ def main(argv=None) -> int:
     import argparse
     import shlex
 
-    from .cli_args import add_cfg_args, apply_cfg_args
+    from .cli_args import add_cfg_args, apply_cfg_args, guidance_override
 
     root = Path(__file__).resolve().parents[2]
     ap = argparse.ArgumentParser(prog="python -m core.eval probes",
@@ -591,8 +591,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
-    from .cli_args import guidance_override
-
     if args.guidance:
         from core.models.config import GuidanceConfig
 

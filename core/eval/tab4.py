@@ -146,7 +146,7 @@ def to_json(report: Tab4Report) -> dict:
 
 
 def main(argv=None) -> int:
-    from core.eval.cli_args import add_cfg_args, apply_cfg_args, steps_arg
+    from core.eval.cli_args import add_cfg_args, apply_cfg_args, load_scoring_inputs, steps_arg
 
     ap = argparse.ArgumentParser(prog="python -m core.eval tab4", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
@@ -166,8 +166,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
-        from core.eval.cli_args import load_scoring_inputs
-
         pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split, device="cpu",
                                                      threads=args.threads, guidance=args.guidance)
         cfg_over = apply_cfg_args(pipe, args)

@@ -21,15 +21,20 @@ LEVEL_NODE_KINDS = {"motion": (0,), "action": (0, 1), "specific": (0, 1, 2)}
 # The level whose latent conditions the next one (teacher-forced in training).
 PREVIOUS_LEVEL = {"motion": None, "action": "motion", "specific": "action"}
 PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
+# Where an action's guidance pulls (GuidanceConfig.placement, generate(placement=)): "whole" take,
+# or "timed", each action's own stretch in prompt order.
+PLACEMENTS = ("whole", "timed")
+
+
+def _per_level(value) -> dict:
+    """A setting given once or as {level: value} (cfg_scale, cfg_interval), as {level: value}."""
+    return value if isinstance(value, dict) else {lvl: value for lvl in LEVELS}
 
 
 def _is_span(v) -> bool:
     """[lo, hi] with 0 <= lo <= hi <= 1."""
     return (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)
             and 0.0 <= v[0] <= v[1] <= 1.0)
-# Where an action's guidance pulls (GuidanceConfig.placement, generate(placement=)): "whole" take,
-# or "timed", each action's own stretch in prompt order.
-PLACEMENTS = ("whole", "timed")
 
 
 
@@ -253,8 +258,8 @@ class GuidedMotionConfig:
     length: LengthConfig = field(default_factory=LengthConfig)
     cfg_scale: float | dict = 7.5   # one scale, or {level: scale} for motion / action / specific
     # Where CFG applies, as [lo, hi] of t / T (one pair, or {level: pair}); outside it a step uses the
-    # conditional prediction alone. Guidance at the noisiest steps is what pulls every seed of a
-    # text onto one motion; [0, 1] is CFG at every step.
+    # conditional prediction alone. Skipping the noisiest steps spreads the seeds but costs FID and
+    # Top-3 (docs/MODEL_NOTES.md, twenty-fifth session); [0, 1] is CFG at every step.
     cfg_interval: list | dict = field(default_factory=lambda: [0.0, 1.0])
     cond_drop: float = 0.1
     nfeats: int = 263
@@ -298,11 +303,11 @@ class GuidedMotionConfig:
             raise ValueError(f"GuidedMotionConfig: gat in_dim {self.gat.get('in_dim')} != text_dim {self.text_dim}")
         if not 0.0 <= self.cond_drop < 1.0:
             raise ValueError("GuidedMotionConfig: cond_drop must be in [0, 1)")
-        scales = self.cfg_scale if isinstance(self.cfg_scale, dict) else {lvl: self.cfg_scale for lvl in LEVELS}
+        scales = _per_level(self.cfg_scale)
         if set(scales) != set(LEVELS) or not all(isinstance(v, (int, float)) and v > 0 for v in scales.values()):
             raise ValueError(f"GuidedMotionConfig: cfg_scale must be a positive number or one per level "
                              f"{{{', '.join(repr(lvl) + ': ...' for lvl in LEVELS)}}}, got {self.cfg_scale!r}")
-        spans = self.cfg_interval if isinstance(self.cfg_interval, dict) else {lvl: self.cfg_interval for lvl in LEVELS}
+        spans = _per_level(self.cfg_interval)
         if set(spans) != set(LEVELS) or not all(_is_span(v) for v in spans.values()):
             raise ValueError(f"GuidedMotionConfig: cfg_interval must be [lo, hi] with 0 <= lo <= hi <= 1 (fractions of "
                              f"the diffusion's timesteps), or one such pair per level "
@@ -321,11 +326,11 @@ class GuidedMotionConfig:
 
     def guidance_scale(self, level: str) -> float:
         """The classifier-free guidance scale of `level`."""
-        return float(self.cfg_scale[level] if isinstance(self.cfg_scale, dict) else self.cfg_scale)
+        return float(_per_level(self.cfg_scale)[level])
 
     def guidance_interval(self, level: str) -> tuple[float, float]:
         """[lo, hi] of t / T where `level` applies classifier-free guidance."""
-        lo, hi = self.cfg_interval[level] if isinstance(self.cfg_interval, dict) else self.cfg_interval
+        lo, hi = _per_level(self.cfg_interval)[level]
         return float(lo), float(hi)
 
     def denoiser(self, level: str) -> DenoiserConfig:

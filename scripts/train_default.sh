@@ -17,7 +17,7 @@ RUN="${GM_RUN:-$ROOT/runs/default}"
 # vae_specific_waves is in the default list since the twenty-fourth session (the shipped VAE_s);
 # diffusion_restart and diffusion_specific (not in it) continue the diffusion: tried, not kept
 # (docs/MODEL_NOTES.md).
-STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands vae_specific_waves diffusion export}"
+STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands vae_specific_waves vae_specific_swing diffusion export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
 # the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
@@ -55,6 +55,13 @@ HANDS_RESTARTS="${GM_HANDS_RESTARTS:-3e-4:19000 2e-4:22000 2e-4:27000}"
 WAVES_CONFIG="${GM_WAVES_CONFIG:-configs/vae_small_waveboost.json}"
 WAVES_STEPS="${GM_WAVES_STEPS:-3000}"
 WAVES_RESTARTS="${GM_WAVES_RESTARTS:-2e-4:6000}"
+# vae_specific_swing: VAE_s's decoder alone once more (encoder, Mean/Std and latent scale kept: the
+# latent space stays), from vae_specific's final/ with a fresh optimizer (in RUN/swing), with the
+# phase-free wrist-swing term (SWING_CONFIG's swing_weight): the small, fast "feminine" wave flicks,
+# which the per-frame losses average away (twenty-sixth session); its final/ then replaces
+# RUN/vae_specific/final (the one it started from stays in RUN/swing/from).
+SWING_CONFIG="${GM_SWING_CONFIG:-configs/vae_small_swing.json}"
+SWING_STEPS="${GM_SWING_STEPS:-3000}"
 SPEC_STEPS="${GM_SPEC_STEPS:-3000}"
 SPEC_LR="${GM_SPEC_LR:-5e-4}"
 SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS" in turn
@@ -120,6 +127,14 @@ for stage in $STAGES; do
         reached waves/vae_specific "${r#*:}" || "${waves[@]}" --resume --restart-lr "${r%%:*}" --max-steps "${r#*:}" "${TRAIN_ARGS[@]}"
       done
       rm -rf "$RUN/vae_specific/final" && cp -r "$W/vae_specific/final" "$RUN/vae_specific/final" ;;
+    vae_specific_swing)
+      S="$RUN/swing"
+      [[ -d "$S/from" ]] || { mkdir -p "$S" && cp -r "$RUN/vae_specific/final" "$S/from"; }
+      if [[ -d "$S/vae_specific/checkpoint" ]]; then start=(--resume); else start=(--init-from "$S/from"); fi
+      reached swing/vae_specific "$SWING_STEPS" || $PY -m core.train vae --level specific --config "$SWING_CONFIG" \
+          --data "$DATA" --run "$S" --decoder-only --max-minutes "$VAE_MINUTES" "${start[@]}" --max-steps "$SWING_STEPS" \
+          "${TRAIN_ARGS[@]}"
+      rm -rf "$RUN/vae_specific/final" && cp -r "$S/vae_specific/final" "$RUN/vae_specific/final" ;;
     diffusion_specific)
       spec=($PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --stage diffusion_specific
             --init-from "$RUN/diffusion/final" --train-levels specific --lr "$SPEC_LR" --max-minutes "$DIFF_MINUTES")

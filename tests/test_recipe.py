@@ -20,6 +20,9 @@ pytestmark = pytest.mark.slow
 
 def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, bandai_src):
     data, run, model = tmp_path / "data", tmp_path / "run", tmp_path / "model"
+    swing_cfg = json.loads((ROOT / "configs" / "vae_tiny.json").read_text())
+    swing_cfg.setdefault("train", {})["swing_weight"] = 1.0     # the tiny recipe with the swing term on
+    (tmp_path / "vae_tiny_swing.json").write_text(json.dumps(swing_cfg))
     env = {**os.environ, "GM_BANDAI": str(bandai_src), "GM_DATA": str(data), "GM_RUN": str(run),
            "GM_MODEL_OUT": str(model), "GM_VAE_CONFIG": "configs/vae_tiny.json",
            "GM_DIFF_CONFIG": "configs/diffusion_tiny.json",
@@ -33,23 +36,36 @@ def test_recipe_trains_every_stage_and_loads_through_the_pipeline(tmp_path, band
            "GM_FEET_CONFIG": "configs/vae_tiny.json", "GM_HANDS_CONFIG": "configs/vae_tiny.json",
            # the tiny fixture has no wave clip to boost
            "GM_WAVES_CONFIG": "configs/vae_tiny.json", "GM_WAVES_STEPS": "2", "GM_WAVES_RESTARTS": "2e-4:4",
+           "GM_SWING_CONFIG": str(tmp_path / "vae_tiny_swing.json"), "GM_SWING_STEPS": "2",
            # the default stages, in their order, plus the optional ones (diffusion_restart, and VAE_s
            # again with the waves boosted, then φ_s re-fitted to it)
            "GM_STAGES": "data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet "
                         "vae_specific_feet2 vae_specific_hands diffusion diffusion_restart vae_specific_waves "
-                        "diffusion_specific export"}
+                        "vae_specific_swing diffusion_specific export"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "train_default.sh")], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for stage in ("data", "vae_motion", "vae_action", "vae_specific", "diffusion", "diffusion_restart",
                   "vae_specific_decoder", "vae_specific_feet", "vae_specific_feet2", "vae_specific_hands",
-                  "vae_specific_waves", "diffusion_specific", "export"):
+                  "vae_specific_waves", "vae_specific_swing", "diffusion_specific", "export"):
         assert f"== {stage}" in proc.stdout
 
-    # RUN/vae_specific/final is vae_specific_waves's: 4 steps from a fresh optimizer
-    for level, steps in (("motion", 2), ("action", 2), ("specific", 4)):
+    # RUN/vae_specific/final is vae_specific_swing's: 2 steps of the decoder from a fresh optimizer,
+    # on vae_specific_waves's (4 steps), whose encoder and latent scale it keeps
+    for level, steps in (("motion", 2), ("action", 2), ("specific", 2)):
         metrics = json.loads((run / f"vae_{level}" / "final" / "metrics.json").read_text())
         assert metrics["step"] == steps and np.isfinite(metrics["val"]["global_cm"])
+    assert json.loads((run / "swing" / "from" / "metrics.json").read_text())["step"] == 4
+    slog = (run / "swing" / "vae_specific" / "train.log").read_text()
+    assert f"weights from {run / 'swing' / 'from'}" in slog and "swing=" in slog
+    from safetensors.numpy import load_file
+    from core.models.vae import MotionVAE
+    before, after = (load_file(str(p / "model.safetensors")) for p in (run / "swing" / "from", run / "vae_specific" / "final"))
+    enc = [k for k in before if k.split(".", 1)[0] in MotionVAE.ENCODER_PARTS]
+    assert enc and all(np.array_equal(before[k], after[k]) for k in enc)
+    assert any(not np.array_equal(before[k], after[k]) for k in before if k not in enc)
+    scale = lambda p: json.loads((p / "config.json").read_text())["latent_scale"]
+    assert scale(run / "swing" / "from") == scale(run / "vae_specific" / "final")
     hands = json.loads((run / "waves" / "from" / "metrics.json").read_text())
     assert hands["step"] == 12   # what it started from: the hands stage's final/
     wlog = (run / "waves" / "vae_specific" / "train.log").read_text()

@@ -385,6 +385,41 @@ def test_hand_term_sees_a_lost_swing_not_a_root_shift(ref_clips):
     assert float(lost["hand"]) > 0.002
 
 
+def test_swing_term_asks_for_the_swing_not_its_phase():
+    """swing_weight: a wrist held still against a 2 cm, 3 Hz flick costs; the same flick a half period
+    late costs far less (the per-frame hand term would charge it most); frames past the clip and a
+    clip shorter than one window cost nothing; the gradient is finite where nothing moves."""
+    from core.train.vae import SWING_FFT, wrist_swing_loss
+
+    T = 100
+    t = torch.arange(T, dtype=torch.float32) / 20.0
+    base = torch.zeros(1, T, 22, 3)
+    base[..., 0, 1] = 0.9                                  # the root, standing still
+    flick = base.clone()
+    flick[0, :, 21, 0] = 0.3 + 0.02 * torch.sin(2 * np.pi * 3.0 * t)
+    late = base.clone()
+    late[0, :, 21, 0] = 0.3 + 0.02 * torch.sin(2 * np.pi * 3.0 * t + np.pi)
+    still = base.clone()
+    still[0, :, 21, 0] = 0.3
+    mask = torch.ones(1, T, dtype=torch.bool)
+    assert float(wrist_swing_loss(flick, flick, mask)) == 0.0
+    lost = float(wrist_swing_loss(still, flick, mask))
+    shifted = float(wrist_swing_loss(late, flick, mask))
+    assert lost > 0.002 and shifted < 0.05 * lost
+    per_frame = lambda a, b: float((a[:, 1:, 21] - a[:, :-1, 21] - (b[:, 1:, 21] - b[:, :-1, 21])).abs().mean())
+    assert per_frame(late, flick) > per_frame(still, flick)   # what a per-frame loss would say
+    # only windows inside the clip count
+    short = mask.clone()
+    short[:, 60:] = False
+    junk = flick.clone()
+    junk[:, 60:] += torch.randn(1, T - 60, 22, 3)
+    assert float(wrist_swing_loss(junk, flick, short)) == pytest.approx(0.0, abs=1e-6)
+    assert float(wrist_swing_loss(still[:, : SWING_FFT - 1], flick[:, : SWING_FFT - 1], mask[:, : SWING_FFT - 1])) == 0.0
+    p = still.clone().requires_grad_(True)
+    wrist_swing_loss(p, still, mask).backward()
+    assert torch.isfinite(p.grad).all()
+
+
 def test_init_from_a_trained_vae_fine_tunes_its_decoder_in_a_new_run(tmp_path, hml3d_ref):
     """--init-from FINAL --decoder-only: a new stage folder starts from a trained VAE's weights, keeps
     its encoder, Mean/Std and latent scale (the data folder's Mean/Std changed since), trains the
@@ -439,6 +474,11 @@ def test_boost_draws_the_boosted_class_more_often(tmp_path, ref_clips):
         boosted_weights(names, {"wave-both-hand": 3.0})
     with pytest.raises(ValueError, match="positive"):
         boosted_weights(names, {"walk": 0.0})
+    # A style key multiplies its class's factor, for that style's clips only (the mirror keeps the style).
+    p = boosted_weights(names, {"walk": 2.0, "walk/sad": 3.0, "wave-right-hand/proud": 5.0})
+    assert np.allclose(p, np.array([1, 2, 6, 1, 1, 5]) / 16)
+    with pytest.raises(ValueError, match=r"walk/happy'\].*class/style"):
+        boosted_weights(names, {"walk/happy": 2.0})
 
     named = _NamedClips(clips, names)
     tr = _trainer(tmp_path / "b", named, mean, std, boost={"wave-both-hands": 20.0, "wave-right-hand": 20.0})

@@ -45,20 +45,34 @@ def sampling_weights(names: Sequence[str], power: float, comp_share: float = 0.0
     return p / p.sum()
 
 
+def content_style(name: str) -> str | None:
+    """The Bandai style label of a single clip's item name ("feminine" in
+    "Mdataset-2_wave-left-hand_feminine_008"), or None for compositions and other names."""
+    if name.startswith("comp_"):
+        return None
+    parts = (name[1:] if name.startswith("M") else name).split("_")
+    return parts[2] if len(parts) >= 4 else None
+
+
 def boosted_weights(names: Sequence[str], boost: Mapping[str, float]) -> np.ndarray:
     """Per-item probabilities where an item of content class c weighs boost[c] (others 1), e.g.
-    {"wave-both-hands": 3}: each wave clip drawn three times as often as another clip. A class
-    that no item has is a typo, not a no-op."""
+    {"wave-both-hands": 3}: each wave clip drawn three times as often as another clip. A key
+    "c/style" weighs the clips of class c in that style, on top of c's own factor (the two
+    multiply): {"wave-left-hand": 3, "wave-left-hand/feminine": 4} draws the feminine left waves
+    12 times as often. A key that no item has is a typo, not a no-op."""
     classes = [content_class(n) for n in names]
-    present = set(classes)
+    styled = [f"{c}/{s}" for c, s in zip(classes, (content_style(n) for n in names))]
+    present = set(classes) | set(styled)
     missing = sorted(set(boost) - present)
     if missing:
         raise ValueError(f"boost names content class(es) {missing} that no training item has; "
-                         f"the classes are {sorted(present)}")
+                         f"the classes are {sorted(set(classes))}, each may take a style as "
+                         f"'class/style', e.g. {sorted(set(styled) - set(classes))[:3]}")
     bad = {c: f for c, f in boost.items() if not (float(f) > 0 and np.isfinite(float(f)))}
     if bad:
         raise ValueError(f"boost factors must be positive numbers, got {bad}")
-    w = np.array([float(boost.get(c, 1.0)) for c in classes], dtype=np.float64)
+    w = np.array([float(boost.get(c, 1.0)) * float(boost.get(cs, 1.0)) for c, cs in zip(classes, styled)],
+                 dtype=np.float64)
     return w / w.sum()
 
 

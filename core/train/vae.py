@@ -22,7 +22,8 @@ import torch.nn.functional as F
 from torch.utils.data import DistributedSampler
 
 from core.dataclass_dict import from_dict
-from core.models.vae import LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence
+from core.models.vae import (LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, count_parameters, kl_divergence,
+                             lengths_from_mask)
 from core.motion.features import CONTACT
 from core.motion.skeleton import FEET, WRISTS
 from core.models.io import NORMALIZATION
@@ -54,8 +55,10 @@ class VAETrainConfig:
     vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
     foot_weight: float = 0.0       # L1 on the feet's floor-plane displacement where the data has them planted
     hand_weight: float = 0.0       # L1 on the wrists' per-frame displacement relative to the root (a wave's swing)
+    swing_weight: float = 0.0      # L1 on the wrists' short-time spectrum magnitudes relative to the root (phase-free)
     # {content class: factor}: clips of that class drawn factor times as often (with replacement);
-    # empty = every clip once an epoch. Needs clips that know their names (DatasetClips).
+    # a "class/style" key multiplies in for that style's clips; empty = every clip once an epoch.
+    # Needs clips that know their names (DatasetClips).
     boost: dict = field(default_factory=dict)
     grad_clip: float = 1.0
     seed: int = 0
@@ -154,6 +157,37 @@ def make_batch(clips: Sequence[np.ndarray], crop: int | None, rng: np.random.Gen
 
 # --------------------------------------------------------------------------- loss / metrics
 
+SWING_FFT, SWING_HOP, SWING_LOW_BIN = 32, 8, 2   # 1.6 s windows at 20 fps; bins from 1.25 Hz up
+
+
+def wrist_swing_loss(pred_local: torch.Tensor, target_local: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """L1 between the short-time spectrum magnitudes of the wrists' root-relative paths, from
+    1.25 Hz up, over windows inside the clip. A small fast flick (the dataset-2 "feminine" waves:
+    ~2 cm at 2.5-3 Hz) whose phase the latent does not pin down is averaged away by a per-frame loss;
+    a magnitude loss asks for a swing of that size and rate whatever its phase, and for none where
+    the data holds the hand still. Zero for clips shorter than one window."""
+    B, T = mask.shape
+    if T < SWING_FFT:
+        return pred_local.new_zeros(())
+    w = list(WRISTS)
+    win = torch.hann_window(SWING_FFT, dtype=pred_local.dtype, device=pred_local.device)
+    m = mask[:, :, None, None].to(pred_local.dtype)
+
+    def mag(j):
+        x = (j[:, :, w] - j[:, :, :1]) * m                    # (B, T, 2, 3), zero past the clip
+        x = x.permute(0, 2, 3, 1).reshape(-1, T)
+        s = torch.stft(x, SWING_FFT, SWING_HOP, window=win, center=False, return_complex=True)
+        s = s[:, SWING_LOW_BIN:]
+        return torch.sqrt(s.real ** 2 + s.imag ** 2 + 1e-10)  # (B*6, bins, frames); finite gradient at 0
+
+    p, t = mag(pred_local), mag(target_local)
+    n_win = p.shape[-1]
+    ends = torch.arange(n_win, device=mask.device) * SWING_HOP + SWING_FFT   # a window's end (exclusive)
+    inside = (ends[None] <= lengths_from_mask(mask)[:, None]).to(p.dtype)        # (B, frames)
+    inside = inside.repeat_interleave(len(w) * 3, dim=0)[:, None, :]
+    return ((p - t).abs() * inside).sum() / (inside.sum().clamp_min(1.0) * p.shape[1])
+
+
 class VAELoss:
     """SmoothL1 on normalised features (root channels weighted up) + joint losses on recovered
     positions (local pose and global trajectory, so integrated root drift is penalised) + KL."""
@@ -226,6 +260,10 @@ class VAELoss:
                 hand = (dh * mv).sum() / (mv.sum().clamp_min(1.0) * len(w) * 3)
                 terms["hand"] = hand
                 total = total + self.cfg.hand_weight * hand
+            if self.cfg.swing_weight > 0:
+                swing = wrist_swing_loss(pl, tl, mask)
+                terms["swing"] = swing
+                total = total + self.cfg.swing_weight * swing
         terms["total"] = total
         return total, terms
 

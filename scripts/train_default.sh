@@ -95,6 +95,14 @@ reached() {
   [[ -f "$state" ]] && $PY -c 'import json,sys; sys.exit(0 if json.load(open(sys.argv[1]))["state"]["step"] >= int(sys.argv[2]) else 1)' "$state" "$2" \
     && echo "   $1 already at step $2 or beyond: skipped"
 }
+# A VAE_s stage in its own folder RUN/$1 (vae_specific_waves, vae_specific_swing): it starts from
+# vae_specific's final/ (copied once to RUN/$1/from) with a fresh optimizer, or resumes its own
+# checkpoint (sets `start`); put_back then puts its final/ in place of RUN/vae_specific/final.
+own_folder() {
+  [[ -d "$RUN/$1/from" ]] || { mkdir -p "$RUN/$1" && cp -r "$RUN/vae_specific/final" "$RUN/$1/from"; }
+  if [[ -d "$RUN/$1/vae_specific/checkpoint" ]]; then start=(--resume); else start=(--init-from "$RUN/$1/from"); fi
+}
+put_back() { rm -rf "$RUN/vae_specific/final" && cp -r "$RUN/$1/vae_specific/final" "$RUN/vae_specific/final"; }
 for stage in $STAGES; do
   echo "== $stage ($(date -u +%H:%M:%S))"
   case "$stage" in
@@ -117,24 +125,20 @@ for stage in $STAGES; do
         first=
       done ;;
     vae_specific_waves)
-      W="$RUN/waves"
-      [[ -d "$W/from" ]] || { mkdir -p "$W" && cp -r "$RUN/vae_specific/final" "$W/from"; }
-      if [[ -d "$W/vae_specific/checkpoint" ]]; then start=(--resume); else start=(--init-from "$W/from"); fi
-      waves=($PY -m core.train vae --level specific --config "$WAVES_CONFIG" --data "$DATA" --run "$W"
+      own_folder waves
+      waves=($PY -m core.train vae --level specific --config "$WAVES_CONFIG" --data "$DATA" --run "$RUN/waves"
              --max-minutes "$VAE_MINUTES")
       "${waves[@]}" "${start[@]}" --max-steps "$WAVES_STEPS" "${TRAIN_ARGS[@]}"
       for r in $WAVES_RESTARTS; do
         reached waves/vae_specific "${r#*:}" || "${waves[@]}" --resume --restart-lr "${r%%:*}" --max-steps "${r#*:}" "${TRAIN_ARGS[@]}"
       done
-      rm -rf "$RUN/vae_specific/final" && cp -r "$W/vae_specific/final" "$RUN/vae_specific/final" ;;
+      put_back waves ;;
     vae_specific_swing)
-      S="$RUN/swing"
-      [[ -d "$S/from" ]] || { mkdir -p "$S" && cp -r "$RUN/vae_specific/final" "$S/from"; }
-      if [[ -d "$S/vae_specific/checkpoint" ]]; then start=(--resume); else start=(--init-from "$S/from"); fi
+      own_folder swing
       reached swing/vae_specific "$SWING_STEPS" || $PY -m core.train vae --level specific --config "$SWING_CONFIG" \
-          --data "$DATA" --run "$S" --decoder-only --max-minutes "$VAE_MINUTES" "${start[@]}" --max-steps "$SWING_STEPS" \
-          "${TRAIN_ARGS[@]}"
-      rm -rf "$RUN/vae_specific/final" && cp -r "$S/vae_specific/final" "$RUN/vae_specific/final" ;;
+          --data "$DATA" --run "$RUN/swing" --decoder-only --max-minutes "$VAE_MINUTES" "${start[@]}" \
+          --max-steps "$SWING_STEPS" "${TRAIN_ARGS[@]}"
+      put_back swing ;;
     diffusion_specific)
       spec=($PY -m core.train diffusion --config "$DIFF_CONFIG" --data "$DATA" --run "$RUN" --stage diffusion_specific
             --init-from "$RUN/diffusion/final" --train-levels specific --lr "$SPEC_LR" --max-minutes "$DIFF_MINUTES")

@@ -8,6 +8,13 @@ from typing import Mapping, Sequence
 import numpy as np
 
 
+def _name_parts(name: str) -> tuple[bool, list[str]]:
+    """(mirrored, the "_"-separated fields) of a single clip's item name, e.g.
+    "Mdataset-2_wave-left-hand_feminine_008" -> (True, [dataset-2, wave-left-hand, feminine, 008])."""
+    mirrored = name.startswith("M")
+    return mirrored, (name[1:] if mirrored else name).split("_")
+
+
 def content_class(name: str) -> str:
     """Sampling class of a dataset item: the Bandai content label (mirrored copies, "M..." names,
     take the mirrored label), "composition" for the builder's multi-action sequences, else the name."""
@@ -15,8 +22,7 @@ def content_class(name: str) -> str:
 
     if name.startswith("comp_"):
         return "composition"
-    mirrored = name.startswith("M")
-    parts = (name[1:] if mirrored else name).split("_")
+    mirrored, parts = _name_parts(name)
     if len(parts) < 3:
         return name
     return mirror_label(parts[1]) if mirrored else parts[1]
@@ -50,7 +56,7 @@ def content_style(name: str) -> str | None:
     "Mdataset-2_wave-left-hand_feminine_008"), or None for compositions and other names."""
     if name.startswith("comp_"):
         return None
-    parts = (name[1:] if name.startswith("M") else name).split("_")
+    parts = _name_parts(name)[1]
     return parts[2] if len(parts) >= 4 else None
 
 

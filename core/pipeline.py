@@ -494,8 +494,9 @@ class GuidedMotionPipeline:
                                    self.local_scheduler, name="local_action", callback=callback, cancel=cancel)
             refs[list(auto)] = z_a.view(len(auto), n_variants, d.num_tokens, d.latent_dim)
             for j, i in enumerate(auto):
-                g = lp.graph[j]
-                lengths[i] = self.cfg.length.predict_graph(g)
+                # inside a sequence an action lasts its share of one (a walk ~40 frames, not its 144 alone):
+                # the timed stretches, the local action's frames and the aligner all read this length
+                lengths[i] = self.cfg.length.action_frames(lp.graph[j], in_sequence=k > 1)
         for i, joints in clips.items():
             try:
                 z, n = self._encode_clip(joints)

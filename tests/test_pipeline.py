@@ -202,6 +202,32 @@ def test_stretch_growth(pipe, model_dir):
         GuidanceConfig(stretch_growth=-1.0)
 
 
+def test_in_sequence_lengths_lay_out_a_sequence(pipe, model_dir):
+    """With LengthConfig.per_verb_in_sequence, each local action of a prompt of several actions
+    lasts its verb's length inside a sequence (its frames, the timed stretches, the ranges), so
+    the guided take differs; a verb the table lacks, a one-action prompt and λ = 0 are unchanged
+    bit for bit."""
+    verbs = [a.verb for a in pipe.parse(TEXT).graph.actions]
+    assert len(verbs) == 2
+    pipes = []
+    for table in ({}, {verbs[0]: 17, verbs[1]: 29.4}, {verbs[0]: 17}):
+        loaded = load_model(model_dir)
+        loaded.config.guidance.placement = "timed"
+        loaded.config.length.per_verb_in_sequence = table
+        pipes.append(GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device))
+    base, inseq, part = pipes
+    kw = dict(seed=1, n_frames=50, steps=FAST)
+    b, r, h = (p.generate(TEXT, lambdas=[1.0, 1.0], **kw) for p in pipes)
+    alone = [len(j) for j in b.local_actions]
+    assert [len(j) for j in r.local_actions] == [17, 29] != alone
+    assert [len(j) for j in h.local_actions] == [17, alone[1]]
+    assert not np.array_equal(r.joints, b.joints)
+    one = "a person walks forward"
+    assert np.array_equal(inseq.generate(one, lambdas=[1.0], **kw).joints, base.generate(one, lambdas=[1.0], **kw).joints)
+    assert [len(j) for j in inseq.generate(one, **kw).local_actions] == [len(j) for j in base.generate(one, **kw).local_actions]
+    assert np.array_equal(inseq.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints, base.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
+
+
 def test_placement_per_call(pipe, model_dir):
     """generate(placement=) overrides the model's setting for one take only: the same motion as a
     model folder whose config says so; the result records it; a bad value is an error naming both."""

@@ -39,13 +39,16 @@ def test_raise_slider_adds_the_raise_between_walk_and_bow(default_pipe):
 
 def test_demo_settings_walk_raise_bow(default_pipe):
     """scripts/demo.sh's settings: the walk's and the raise's sliders at 1, the bow at its GAT weight.
-    Over seeds 0-7 (measured: all three in 7 of 8; the miss bows 8 cm where the check asks 10)."""
+    Over seeds 0-7. The walk is checked by its speed over its own range (>= 0.8 m/s): since the
+    twenty-seventh session it lasts what a walk lasts inside the training sequences (~45 of 196
+    frames, 2-3 m) rather than its length alone. Measured: all three in 6 of 8 (seeds 3 and 5 hold
+    both arms up 4 and 8 frames where the check asks 10); walks 0.9-1.3 m/s."""
     passed = 0
     for seed in range(8):
         r = default_pipe.generate(PROMPT, seed=seed, lambdas={"walk": 1.0, "raise": 1.0}, placement="timed")
         walk, up, bow = r.action_ranges
-        checks = (travel(r.joints[:walk[1]]) >= 3.0, arms_up_frames(r.joints[up[0]:up[1]]) >= 10,
-                  head_drop(r.joints) >= 0.10)
+        speed = travel(r.joints[:walk[1]]) / max(1, walk[1]) * default_pipe.cfg.fps
+        checks = (speed >= 0.8, arms_up_frames(r.joints[up[0]:up[1]]) >= 10, head_drop(r.joints) >= 0.10)
         print(f"seed {seed}: walk / arms up / bow {checks}, ranges {r.action_ranges}")
         passed += all(checks)
     assert passed >= 6, passed

@@ -475,6 +475,36 @@ def test_length_rule_per_verb_sequence():
     assert LengthConfig.from_dict(old).predict_graph(graphs[3]) == 144 + 82 - 10
 
 
+def test_length_rule_in_sequence():
+    """Where the cache knows each item's action ranges, the rule keeps the median frames of each
+    verb inside items of several actions (a walk cropped to ~40 frames beside a gesture, not its
+    144 alone), from the captions that name as many actions as the item holds; fewer than three
+    samples give no entry; a cache from before (no ranges) gives an empty table."""
+    from types import SimpleNamespace
+
+    from core.graph import parse
+    from core.models.config import LengthConfig
+    from core.train.diffusion import action_frames, fit_length_rule
+
+    caps = ["a person walks forward", "a person walks forward, then bows", "a person bows, then walks forward",
+            "a person walks forward, then turns left, then bows"]
+    graphs = [parse(c) for c in caps]
+    assert [a.verb for a in graphs[3].actions] == ["walk", "turn", "bow"]
+    items = [(144, [0], [144]), (130, [1], [40, 90]), (128, [1, 2], [44, 84]), (120, [2], [92, 28]),
+             (150, [1, 3], [30, 60, 60])]   # this item holds three actions: caption 1 (two) is skipped
+    table = SimpleNamespace(lengths=[n for n, _, _ in items], item_captions=[c for _, c, _ in items],
+                            graphs=graphs, action_frames=[f for _, _, f in items])
+    rule = fit_length_rule(table, LengthConfig(max_frames=300))
+    # walk: 40, 44, 84 (caption 2 of item 2 reads the item bow-first), 28, 30; bow: 90, 84, 44, 92, 60
+    assert rule.per_verb_in_sequence == {"walk": 40.0, "bow": 84.0}
+    assert rule.action_frames(parse("a person walks forward"), in_sequence=True) == 40
+    assert rule.action_frames(parse("a person walks forward"), in_sequence=False) == rule.predict_graph(graphs[0])
+    assert rule.action_frames(parse("a person turns left"), in_sequence=True) == rule.predict_graph(parse("a person turns left"))
+    assert LengthConfig.from_dict(rule.to_dict()) == rule
+    assert fit_length_rule(SimpleNamespace(**{**vars(table), "action_frames": None}), LengthConfig()).per_verb_in_sequence == {}
+    assert action_frames([{"start": 0, "end": 40}, {"start": 30, "end": 200}], 150) == [40, 120]
+
+
 def test_length_stage_refits_a_folder(run_and_data, tmp_path, capsys):
     """`python -m core.train length` writes the rule the diffusion stage fits into a folder's
     config.json, from the run's cache or by parsing the captions (the same rule either way), and

@@ -208,7 +208,12 @@ class LengthConfig:
     sequence the training captions hold: the data describes one walk-turn clip (~106 frames) as
     "walks forward, then turns left", and the sum of a walk and a turn (196) decodes the clip's
     turning rate over twice its time, a 200-degree spin. Verbs the tables lack, or old model
-    folders without them, fall back to the linear rule in the number of actions and specifics."""
+    folders without them, fall back to the linear rule in the number of actions and specifics.
+
+    `per_verb_in_sequence` (median frames of one action of that verb inside a training take of
+    several actions) is an action's typical share of a sequence: the data's compositions keep a
+    gesture whole but crop a walk to what the gestures leave (walk ~ 40 frames there, 144 alone).
+    `timed` guidance lays a sequence's actions out by these lengths (`action_frames`)."""
     intercept: float = 60.0
     per_action: float = 40.0
     per_specific: float = 0.0
@@ -217,6 +222,16 @@ class LengthConfig:
     per_verb: dict = field(default_factory=dict)
     overlap: float = 0.0        # frames shared by consecutive actions (cross-fades in compositions)
     per_sequence: dict = field(default_factory=dict)
+    per_verb_in_sequence: dict = field(default_factory=dict)
+
+    def action_frames(self, graph, in_sequence: bool) -> int:
+        """Frames of the one action of `graph` (a local description's graph): inside a sequence of
+        several actions its `per_verb_in_sequence` length where the table has the verb, else
+        (alone, or a verb the table lacks) `predict_graph`."""
+        n = self.per_verb_in_sequence.get(graph.actions[0].verb) if in_sequence and graph.actions else None
+        if n is None:
+            return self.predict_graph(graph)
+        return int(min(self.max_frames, max(1, round(float(n)))))
 
     def predict(self, n_actions: int, n_specifics: int, verbs=None) -> int:
         seq = self.per_sequence.get(sequence_key(verbs)) if verbs and len(verbs) > 1 else None

@@ -171,7 +171,7 @@ def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=print) 
     from ..data import collate
 
     out = {lvl: [] for lvl in LEVELS}
-    lengths, caps, names = [], [], []
+    lengths, caps, names, acts = [], [], [], []
     t0 = time.monotonic()
     for start in range(0, len(ds), batch_size):
         batch = collate([ds[i] for i in range(start, min(start + batch_size, len(ds)))])
@@ -180,13 +180,19 @@ def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=print) 
             mu, _ = vae.encode(x, mask)
             out[lvl].append((mu / vae.cfg.latent_scale).cpu())
         lengths += batch["lengths"].tolist()
-        for i in range(start, min(start + batch_size, len(ds))):
+        for i, n in zip(range(start, min(start + batch_size, len(ds))), batch["lengths"].tolist()):
             it = ds.items[i]
             names.append(it["name"])
             caps.append([c for c, _ in it["captions"]])
+            acts.append(action_frames(batch["actions"][i - start], n))
     log(f"[diffusion] encoded {len(ds)} clips at 3 levels in {time.monotonic() - t0:.0f}s")
     return {"latents": {lvl: torch.cat(v) for lvl, v in out.items()}, "lengths": lengths,
-            "captions": caps, "names": names}
+            "captions": caps, "names": names, "action_frames": acts}
+
+
+def action_frames(actions: list[dict], n: int) -> list[int]:
+    """Frames of each action of an item of `n` frames (its actions/<name>.json ranges, clipped)."""
+    return [max(0, min(int(a["end"]), n) - min(int(a["start"]), n)) for a in actions]
 
 
 def precompute_text(captions: list[str], encoder_name: str, log=print) -> tuple[list, list[torch.Tensor]]:
@@ -207,9 +213,10 @@ def precompute_text(captions: list[str], encoder_name: str, log=print) -> tuple[
 class TrainingCache:
     """Latents per item and graphs/features per caption, for one split."""
 
-    def __init__(self, latents, lengths, item_captions, names, graphs, feats):
+    def __init__(self, latents, lengths, item_captions, names, graphs, feats, action_frames=None):
         self.latents, self.lengths, self.item_captions, self.names = latents, lengths, item_captions, names
         self.graphs, self.feats = graphs, feats
+        self.action_frames = action_frames  # per item, its actions' frames (None: a cache from before)
 
     def __len__(self):
         return len(self.lengths)
@@ -251,7 +258,8 @@ def _save_latents(folder: Path, split: str, key: str, lat: dict) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     save_file({f"z_{l}": v.contiguous() for l, v in lat["latents"].items()}, str(folder / f"latents_{split}.safetensors"))
     atomic_write_json(folder / f"latents_{split}.json", {"version": CACHE_VERSION, "key": key, "lengths": lat["lengths"],
-                                                        "captions": lat["captions"], "names": lat["names"]})
+                                                        "captions": lat["captions"], "names": lat["names"],
+                                                        "action_frames": lat.get("action_frames")})
 
 
 def _load_latents(folder: Path, split: str, key: str):
@@ -261,7 +269,7 @@ def _load_latents(folder: Path, split: str, key: str):
         return None
     t = load_file(str(ten_p))
     return {"latents": {l: t[f"z_{l}"] for l in LEVELS}, "lengths": meta["lengths"], "captions": meta["captions"],
-            "names": meta["names"]}
+            "names": meta["names"], "action_frames": meta.get("action_frames")}
 
 
 def cache_keys(run: Path, data: Path, split: str, encoder_name: str) -> tuple[str, str]:
@@ -316,7 +324,7 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
         raise RuntimeError(f"rank {rank}: the cache in {folder} was not written by rank 0")
     index = {c: i for i, c in enumerate(text[0])}
     return TrainingCache(lat["latents"], lat["lengths"], [[index[c] for c in cs] for cs in lat["captions"]],
-                         lat["names"], text[1], text[2])
+                         lat["names"], text[1], text[2], lat.get("action_frames"))
 
 
 def cached_captions(run: Path, data: Path, split: str, encoder_name: str):
@@ -337,7 +345,8 @@ def cached_captions(run: Path, data: Path, split: str, encoder_name: str):
         return None
     index = {c: i for i, c in enumerate(text["captions"])}
     return SimpleNamespace(lengths=lat["lengths"], item_captions=[[index[c] for c in cs] for cs in lat["captions"]],
-                           graphs=[SemanticGraph.from_dict(g) for g in text["graphs"]])
+                           graphs=[SemanticGraph.from_dict(g) for g in text["graphs"]],
+                           action_frames=lat.get("action_frames"))
 
 
 SEQUENCE_MIN_ITEMS = 3  # items (not captions: one item has 8) behind a per_sequence length
@@ -349,9 +358,14 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
     length of one action per verb (from single-action captions): a take lasts the sum of its
     actions' typical lengths, less `overlap` frames per join (the compositions' cross-fade); and
     the median length per verb sequence of several actions that the captions of at least
-    `min_items` items hold (LengthConfig.per_sequence)."""
-    rows, ys, per_verb, per_seq = [], [], {}, {}
+    `min_items` items hold (LengthConfig.per_sequence). Where the cache has each item's action
+    ranges (`action_frames`), also the median frames of one action per verb inside items of
+    several actions, from the captions that name as many actions as the item holds, in order
+    (LengthConfig.per_verb_in_sequence)."""
+    rows, ys, per_verb, per_seq, in_seq = [], [], {}, {}, {}
+    item_actions = getattr(cache, "action_frames", None)
     for item, (n, caps) in enumerate(zip(cache.lengths, cache.item_captions)):
+        frames = item_actions[item] if item_actions is not None else []
         for c in caps:
             g = cache.graphs[c]
             rows.append([1.0, len(g.actions), len(g.specifics)])
@@ -360,15 +374,19 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
                 per_verb.setdefault(g.actions[0].verb, []).append(float(n))
             elif len(g.actions) > 1:
                 per_seq.setdefault(sequence_key([a.verb for a in g.actions]), []).append((item, float(n)))
+                if len(frames) == len(g.actions):
+                    for a, f in zip(g.actions, frames):
+                        in_seq.setdefault(a.verb, []).append(float(f))
     if len(rows) < 3:
         return base
     coef, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(ys), rcond=None)
     table = {v: round(float(np.median(ns)), 1) for v, ns in sorted(per_verb.items()) if len(ns) >= 3}
     seqs = {k: round(float(np.median([n for _, n in v])), 1) for k, v in sorted(per_seq.items())
             if len({i for i, _ in v}) >= min_items}
+    within = {v: round(float(np.median(ns)), 1) for v, ns in sorted(in_seq.items()) if len(ns) >= 3}
     return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
                         min_frames=base.min_frames, max_frames=base.max_frames, per_verb=table,
-                        overlap=overlap if table else 0.0, per_sequence=seqs)
+                        overlap=overlap if table else 0.0, per_sequence=seqs, per_verb_in_sequence=within)
 
 
 def vocabulary_summary(cache: TrainingCache) -> dict:

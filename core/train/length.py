@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 from ..models.config import GuidedMotionConfig
 from .common import atomic_write_json, data_hash
-from .diffusion import cached_captions, fit_length_rule
+from .diffusion import action_frames, cached_captions, fit_length_rule
 
 
 def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> SimpleNamespace:
@@ -32,7 +32,9 @@ def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> Simpl
     index = {c: i for i, c in enumerate(unique)}
     graphs = parse_many(unique)
     return SimpleNamespace(lengths=lengths, graphs=graphs,
-                           item_captions=[[index[c] for c, _ in it["captions"]] for it in ds.items])
+                           item_captions=[[index[c] for c, _ in it["captions"]] for it in ds.items],
+                           # ds[i]: the same epoch-0 crop of a long clip as the diffusion cache
+                           action_frames=[action_frames(ds[i]["actions"], n) for i, n in enumerate(lengths)])
 
 
 def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = False,
@@ -63,7 +65,8 @@ def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = Fa
     old, cfg.length = cfg.length, fit_length_rule(table, cfg.length)
     changed = {k for k, v in cfg.length.to_dict().items() if old.to_dict().get(k) != v}
     log(f"[length] {len(table.lengths)} items: {len(cfg.length.per_verb)} verbs, "
-        f"{len(cfg.length.per_sequence)} verb sequences; changed: {sorted(changed) or 'nothing'}")
+        f"{len(cfg.length.per_sequence)} verb sequences, {len(cfg.length.per_verb_in_sequence)} verbs inside "
+        f"sequences; changed: {sorted(changed) or 'nothing'}")
     if not dry_run:
         cfg.to_json(cfg_path)
         manifest["length_rule"] = {"command": command, "data_dir": str(data), "data_hash": dh,

@@ -618,6 +618,11 @@ class GuidedMotionPipeline:
                     if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
                         ref_w_s = ref_w.clone()
+                        if not gs.specific_turns:  # a turn drawn alone is not the end of a walk
+                            turns = set(self.cfg.length.turn_verbs)
+                            for j, i in enumerate(local["auto"]):
+                                if locals_prompt.graph[j].actions[0].verb in turns:
+                                    ref_w_s[i] = 0.0
                         if self.model.parts["vae_specific"] != "full":  # no VAE_s encoder: a clip has no reference
                             ref_w_s[list(clips)] = 0.0
                         guide_s = _make_guide(refs_s, ref_w_s, dataclasses.replace(gs, rho=gs.specific_rho),

@@ -228,6 +228,35 @@ def test_in_sequence_lengths_lay_out_a_sequence(pipe, model_dir):
     assert np.array_equal(inseq.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints, base.generate(TEXT, lambdas=[0.0, 0.0], **kw).joints)
 
 
+def test_specific_pull_skips_turns(pipe, model_dir):
+    """GuidanceConfig.specific_turns False (the default): an action whose verb is in
+    LengthConfig.turn_verbs pulls at the action level only, so with only that action guided the
+    take equals one with the specific pull off; another action keeps its specific pull; True (or
+    an empty list, a folder from before) pulls every action at both levels."""
+    assert GuidanceConfig().specific_turns is False
+    text = "a person walks forward, then turns left"
+    walk, turn = [a.verb for a in pipe.parse(text).graph.actions]
+    assert (walk, turn) == ("walk", "turn")
+
+    def make(turns, **guidance):
+        loaded = load_model(model_dir)
+        loaded.config.guidance.placement = "timed"
+        loaded.config.guidance.specific_rho = 0.5
+        for k, v in guidance.items():
+            setattr(loaded.config.guidance, k, v)
+        loaded.config.length.turn_verbs = turns
+        return GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+
+    kw = dict(seed=5, n_frames=50, steps=FAST)
+    skip, both, before, no_specific = make([turn]), make([turn], specific_turns=True), make([]), make([turn], specific_rho=0.0)
+    take = lambda p, lams: p.generate(text, lambdas=lams, **kw).joints  # noqa: E731
+    assert np.array_equal(take(skip, [0.0, 1.0]), take(no_specific, [0.0, 1.0]))
+    assert not np.array_equal(take(both, [0.0, 1.0]), take(skip, [0.0, 1.0]))
+    assert np.array_equal(take(both, [0.0, 1.0]), take(before, [0.0, 1.0]))
+    assert np.array_equal(take(skip, [1.0, 0.0]), take(both, [1.0, 0.0]))      # the walk keeps its pull
+    assert not np.array_equal(take(skip, [1.0, 0.0]), take(no_specific, [1.0, 0.0]))
+
+
 def test_placement_per_call(pipe, model_dir):
     """generate(placement=) overrides the model's setting for one take only: the same motion as a
     model folder whose config says so; the result records it; a bad value is an error naming both."""

@@ -497,6 +497,7 @@ def test_length_rule_in_sequence():
     rule = fit_length_rule(table, LengthConfig(max_frames=300))
     # walk: 40, 44, 84 (caption 2 of item 2 reads the item bow-first), 28, 30; bow: 90, 84, 44, 92, 60
     assert rule.per_verb_in_sequence == {"walk": 40.0, "bow": 84.0}
+    assert rule.turn_verbs == ["turn"]   # the data's turns (core.data.captions.TURN_VERBS), whatever their count
     assert rule.action_frames(parse("a person walks forward"), in_sequence=True) == 40
     assert rule.action_frames(parse("a person walks forward"), in_sequence=False) == rule.predict_graph(graphs[0])
     assert rule.action_frames(parse("a person turns left"), in_sequence=True) == rule.predict_graph(parse("a person turns left"))

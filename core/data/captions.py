@@ -22,6 +22,11 @@ from .trajectory import PathSummary
 SUBJECTS = list(SUBJECT_POSSESSIVES)  # SUBJECTS[0] ("a person") words caption 0
 
 LOCOMOTION = set(GAITS)
+# every verb a turn is worded with: a turn is always the end of a locomotion clip that turns
+# (clip_actions splits it off its walk), never a clip of its own
+TURN_VERBS = frozenset(
+    {v for side in ("left", "right") for f in (turns, turns_around, turns_full) for v, _ in f(side)}
+    | {v for side in ("left", "right") for vs, _ in turning_travel(side) for v in vs})
 TURN_MIN_DEG = 35.0  # below this a heading change is drift, not a turn
 MOVE_MIN_M = 0.5  # a locomotion clip that travels less is captioned as stepping in place
 

@@ -132,6 +132,13 @@ class GuidanceConfig:
     # cannot draw a short gesture between two others, docs/GUIDANCE.md); the same lambda_k, so
     # lambda = 0 stays unguided. 0: off.
     specific_rho: float = 0.05
+    # With specific_rho: whether a turn of a sequence (LengthConfig.turn_verbs) pulls at the specific
+    # level too. In the data a turn is the end of a walk clip, never a clip of its own, so a turn
+    # drawn alone gives the action level its shape but not the fine detail of that walk's end:
+    # pulled at the specific level too, the 102 test clips of one walk that turns got guided FID
+    # 0.339 against 0.146 without (unguided 0.123; docs/GUIDANCE.md, twenty-seventh session).
+    # False: turns pull at the action level only; walks, gestures and user clips at both.
+    specific_turns: bool = False
     # > 0: the λ at which an action's pull lasts the whole guided window; a smaller λ_k pulls only
     # during the first λ_k / lambda_window of it (the noisy steps, which set the motion's shape),
     # so the slider keeps moving the take up to that λ instead of reaching the pull's floor by
@@ -223,6 +230,9 @@ class LengthConfig:
     overlap: float = 0.0        # frames shared by consecutive actions (cross-fades in compositions)
     per_sequence: dict = field(default_factory=dict)
     per_verb_in_sequence: dict = field(default_factory=dict)
+    # the turn verbs of the training sequences (core.data.captions.TURN_VERBS); see
+    # GuidanceConfig.specific_turns
+    turn_verbs: list = field(default_factory=list)
 
     def action_frames(self, graph, in_sequence: bool) -> int:
         """Frames of the one action of `graph` (a local description's graph): inside a sequence of

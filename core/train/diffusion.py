@@ -384,9 +384,13 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
     seqs = {k: round(float(np.median([n for _, n in v])), 1) for k, v in sorted(per_seq.items())
             if len({i for i, _ in v}) >= min_items}
     within = {v: round(float(np.median(ns)), 1) for v, ns in sorted(in_seq.items()) if len(ns) >= 3}
+    from ..data.captions import TURN_VERBS
+
+    turns = sorted(v for v in in_seq if v in TURN_VERBS)
     return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
                         min_frames=base.min_frames, max_frames=base.max_frames, per_verb=table,
-                        overlap=overlap if table else 0.0, per_sequence=seqs, per_verb_in_sequence=within)
+                        overlap=overlap if table else 0.0, per_sequence=seqs, per_verb_in_sequence=within,
+                        turn_verbs=turns)
 
 
 def vocabulary_summary(cache: TrainingCache) -> dict:

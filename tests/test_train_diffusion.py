@@ -484,7 +484,7 @@ def test_length_rule_in_sequence():
 
     from core.graph import parse
     from core.models.config import LengthConfig
-    from core.train.diffusion import action_frames, fit_length_rule
+    from core.train.diffusion import fit_length_rule, item_action_frames
 
     caps = ["a person walks forward", "a person walks forward, then bows", "a person bows, then walks forward",
             "a person walks forward, then turns left, then bows"]
@@ -503,7 +503,7 @@ def test_length_rule_in_sequence():
     assert rule.action_frames(parse("a person turns left"), in_sequence=True) == rule.predict_graph(parse("a person turns left"))
     assert LengthConfig.from_dict(rule.to_dict()) == rule
     assert fit_length_rule(SimpleNamespace(**{**vars(table), "action_frames": None}), LengthConfig()).per_verb_in_sequence == {}
-    assert action_frames([{"start": 0, "end": 40}, {"start": 30, "end": 200}], 150) == [40, 120]
+    assert item_action_frames([{"start": 0, "end": 40}, {"start": 30, "end": 200}], 150) == [40, 120]
 
 
 def test_length_stage_refits_a_folder(run_and_data, tmp_path, capsys):

@@ -184,13 +184,13 @@ def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=print) 
             it = ds.items[i]
             names.append(it["name"])
             caps.append([c for c, _ in it["captions"]])
-            acts.append(action_frames(batch["actions"][i - start], n))
+            acts.append(item_action_frames(batch["actions"][i - start], n))
     log(f"[diffusion] encoded {len(ds)} clips at 3 levels in {time.monotonic() - t0:.0f}s")
     return {"latents": {lvl: torch.cat(v) for lvl, v in out.items()}, "lengths": lengths,
             "captions": caps, "names": names, "action_frames": acts}
 
 
-def action_frames(actions: list[dict], n: int) -> list[int]:
+def item_action_frames(actions: list[dict], n: int) -> list[int]:
     """Frames of each action of an item of `n` frames (its actions/<name>.json ranges, clipped)."""
     return [max(0, min(int(a["end"]), n) - min(int(a["start"]), n)) for a in actions]
 
@@ -361,7 +361,9 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
     `min_items` items hold (LengthConfig.per_sequence). Where the cache has each item's action
     ranges (`action_frames`), also the median frames of one action per verb inside items of
     several actions, from the captions that name as many actions as the item holds, in order
-    (LengthConfig.per_verb_in_sequence)."""
+    (LengthConfig.per_verb_in_sequence) and the turn verbs among them (LengthConfig.turn_verbs)."""
+    from ..data.captions import TURN_VERBS
+
     rows, ys, per_verb, per_seq, in_seq = [], [], {}, {}, {}
     item_actions = getattr(cache, "action_frames", None)
     for item, (n, caps) in enumerate(zip(cache.lengths, cache.item_captions)):
@@ -384,8 +386,6 @@ def fit_length_rule(cache: TrainingCache, base: LengthConfig, overlap: float = 1
     seqs = {k: round(float(np.median([n for _, n in v])), 1) for k, v in sorted(per_seq.items())
             if len({i for i, _ in v}) >= min_items}
     within = {v: round(float(np.median(ns)), 1) for v, ns in sorted(in_seq.items()) if len(ns) >= 3}
-    from ..data.captions import TURN_VERBS
-
     turns = sorted(v for v in in_seq if v in TURN_VERBS)
     return LengthConfig(intercept=float(coef[0]), per_action=float(coef[1]), per_specific=float(coef[2]),
                         min_frames=base.min_frames, max_frames=base.max_frames, per_verb=table,

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 from ..models.config import GuidedMotionConfig
 from .common import atomic_write_json, data_hash
-from .diffusion import action_frames, cached_captions, fit_length_rule
+from .diffusion import cached_captions, fit_length_rule, item_action_frames
 
 
 def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> SimpleNamespace:
@@ -34,7 +34,7 @@ def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> Simpl
     return SimpleNamespace(lengths=lengths, graphs=graphs,
                            item_captions=[[index[c] for c, _ in it["captions"]] for it in ds.items],
                            # ds[i]: the same epoch-0 crop of a long clip as the diffusion cache
-                           action_frames=[action_frames(ds[i]["actions"], n) for i, n in enumerate(lengths)])
+                           action_frames=[item_action_frames(ds[i]["actions"], n) for i, n in enumerate(lengths)])
 
 
 def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = False,

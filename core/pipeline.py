@@ -613,7 +613,7 @@ class GuidedMotionPipeline:
                     if k == 1 and gs.one_action_window > 0:
                         gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
                     if timed:  # one action: its stretch is the whole take, whatever the length
-                        stretch = stretch_lengths(local["lengths"], weights, gs.stretch_growth)
+                        stretch = stretch_lengths(local["lengths"], weights, gs.stretch_growth, gs.stretch_from)
                     guide = _make_guide(local["refs"], ref_w, gs, stretch, w)
                     if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
                         refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)

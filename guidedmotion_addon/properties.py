@@ -25,7 +25,7 @@ class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
     local_description: StringProperty(name="Local Description")
     gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action (a sequence's actions share 1, half of it evenly)")
     lam: FloatProperty(
-        name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance; past 1, under Own Stretch, the action also gets more of the take)",
+        name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance; past 0.75 (the shipped model), under Own Stretch, the action also gets more of the take)",
         default=1.0, min=0.0, max=10.0, soft_max=2.0, precision=3,
     )
     enabled: BoolProperty(name="Use", description="Guide the motion with this local action", default=True)

@@ -93,10 +93,14 @@ def test_guided_step_lowers_energy(mode):
 
 
 def test_stretch_lengths():
-    """λ <= 1 keeps each local action's length; past 1 it grows as λ ** growth; growth 0 never."""
+    """λ <= start keeps each local action's length; past it the length grows as (λ / start) ** growth;
+    growth 0 never."""
     assert stretch_lengths([100, 50], [0.3, 1.0], 1.5) == [100.0, 50.0]
     assert stretch_lengths([100, 50], [1.0, 2.0], 1.5) == pytest.approx([100.0, 50 * 2 ** 1.5])
     assert stretch_lengths([100, 50], [4.0, 2.0], 0.0) == [100.0, 50.0]
+    assert stretch_lengths([100, 50], [0.75, 1.0], 1.25, 0.75) == pytest.approx([100.0, 50 * (1 / 0.75) ** 1.25])
+    with pytest.raises(ValueError, match="start must be > 0"):
+        stretch_lengths([100, 50], [1.0, 2.0], 1.5, 0.0)
     with pytest.raises(ValueError, match="2 lengths but 1 weights"):
         stretch_lengths([100, 50], [1.0], 1.5)
 

@@ -339,10 +339,10 @@ def test_stretch_distance(tmp_path):
     assert a == pytest.approx(float(np.linalg.norm(z - ctl.joints_latent(pipe, r.local_actions[0]))), rel=1e-6)
     two = ctl.stretch_distance(z, *ctl.timed_local_latents(pipe, r.local_actions), 0)
     assert np.isfinite(two) and two != pytest.approx(a)
-    # a take's own λ place the stretches (stretch_growth): λ <= 1 as the local actions' lengths,
+    # a take's own λ place the stretches (stretch_growth): λ <= stretch_from (0.75) as the local actions' lengths,
     # λ_0 = 2 gives action 0 more tokens, so another number
     f = joints_to_features(r.joints)
-    _, plain = ctl.take_distances(pipe, [f, f], r.local_actions, 0, [None, [1.0, 0.4]])
+    _, plain = ctl.take_distances(pipe, [f, f], r.local_actions, 0, [None, [0.75, 0.4]])
     assert plain[0] == pytest.approx(two) and plain[1] == pytest.approx(two)
     _, grown = ctl.take_distances(pipe, [f], r.local_actions, 0, [[2.0, 0.4]])
     assert np.isfinite(grown[0]) and grown[0] != pytest.approx(two)

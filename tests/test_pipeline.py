@@ -183,23 +183,28 @@ def test_one_action_window(pipe, model_dir):
 
 
 def test_stretch_growth(pipe, model_dir):
-    """stretch_growth 1.5 (the default): under `timed` a λ above 1 lengthens its action's stretch,
-    so [2, 0.5] differs from the same λ without it (0); every λ <= 1, one action, and `whole`
-    placement are the same takes bit for bit; the ranges follow the stretches' lengths."""
-    assert GuidanceConfig().stretch_growth == 1.5 and pipe.cfg.guidance.stretch_growth == 1.5
+    """stretch_growth 1.25 from stretch_from 0.75 (the defaults): under `timed` a λ above 0.75
+    lengthens its action's stretch, so [2, 0.5] and [1, 0.5] differ from the same λ without it (0);
+    every λ <= 0.75 (every default λ of a sequence), one action, and `whole` placement are the same
+    takes bit for bit; the ranges follow the stretches' lengths."""
+    g = pipe.cfg.guidance
+    assert (GuidanceConfig().stretch_growth, GuidanceConfig().stretch_from) == (g.stretch_growth, g.stretch_from) == (1.25, 0.75)
     loaded = load_model(model_dir)
     loaded.config.guidance.stretch_growth = 0.0
     off = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
     kw = dict(seed=2, n_frames=60, steps=(6, 6, 6))
     same = lambda text, lams, **k: np.array_equal(pipe.generate(text, lambdas=lams, **kw, **k).joints,  # noqa: E731
                                                    off.generate(text, lambdas=lams, **kw, **k).joints)
-    for lams in ([0.5, 1.0], [1.0, 0.0], None):
+    for lams in ([0.5, 0.75], [0.75, 0.0], None):
         assert same(TEXT, lams)
     assert same("a person walks forward", [2.0]) and same(TEXT, [2.0, 0.5], placement="whole")
     assert not same(TEXT, [2.0, 0.5])
+    assert not same(TEXT, [1.0, 0.5])
     assert not same(TEXT, [0.5, 1.5])
     with pytest.raises(ValueError, match="stretch_growth must be finite and >= 0"):
         GuidanceConfig(stretch_growth=-1.0)
+    with pytest.raises(ValueError, match="stretch_from must be finite and > 0"):
+        GuidanceConfig(stretch_from=0.0)
 
 
 def test_in_sequence_lengths_lay_out_a_sequence(pipe, model_dir):

@@ -41,8 +41,9 @@ def test_demo_settings_walk_raise_bow(default_pipe):
     """scripts/demo.sh's settings: the walk's and the raise's sliders at 1, the bow at its GAT weight.
     Over seeds 0-7. The walk is checked by its speed over its own range (>= 0.8 m/s): since the
     twenty-seventh session it lasts what a walk lasts inside the training sequences (~45 of 196
-    frames, 2-3 m) rather than its length alone. Measured: all three in 6 of 8 (seeds 3 and 5 hold
-    both arms up 4 and 8 frames where the check asks 10); walks 0.9-1.3 m/s."""
+    frames, 2-3 m) rather than its length alone; since the twenty-eighth, a slider at 1 gives its action
+    1.43 times that (stretch_from 0.75). Measured: all three in 7 of 8 (seed 7 keeps the arms below
+    the head; 6 of 8 before)."""
     passed = 0
     for seed in range(8):
         r = default_pipe.generate(PROMPT, seed=seed, lambdas={"walk": 1.0, "raise": 1.0}, placement="timed")

@@ -64,13 +64,16 @@ def timed_references(refs: torch.Tensor, lengths) -> tuple[torch.Tensor, torch.T
     return timed, weights.to(refs.dtype).to(refs.device)
 
 
-def stretch_lengths(lengths, lambdas, growth: float) -> list[float]:
+def stretch_lengths(lengths, lambdas, growth: float, start: float = 1.0) -> list[float]:
     """Each action's share of the take under `timed` guidance, in frames: its local action's
-    length n_k, times λ_k ** growth where λ_k > 1 (GuidanceConfig.stretch_growth), so a slider
-    dragged past 1 gives its action more of the take; λ <= 1 keeps n_k."""
+    length n_k, times (λ_k / start) ** growth where λ_k > start (GuidanceConfig.stretch_growth,
+    stretch_from), so a slider dragged past `start` gives its action more of the take; λ <= start
+    keeps n_k."""
     if len(lengths) != len(lambdas):
         raise ValueError(f"stretch_lengths: {len(lengths)} lengths but {len(lambdas)} weights")
-    return [float(n) * max(1.0, float(x)) ** growth for n, x in zip(lengths, lambdas)]
+    if not start > 0:
+        raise ValueError(f"stretch_lengths: start must be > 0, got {start}")
+    return [float(n) * max(1.0, float(x) / start) ** growth for n, x in zip(lengths, lambdas)]
 
 
 REFERENCE_STEPS = 50

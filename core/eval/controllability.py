@@ -75,7 +75,8 @@ def _retime(pipe, refs: torch.Tensor, local_joints, lambdas) -> tuple[torch.Tens
 
     lengths = [len(j) for j in local_joints]
     if lambdas is not None:
-        lengths = stretch_lengths(lengths, lambdas, pipe.cfg.guidance.stretch_growth)
+        g = pipe.cfg.guidance
+        lengths = stretch_lengths(lengths, lambdas, g.stretch_growth, g.stretch_from)
     timed, w = timed_references(refs, lengths)
     return timed[:, 0], w
 

@@ -164,12 +164,15 @@ class GuidanceConfig:
     # 1). The GAT can leave an action of a sequence near 0 (wave 0.0002 beside a bow 0.9998), so
     # that action is unguided unless its slider is dragged. 0: the GAT's shares alone.
     share_floor: float = 0.5
-    # timed, two or more actions: a λ_k above 1 also lengthens action k's stretch of the take,
-    # length_k = n_k · λ_k ** stretch_growth (n_k: its local action's frames), the others sharing
-    # what is left. The stretch's pull is at its floor by λ ≈ 0.5, so past 1 a slider buys time;
-    # λ <= 1 keeps n_k, so the default takes are unchanged (docs/GUIDANCE.md, twentieth session).
-    # 0: λ sets the pull's strength only.
-    stretch_growth: float = 1.5
+    # timed, two or more actions: a λ_k above stretch_from also lengthens action k's stretch of the
+    # take, length_k = n_k · (λ_k / stretch_from) ** stretch_growth (n_k: its local action's
+    # frames), the others sharing what is left. The stretch's pull is at its floor by λ ≈ 0.5, so
+    # past that a slider buys time. 0: λ sets the pull's strength only (docs/GUIDANCE.md, twentieth
+    # and twenty-eighth sessions).
+    stretch_growth: float = 1.25
+    # 0.75 is the largest default λ of a sequence (share_floor 0.5, two actions): every default take
+    # keeps n_k, while λ 0.75 -> 1 already buys time. From 1, λ 0.5 and 1 gave the same take.
+    stretch_from: float = 0.75
 
     def __post_init__(self):
         if self.energy not in ("x0", "zt"):
@@ -184,6 +187,8 @@ class GuidanceConfig:
             raise ValueError("GuidanceConfig: rho, specific_rho, lambda_window and one_action_window must be finite and >= 0")
         if not (math.isfinite(self.stretch_growth) and self.stretch_growth >= 0):
             raise ValueError(f"GuidanceConfig: stretch_growth must be finite and >= 0, got {self.stretch_growth}")
+        if not (math.isfinite(self.stretch_from) and self.stretch_from > 0):
+            raise ValueError(f"GuidanceConfig: stretch_from must be finite and > 0, got {self.stretch_from}")
         if not (math.isfinite(self.share_floor) and 0.0 <= self.share_floor <= 1.0):
             raise ValueError(f"GuidanceConfig: share_floor must be in [0, 1], got {self.share_floor}")
         if not 0.0 < self.local_steps <= 1.0:

@@ -239,6 +239,10 @@ def test_placement_is_checked_and_the_eval_can_override_it():
     assert g.placement == "timed" and g.rho == 0.005 and g.energy == GuidanceConfig().energy
     with pytest.raises(ValueError, match="KEY one of"):
         _guidance(GuidanceConfig(), "strength=2")
+    assert _guidance(GuidanceConfig(), "specific_turns=true").specific_turns is True
+    assert _guidance(GuidanceConfig(specific_turns=True), "specific_turns=False").specific_turns is False
+    with pytest.raises(ValueError, match="specific_turns=true or specific_turns=false"):
+        _guidance(GuidanceConfig(), "specific_turns=1")
 
 
 @pytest.mark.parametrize("ptype", ["epsilon", "v_prediction", "sample"])

@@ -17,7 +17,8 @@ def steps_arg(text: str) -> tuple[int, int, int]:
 
 
 def guidance_override(current, spec: str):
-    """GuidanceConfig with `spec` ("key=value,...") over `current`; numbers stay numbers."""
+    """GuidanceConfig with `spec` ("key=value,...") over `current`; numbers stay numbers, a switch
+    takes true or false."""
     from dataclasses import fields
 
     from core.models.config import GuidanceConfig
@@ -28,7 +29,12 @@ def guidance_override(current, spec: str):
         key, sep, value = item.partition("=")
         if not sep or key not in kinds:
             raise ValueError(f"--guidance: {item!r} is not KEY=VALUE with KEY one of {sorted(kinds)}")
-        d[key] = value if kinds[key] in ("str", str) else float(value)
+        if kinds[key] in ("bool", bool):
+            if value.strip().lower() not in ("true", "false"):
+                raise ValueError(f"--guidance: {key} is a switch; give {key}=true or {key}=false, got {value!r}")
+            d[key] = value.strip().lower() == "true"
+        else:
+            d[key] = value if kinds[key] in ("str", str) else float(value)
     return GuidanceConfig.from_dict(d)
 
 

@@ -184,9 +184,22 @@ def test_manifest_and_data_hash(tmp_path, hml3d_ref):
     assert man["command"] == "python -m core.train vae" and man["epochs"] == 3 and man["losses"] == {"feat": 0.1}
     assert man["git_commit"] == "unknown" or len(man["git_commit"]) == 40
     assert h1.startswith("sha256:")
+    # the same data built again elsewhere: other build seconds, source path and mtimes, same hash
+    meta = {"settings": {"src": "/a", "seed": 0, "source": {"index.csv": [10, 111]}}, "summary": {"seconds": {"total": 5.0}}}
+    (d / "meta.json").write_text(json.dumps(meta))
+    h_meta = data_hash(d)
+    assert h_meta != h1
+    meta["settings"].update(src="/b", source={"index.csv": [10, 222]})
+    meta["summary"]["seconds"] = {"total": 9.0}
+    (d / "meta.json").write_text(json.dumps(meta, indent=2))
+    assert data_hash(d) == h_meta
+    for changed in ({"seed": 1}, {"source": {"index.csv": [11, 222]}}):  # another build setting or source
+        (d / "meta.json").write_text(json.dumps({**meta, "settings": {**meta["settings"], **changed}}))
+        assert data_hash(d) != h_meta
+    (d / "meta.json").write_text(json.dumps(meta))
     std = np.load(d / "Std.npy")
     np.save(d / "Std.npy", std * 2)
-    assert data_hash(d) != h1
+    assert data_hash(d) != h_meta
     assert data_hash(tmp_path / "empty") == "missing"
 
 

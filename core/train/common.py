@@ -220,8 +220,29 @@ def git_commit(repo: str | os.PathLike = REPO_ROOT) -> str:
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
+def _meta_identity(raw: bytes) -> bytes:
+    """meta.json without what changes when the same data are built again: the build's seconds, the
+    source folder's path and the source files' mtimes (sizes kept). Not a JSON object: as it is."""
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        return raw
+    if not isinstance(meta, dict):
+        return raw
+    if isinstance(meta.get("summary"), dict):
+        meta["summary"].pop("seconds", None)
+    settings = meta.get("settings")
+    if isinstance(settings, dict):
+        settings.pop("src", None)
+        if isinstance(settings.get("source"), dict):  # {file: [size, mtime]}
+            settings["source"] = {k: v[0] if isinstance(v, list) and v else v for k, v in settings["source"].items()}
+    return json.dumps(meta, sort_keys=True).encode()
+
+
 def data_hash(data_dir: str | os.PathLike | None) -> str:
-    """sha256 over the dataset's identifying files (meta.json, Mean/Std, split lists)."""
+    """sha256 over the dataset's identifying files (meta.json, Mean/Std, split lists). meta.json
+    counts without its build seconds, source path and source mtimes (`_meta_identity`), so the
+    same data built again, or elsewhere, hash the same."""
     if data_dir is None:
         return "none"
     data_dir = Path(data_dir)
@@ -230,7 +251,8 @@ def data_hash(data_dir: str | os.PathLike | None) -> str:
     for name in DATA_HASH_FILES:
         p = data_dir / name
         if p.is_file():
-            h.update(name.encode() + b"\0" + p.read_bytes() + b"\0")
+            raw = p.read_bytes()
+            h.update(name.encode() + b"\0" + (_meta_identity(raw) if name == "meta.json" else raw) + b"\0")
             found += 1
     return f"sha256:{h.hexdigest()}" if found else "missing"
 

@@ -100,6 +100,22 @@ def select_clips(clips: list[bandai.ClipInfo], limit: int | None, names=None) ->
     return [clips[i] for i in sorted(set(idx.tolist()))]
 
 
+def data_identity(meta: dict) -> dict:
+    """meta.json's fields that say which data a build holds: all but the build's seconds, the
+    source folder's path and the source files' mtimes (`bandai.source_signature`'s [size, mtime]
+    keeps the size), so the same data built again, or elsewhere, give the same dict. The build
+    cache (`is_up_to_date`) keeps comparing the whole `cache_key`, mtimes included."""
+    out = dict(meta)
+    if isinstance(meta.get("summary"), dict):
+        out["summary"] = {k: v for k, v in meta["summary"].items() if k != "seconds"}
+    if isinstance(meta.get("settings"), dict):
+        settings = {k: v for k, v in meta["settings"].items() if k != "src"}
+        if isinstance(settings.get("source"), dict):
+            settings["source"] = {k: v[0] if isinstance(v, list) and v else v for k, v in settings["source"].items()}
+        out["settings"] = settings
+    return out
+
+
 def is_up_to_date(out: Path, settings: BuildSettings) -> bool:
     meta = out / "meta.json"
     if not meta.is_file():

@@ -221,27 +221,19 @@ def git_commit(repo: str | os.PathLike = REPO_ROOT) -> str:
 
 
 def _meta_identity(raw: bytes) -> bytes:
-    """meta.json without what changes when the same data are built again: the build's seconds, the
-    source folder's path and the source files' mtimes (sizes kept). Not a JSON object: as it is."""
+    """meta.json's bytes as `core.data.build.data_identity` reads it (not a JSON object: as they are)."""
+    from core.data.build import data_identity
+
     try:
         meta = json.loads(raw)
     except ValueError:
         return raw
-    if not isinstance(meta, dict):
-        return raw
-    if isinstance(meta.get("summary"), dict):
-        meta["summary"].pop("seconds", None)
-    settings = meta.get("settings")
-    if isinstance(settings, dict):
-        settings.pop("src", None)
-        if isinstance(settings.get("source"), dict):  # {file: [size, mtime]}
-            settings["source"] = {k: v[0] if isinstance(v, list) and v else v for k, v in settings["source"].items()}
-    return json.dumps(meta, sort_keys=True).encode()
+    return json.dumps(data_identity(meta), sort_keys=True).encode() if isinstance(meta, dict) else raw
 
 
 def data_hash(data_dir: str | os.PathLike | None) -> str:
     """sha256 over the dataset's identifying files (meta.json, Mean/Std, split lists). meta.json
-    counts without its build seconds, source path and source mtimes (`_meta_identity`), so the
+    counts without its build seconds, source path and source mtimes (`core.data.build.data_identity`), so the
     same data built again, or elsewhere, hash the same."""
     if data_dir is None:
         return "none"

@@ -24,6 +24,7 @@ from .history import TAKE_TAG
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
 from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
+from .wording import unseen_text
 
 # Main-thread seconds of key writing per finishing tick (issue #12: no tick over 100 ms); tests set 0
 # (one bone channel per tick) to see the slices.
@@ -446,8 +447,6 @@ def _update_known(settings, actions):
 
 def unseen_note(settings) -> str:
     """The warning for the actions the model never saw that still use a sampled local action."""
-    from .panels import unseen_text  # UI wording lives with the panel
-
     unseen = [item for item in settings.actions if item.known == "NO" and item.clip_source == "SAMPLED"]
     return "; ".join(unseen_text(item) for item in unseen)
 

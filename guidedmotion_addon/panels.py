@@ -9,6 +9,7 @@ import bpy
 from . import library
 from .jobs import SLOT
 from .properties import MAX_MODEL_FRAMES, MODEL_FPS
+from .wording import action_label, unseen_text
 
 
 def draw_generate(layout, context):
@@ -77,20 +78,6 @@ def _wrap(text: str, width: int) -> list[str]:
         else:
             line = f"{line} {word}".strip()
     return lines + [line] if line else lines
-
-
-def action_label(item) -> str:
-    """'walks forward' from the local description 'a person walks forward' (else the action's words)."""
-    text = item.local_description or item.text or item.verb
-    for lead in ("a person ", "a man ", "a woman ", "someone "):
-        if text.lower().startswith(lead):
-            return text[len(lead):]
-    return text
-
-
-def unseen_text(item) -> str:
-    """'jumps — not in the training data: give it a reference clip'."""
-    return f"{action_label(item)} — not in the training data: give it a reference clip"
 
 
 def draw_unseen(layout, settings, index: int, item):

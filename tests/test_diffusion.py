@@ -267,6 +267,7 @@ def test_prev_pred_feeds_the_level_above_s_estimate():
     from core.models.config import preset
     from core.models.gat import GraphBatch
     from core.models.guidedmotion import GuidedMotion
+    from core.train.losses import diffusion_loss, estimated_latent
 
     cfg = dataclasses.replace(preset("tiny"), prediction_type="v_prediction", prev_noise=0.2)
     torch.manual_seed(0)
@@ -279,7 +280,7 @@ def test_prev_pred_feeds_the_level_above_s_estimate():
     model.eval()
 
     def loss(m):
-        return m.diffusion_loss(lat, gb, sched, generator=torch.Generator().manual_seed(3))
+        return diffusion_loss(m, lat, gb, sched, generator=torch.Generator().manual_seed(3))
 
     base = loss(model)
     other_t = GuidedMotion(dataclasses.replace(cfg, prev_pred_t=0.1))
@@ -290,12 +291,12 @@ def test_prev_pred_feeds_the_level_above_s_estimate():
     got = loss(on.eval())
     assert torch.equal(got["motion"], base["motion"]) and not torch.equal(got["action"], base["action"])
     V, kinds = on.embed_nodes(gb)
-    est = on.estimated_latent("motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
+    est = estimated_latent(on, "motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
     assert est.shape == lat["motion"].shape and not est.requires_grad
     # at timestep ~0 the estimate is nearly the truth (a_bar(0) ~ 1): the sign and scale are right
     near = GuidedMotion(dataclasses.replace(cfg, prev_pred_t=1e-4))
     near.load_state_dict(model.state_dict())
-    est0 = near.eval().estimated_latent("motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
+    est0 = estimated_latent(near.eval(), "motion", lat, V, kinds, sched, generator=torch.Generator().manual_seed(0))
     assert (est0 - lat["motion"]).abs().mean() < 0.1 * lat["motion"].abs().mean()
     with pytest.raises(ValueError, match="prev_pred must be in"):
         dataclasses.replace(cfg, prev_pred=1.5)

@@ -114,8 +114,7 @@ def full_vaes(model, run=None, device="cpu", log=print) -> dict:
     vaes = {lvl: model.vaes[lvl] for lvl in LEVELS if model.parts.get(f"vae_{lvl}", "full") == "full"}
     missing = [lvl for lvl in LEVELS if lvl not in vaes]
     if missing and run is not None:
-        from core.models.io import vae_part_keys
-        from core.train.vae import load_trained_vae
+        from core.models.io import load_trained_vae, vae_part_keys
 
         for lvl in missing:
             final = Path(run) / f"vae_{lvl}" / "final"

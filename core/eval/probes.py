@@ -400,7 +400,7 @@ def load_vae(path, level: str, data=None, device: str = "cpu"):
     p = Path(path)
     final = p if (p / "config.json").is_file() and (p / "model.safetensors").is_file() else p / f"vae_{level}" / "final"
     if (final / "model.safetensors").is_file():
-        from core.train.vae import load_trained_vae
+        from core.models.io import load_trained_vae
         from safetensors.torch import load_file
 
         vae = load_trained_vae(final, device=device)
@@ -410,7 +410,7 @@ def load_vae(path, level: str, data=None, device: str = "cpu"):
             return vae, stats["mean"].float().to(device), stats["std"].float().to(device)
         if data is None:
             raise FileNotFoundError(f"{norm} missing: pass --data (its Mean.npy / Std.npy normalise the clips)")
-        from core.train.vae import load_normalization
+        from core.models.io import load_normalization
 
         mean, std = load_normalization(data)
         return vae, torch.from_numpy(mean).to(device), torch.from_numpy(std).to(device)

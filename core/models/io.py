@@ -14,6 +14,7 @@ from safetensors.torch import load_file
 from .weights import WeightsError, atomic_write_json, load_weights, save_weights
 from .config import GuidedMotionConfig, preset as config_preset
 from .guidedmotion import COMPONENTS, GuidedMotion
+from .vae import MotionVAE, VAEConfig
 
 FORMAT = "guidedmotion-model/2"
 # 2 (2026-12-15): centred text features in the GAT, word bag, v-prediction, segment-prior VAEs.
@@ -178,6 +179,33 @@ def read_vocabulary(folder: Path) -> dict | None:
     if "verbs" not in vocab:
         raise ModelFolderError(f"{path} has no 'verbs'; re-export the model or delete the file")
     return vocab
+
+
+# ------------------------------------------------------------------ a training run's VAE stages
+# Read by the diffusion trainer and by the evaluation alike, so they sit with the folder format
+# (core.train.vae re-imports them: `from core.train.vae import load_trained_vae` still works).
+
+def load_trained_vae(final_dir, device: str = "cpu") -> MotionVAE:
+    """A VAE from a `final/` folder (config.json + model.safetensors), in eval mode."""
+    final_dir = Path(final_dir)
+    cfg_path = final_dir / "config.json"
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"{cfg_path} missing: train the VAE first (python -m core.train vae ...)")
+    model = MotionVAE(VAEConfig.from_dict(json.loads(cfg_path.read_text())))
+    load_weights(final_dir / "model.safetensors", model)
+    return model.to(device).eval()
+
+
+def load_normalization(root) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) float32 from a HumanML3D-layout data folder's Mean.npy / Std.npy."""
+    root = Path(root)
+    for name in ("Mean.npy", "Std.npy"):
+        if not (root / name).is_file():
+            raise FileNotFoundError(f"{root / name} missing: the data folder must be in HumanML3D layout "
+                                    "(build it with `python -m core.data build-bandai`)")
+    mean = np.load(root / "Mean.npy", allow_pickle=False).astype(np.float32)
+    std = np.load(root / "Std.npy", allow_pickle=False).astype(np.float32)
+    return mean, std
 
 
 def _load_part(path: Path, vae, part: str) -> None:

@@ -43,10 +43,11 @@ from torch import nn
 from ..dataclass_dict import from_dict
 from ..models.config import LEVELS, GuidanceConfig, GuidedMotionConfig, LengthConfig, preset, sequence_key
 from ..models.guidedmotion import GuidedMotion
-from ..models.io import NORMALIZATION
+from ..models.io import NORMALIZATION, load_normalization, load_trained_vae
 from .common import (add_run_arguments, atomic_write_json, check_run_arguments, load_weights, read_normalization,
                      save_weights, seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
+from .losses import diffusion_loss
 from .sampling import content_class, rank_batches, sampling_weights, weighted_order
 
 CACHE_VERSION = 1
@@ -123,8 +124,6 @@ def _file_digest(path: Path) -> str:
 
 
 def load_vaes(run: Path, device="cpu"):
-    from .vae import load_trained_vae
-
     vaes = {}
     for lvl in LEVELS:
         final = run / f"vae_{lvl}" / "final"
@@ -297,7 +296,6 @@ def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=
             if norm is None:
                 log(f"[diffusion] {run}: the VAE folders keep no {NORMALIZATION}; the latents use {data}'s Mean/Std")
             else:
-                from .vae import load_normalization
                 dmean, dstd = load_normalization(data)
                 gap = float(np.max(np.abs(dmean - norm[0]) / norm[1]))
                 if gap > 1e-6 or not np.allclose(dstd, norm[1], rtol=1e-6, atol=0):
@@ -524,7 +522,7 @@ class DiffusionTrainer:
         self.model.train()
         self.model.vaes.eval()
         torch.manual_seed(int(rng.integers(2**62)))  # dropout inside the transformers
-        losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=gen, levels=self.levels)
+        losses = diffusion_loss(self.model, lat, gb, self.scheduler, generator=gen, levels=self.levels)
         self.opt.zero_grad(set_to_none=True)
         losses["total"].backward()
         if self.world > 1:
@@ -574,8 +572,8 @@ class DiffusionTrainer:
             idx = list(range(b * B, min((b + 1) * B, len(cache))))
             rng = np.random.default_rng([self.tcfg.seed, 10**6, b])
             lat, gb = make_batch(cache, idx, rng, self.device)
-            losses = self.model.diffusion_loss(lat, gb, self.scheduler, generator=torch.Generator().manual_seed(b),
-                                               levels=self.levels)
+            losses = diffusion_loss(self.model, lat, gb, self.scheduler, generator=torch.Generator().manual_seed(b),
+                                    levels=self.levels)
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v)
             n += 1

@@ -26,7 +26,9 @@ from core.models.vae import (LEVEL_TOKENS, VAE_PRESETS, MotionVAE, VAEConfig, co
                              lengths_from_mask)
 from core.motion.features import CONTACT
 from core.motion.skeleton import FEET, WRISTS
-from core.models.io import NORMALIZATION
+# The loaders live with the model folder's format (eval reads trained VAEs without training code);
+# kept importable from here, where the trainers and older scripts look for them.
+from core.models.io import NORMALIZATION, load_normalization, load_trained_vae  # noqa: F401
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, read_normalization,
                                save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
@@ -124,17 +126,6 @@ class DatasetClips:
     def __getitem__(self, i: int) -> np.ndarray:
         item = self.ds[i]
         return np.asarray(item["features"], dtype=np.float32)[: int(item["length"])]
-
-
-def load_normalization(root: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    root = Path(root)
-    for name in ("Mean.npy", "Std.npy"):
-        if not (root / name).is_file():
-            raise FileNotFoundError(f"{root / name} missing: the data folder must be in HumanML3D layout "
-                                    "(build it with `python -m core.data build-bandai`)")
-    mean = np.load(root / "Mean.npy", allow_pickle=False).astype(np.float32)
-    std = np.load(root / "Std.npy", allow_pickle=False).astype(np.float32)
-    return mean, std
 
 
 def make_batch(clips: Sequence[np.ndarray], crop: int | None, rng: np.random.Generator | None):
@@ -507,18 +498,6 @@ class VAETrainer:
         if self.world > 1:
             dist.barrier()
         return metrics
-
-
-def load_trained_vae(final_dir: str | os.PathLike, device: str = "cpu") -> MotionVAE:
-    """A VAE from a `final/` folder (config.json + model.safetensors), in eval mode."""
-    from core.train.common import load_weights
-    final_dir = Path(final_dir)
-    cfg_path = final_dir / "config.json"
-    if not cfg_path.is_file():
-        raise FileNotFoundError(f"{cfg_path} missing: train the VAE first (python -m core.train vae ...)")
-    model = MotionVAE(VAEConfig.from_dict(json.loads(cfg_path.read_text())))
-    load_weights(final_dir / "model.safetensors", model)
-    return model.to(device).eval()
 
 
 def read_init(folder: Path, level: str, mcfg: VAEConfig) -> dict:

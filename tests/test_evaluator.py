@@ -133,6 +133,46 @@ def test_training_learns_to_match_and_resumes_exactly(tmp_path, sentence_encoder
     assert man["training"]["epochs_done"] == 3 and "CC BY-NC 4.0" in (tmp_path / "full" / "LICENSE").read_text()
 
 
+def test_training_runs_through_the_shared_loop_and_resumes_mid_epoch(tmp_path, sentence_encoder):
+    """The evaluator trains through core.train.loop.TrainLoop with core.train.common's checkpoints:
+    stopped inside an epoch and resumed by a new trainer, it ends with the weights and the epoch
+    losses of a run that was never stopped, and every epoch logs its loss."""
+    from core.train.common import find_checkpoint
+    from core.train.loop import TrainLoop
+
+    items, val = _synthetic_items(4), _synthetic_items(1, seed=1)   # 24 clips: 3 batches of 8 an epoch
+    tcfg = te.EvaluatorTrainConfig(batch_size=8, lr=3e-3, epochs=2)
+
+    def trainer(name, log):
+        return te.EvaluatorTrainer(TINY, tcfg, items, val, te.SentenceCache(sentence_encoder), tmp_path / f"o_{name}",
+                                   tmp_path / f"w_{name}", data=tmp_path, minutes=5, threads=1, command=None, log=log)
+
+    lines = []
+    whole = trainer("whole", lines.append)
+    assert isinstance(whole.loop, TrainLoop)
+    whole.train(2)
+    epoch_lines = [ln for ln in lines if ln.startswith("epoch ")]
+    assert len(epoch_lines) == 2 and all("loss=" in ln and "val top1=" in ln for ln in epoch_lines)
+    cut = trainer("cut", lambda *_: None)
+    cut.loop.run(epochs=2, max_steps=4)   # stops after the first batch of epoch 2
+    assert (cut.state["epoch"], cut.state["batch"], cut.state["step"]) == (1, 1, 4)
+    assert find_checkpoint(tmp_path / "w_cut" / "checkpoint") is not None
+    said = []
+    again = trainer("cut", said.append)
+    assert again.state["step"] == 4 and any(s.startswith("resumed from") for s in said)
+    again.train(2)
+    a, b = whole.model.state_dict(), again.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [r["train"] for r in again.state["history"]] == [r["train"] for r in whole.state["history"]]
+    man = json.loads((tmp_path / "o_cut" / "manifest.json").read_text())
+    assert man["training"]["steps"] == 6 and [r["epoch"] for r in man["history"]] == [1, 2]
+    assert man["data_hash"] == "missing"   # core.train.common.data_hash: no dataset files in tmp_path
+    (tmp_path / "w_old").mkdir()
+    (tmp_path / "w_old" / "state.json").write_text("{}")   # the evaluator's former checkpoint layout
+    with pytest.raises(ValueError, match="older evaluator trainer"):
+        trainer("old", lambda *_: None)
+
+
 def validate_fresh(val, encode):
     torch.manual_seed(0)
     return te.validate(Evaluator(TINY), val, te.SentenceCache(encode))["top1"]

@@ -3,20 +3,21 @@
     python -m core.eval.train_evaluator --data .cache/datasets/bandai --out models/evaluator \
         --config configs/evaluator.json --minutes 8
 
-The checkpoint (weights, AdamW state, data position, elapsed time) is written to `--work` after
-every epoch and when the time budget runs out; rerunning the same command resumes from it. The
-epoch with the best validation R-Precision (Top-1 + Top-2 + Top-3) is what lands in `--out`.
+The loop is core.train.loop.TrainLoop, like the VAE and diffusion stages': the checkpoint
+(core.train.common's format: weights, AdamW state, RNG, data position, training time, the epoch
+records) is written to `--work`/checkpoint every few minutes, after every epoch and when the time
+budget runs out; rerunning the same command resumes from it. Each epoch logs its mean loss (and
+the val R-Precision). The epoch with the best validation R-Precision (Top-1 + Top-2 + Top-3) is
+what lands in `--out`.
 """
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import platform
-import subprocess
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,9 @@ import torch
 
 from core.eval import metrics
 from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info_nce
+# One training loop and one checkpoint / manifest format for every trained part of the project.
+from core.train.common import atomic_write_json, data_hash, find_checkpoint, git_commit, save_checkpoint
+from core.train.loop import TrainLoop, resume_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA_LICENCE = (
@@ -48,60 +52,6 @@ class SentenceCache:
             emb = self.encode(todo).float()
             self.cache.update(zip(todo, emb))
         return torch.stack([self.cache[t] for t in texts])
-
-
-def _data_hash(root: Path) -> str:
-    h = hashlib.sha256()
-    for name in ("train.txt", "val.txt", "test.txt", "Mean.npy", "Std.npy", "meta.json"):
-        p = root / name
-        if p.is_file():
-            h.update(name.encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-# ----------------------------------------------------------------------------- checkpoint
-def _save_ckpt(work: Path, model: Evaluator, opt: torch.optim.Optimizer, state: dict) -> None:
-    from safetensors.torch import save_file
-
-    work.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}, str(work / "model.safetensors"))
-    osd = opt.state_dict()
-    flat = {f"{i}.{k}": v.detach().contiguous().clone().reshape(v.shape) for i, s in osd["state"].items()
-            for k, v in s.items() if torch.is_tensor(v)}
-    if flat:
-        save_file(flat, str(work / "optim.safetensors"))
-    save_file({"torch": torch.get_rng_state()}, str(work / "rng.safetensors"))  # dropout draws resume exactly
-    groups = [{k: v for k, v in g.items()} for g in osd["param_groups"]]
-    tmp = work / "state.json.tmp"
-    tmp.write_text(json.dumps({**state, "param_groups": groups}, indent=2))
-    tmp.replace(work / "state.json")  # written last: a checkpoint is complete only once this exists
-
-
-def _load_ckpt(work: Path, model: Evaluator, opt: torch.optim.Optimizer) -> dict | None:
-    from safetensors.torch import load_file
-
-    if not (work / "state.json").is_file():
-        return None
-    state = json.loads((work / "state.json").read_text())
-    model.load_state_dict(load_file(str(work / "model.safetensors")))
-    per_param: dict[int, dict] = {}
-    if (work / "optim.safetensors").is_file():
-        for key, v in load_file(str(work / "optim.safetensors")).items():
-            i, name = key.split(".", 1)
-            per_param.setdefault(int(i), {})[name] = v
-    opt.load_state_dict({"state": per_param, "param_groups": state.pop("param_groups")})
-    if (work / "rng.safetensors").is_file():
-        torch.set_rng_state(load_file(str(work / "rng.safetensors"))["torch"])
-    return state
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -166,6 +116,166 @@ def _pick_captions(chunk, rng: np.random.Generator) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- training
+@dataclass
+class EvaluatorTrainConfig:
+    """The evaluator's recipe in the fields core.train.loop.TrainLoop reads (a constant lr: no
+    warm-up, no cosine, as the shipped evaluator was trained)."""
+    batch_size: int = 128
+    lr: float = 3e-4
+    weight_decay: float = 0.01
+    dup_threshold: float = 0.995
+    seed: int = 0
+    epochs: int = 200
+    grad_clip: float = 1.0
+    warmup_steps: int = 0
+    lr_schedule: str = "constant"
+    schedule_steps: int = 0
+    lr_min: float = 0.0
+    checkpoint_minutes: float = 3.0
+    log_every: int = 20       # progress line every N steps
+    export_minutes: float = 0.0  # the manifest is rewritten at every epoch end
+
+
+class EvaluatorTrainer:
+    """The contrastive training as a core.train.loop.TrainTask: the loop owns the epochs, the lr,
+    the time limit, the checkpoints (core.train.common's format, in `work`/checkpoint) and the
+    epoch records; this holds the model, one step, the validation and the best-epoch export."""
+
+    def __init__(self, cfg: EvaluatorConfig, tcfg: EvaluatorTrainConfig, train_items: list[dict],
+                 val_items: list[dict], sentences: SentenceCache, out: Path, work: Path, *, data: Path,
+                 mean=None, std=None, minutes: float, threads: int | None, command: str | None, log=print):
+        self.cfg, self.tcfg = cfg, tcfg
+        self.train_items, self.val_items, self.sentences = train_items, val_items, sentences
+        self.out, self.work, self.data = out, work, data
+        self.minutes, self.threads, self.command = minutes, threads, command
+        self.log = log
+        self.device = torch.device("cpu")
+        self.bs = min(tcfg.batch_size, len(train_items))
+        self.labels = [clip_label(it["name"]) for it in train_items]
+        self.t_start = time.monotonic()
+        torch.manual_seed(tcfg.seed)
+        self.model = Evaluator(cfg, mean, std)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        recipe = {"config": asdict(cfg), "batch_size": tcfg.batch_size, "lr": tcfg.lr,
+                  "weight_decay": tcfg.weight_decay, "dup_threshold": tcfg.dup_threshold, "seed": tcfg.seed,
+                  "n_train": len(train_items)}
+        self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [], "best": None,
+                      "recipe": recipe}
+        self.loop = TrainLoop(self, name="evaluator")
+        if (work / "state.json").is_file() and find_checkpoint(self.ckpt_dir) is None:
+            raise ValueError(f"{work} holds a checkpoint of the older evaluator trainer, which cannot be "
+                             "resumed; delete it, or start over with --fresh")
+        found = find_checkpoint(self.ckpt_dir)
+        if found is not None:
+            made_with = json.loads((found / "state.json").read_text()).get("state", {}).get("recipe")
+            if made_with != recipe:
+                raise ValueError(f"the checkpoint in {work} was made with another recipe ({made_with}); "
+                                 "resume with the same settings, or start over with --fresh")
+            self.state.update(resume_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt))
+            st = self.state
+            log(f"resumed from {self.ckpt_dir}: epoch {st['epoch']}, batch {st['batch']}, "
+                f"{st['train_seconds']:.0f} s done")
+        self.model.train()
+
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.work / "checkpoint"
+
+    def save(self) -> None:
+        save_checkpoint(self.ckpt_dir, model=self.model, optimizer=self.opt, state=self.state)
+
+    def epoch_batches(self, epoch: int) -> list[list[int]]:
+        order = torch.randperm(len(self.train_items),
+                               generator=torch.Generator().manual_seed(self.tcfg.seed * 100_003 + epoch)).tolist()
+        return [order[b * self.bs:(b + 1) * self.bs] for b in range(len(self.train_items) // self.bs)]
+
+    def train_step(self, idx: list[int], epoch: int, batch: int) -> dict[str, float]:
+        chunk = [self.train_items[i] for i in idx]
+        x, mask = _pad([it["features"] for it in chunk])
+        # caption choice depends only on (seed, epoch, batch): a resumed run sees the same data
+        emb = self.sentences(_pick_captions(chunk, np.random.default_rng([self.tcfg.seed, epoch, batch])))
+        mz = self.model.encode_motion_normalized(x, mask)
+        tz = self.model.encode_text_embeddings(emb)
+        dup = duplicate_mask(emb, self.tcfg.dup_threshold, labels=[self.labels[i] for i in idx])
+        loss = info_nce(mz, tz, self.cfg.temperature, dup)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.tcfg.grad_clip)
+        self.opt.step()
+        return {"loss": float(loss.detach())}
+
+    def validate(self) -> dict:
+        return validate(self.model, self.val_items, self.sentences, self.tcfg.seed) if self.val_items else {}
+
+    def epoch_done(self, rec: dict) -> None:
+        """The epoch with the best val R-Precision (Top-1 + Top-2 + Top-3; MM-Dist breaks ties),
+        or without val data the lowest loss, is what lands in `out`."""
+        v = rec["val"]
+        score = v["top1"] + v["top2"] + v["top3"] - 1e-3 * v["mm_dist"] if v else -rec["train"]["loss"]
+        best = self.state["best"]
+        if best is None or score > best["score"]:
+            self.state["best"] = {"score": score, "epoch": rec["epoch"], "record": _record(rec)}
+            self.model.save(self.out)
+
+    def format_epoch(self, rec: dict, lr: float) -> str:
+        v = rec["val"]
+        val = (f" | val top1={v['top1']:.3f} top2={v['top2']:.3f} top3={v['top3']:.3f} "
+               f"mm_dist={v['mm_dist']:.3f}") if v else ""
+        return (f"epoch {rec['epoch']} step {rec['step']} {rec['seconds']:.0f}s lr={lr:.2e} | "
+                f"loss={rec['train']['loss']:.4f}{val}")
+
+    def train(self, epochs: int) -> dict:
+        """Train to `epochs` (absolute) within what is left of the `minutes` budget (over all runs)."""
+        left = self.minutes - self.state["train_seconds"] / 60.0
+        if left <= 0:
+            self.log(f"[evaluator] time budget of {self.minutes} min spent ({self.state['train_seconds']:.0f} s trained)")
+            return self.export(final=True)
+        return self.loop.run(epochs=epochs, max_minutes=left)
+
+    def export(self, final: bool = True) -> dict:
+        """The manifest (and LICENSE) beside the best epoch's weights in `out`; returns the manifest.
+        Writes JSON only (no module is built), so the RNG a checkpoint stored stays where it was."""
+        st = self.state
+        if final and st["best"] is None:  # the budget ran out inside the first epoch: keep what there is
+            self.model.save(self.out)
+            st["best"] = {"score": None, "epoch": st["epoch"], "record": None}
+            self.save()
+        if st["best"] is None:
+            return {}
+        tcfg = self.tcfg
+        manifest = {
+            "what": "GuidedMotion evaluator: text-motion feature space for R-Precision/FID/MM-Dist/Diversity/MModality",
+            "command": self.command or "core.eval.train_evaluator.train(...) from Python",
+            "commit": git_commit(),
+            "data": str(self.data),
+            "data_hash": data_hash(self.data),
+            "n_train": len(self.train_items), "n_val": len(self.val_items),
+            "config": asdict(self.cfg),
+            "training": {"batch_size": self.bs, "lr": tcfg.lr, "weight_decay": tcfg.weight_decay,
+                         "dup_threshold": tcfg.dup_threshold, "seed": tcfg.seed, "threads": self.threads,
+                         "minutes_budget": self.minutes, "epochs_done": st["epoch"], "steps": st["step"],
+                         "train_seconds": round(st["train_seconds"], 1),
+                         "wall_seconds_this_run": round(time.monotonic() - self.t_start, 1),
+                         "checkpoint": str(self.ckpt_dir)},
+            "best_epoch": st["best"]["epoch"], "best": st["best"]["record"],
+            "history": [_record(r) for r in st["history"]],
+            "torch": torch.__version__, "python": platform.python_version(),
+            "licence": "CC BY-NC 4.0 (inherited from the Bandai-Namco data; see LICENSE)",
+        }
+        atomic_write_json(self.out / "manifest.json", manifest)
+        (self.out / "LICENSE").write_text(DATA_LICENCE)
+        return manifest
+
+
+def _record(rec: dict) -> dict:
+    """A loop epoch record in the manifest's form (the shipped models/evaluator's: epoch, loss,
+    elapsed_s, val)."""
+    out = {"epoch": rec["epoch"], "step": rec["step"], "loss": rec["train"].get("loss"), "elapsed_s": rec["seconds"]}
+    if rec["val"]:
+        out["val"] = rec["val"]
+    return out
+
+
 def train(data, out, *, cfg: EvaluatorConfig | None = None, work=None, minutes: float = 8.0,
           max_epochs: int = 200, batch_size: int = 128, lr: float = 3e-4, weight_decay: float = 0.01,
           dup_threshold: float = 0.995, seed: int = 0, threads: int | None = 1, encode_sentences=None,
@@ -205,100 +315,14 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
         from core.text import TextEncoder
 
         encode_sentences = TextEncoder(cfg.text_encoder).encode_sentences
-    sentences = SentenceCache(encode_sentences)
-
     mean = np.load(data / "Mean.npy", allow_pickle=False) if (data / "Mean.npy").is_file() else None
     std = np.load(data / "Std.npy", allow_pickle=False) if (data / "Std.npy").is_file() else None
-    torch.manual_seed(seed)
-    model = Evaluator(cfg, mean, std)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
-    recipe = {"config": asdict(cfg), "batch_size": batch_size, "lr": lr, "seed": seed, "n_train": len(train_items)}
-    if (work / "state.json").is_file():
-        made_with = json.loads((work / "state.json").read_text()).get("recipe")
-        if made_with != recipe:
-            raise ValueError(f"the checkpoint in {work} was made with another recipe ({made_with}); "
-                             "resume with the same settings, or start over with --fresh")
-    state = _load_ckpt(work, model, opt)
-    if state is None:
-        state = {"epoch": 0, "batch": 0, "elapsed_s": 0.0, "best": None, "history": [], "steps": 0,
-                 "recipe": recipe}
-    else:
-        log(f"resumed from {work}: epoch {state['epoch']}, batch {state['batch']}, {state['elapsed_s']:.0f} s done")
-    budget = minutes * 60.0
-    model.train()
-    bs = min(batch_size, len(train_items))
-    n_batches = len(train_items) // bs
-    stop = False
-    while state["epoch"] < max_epochs and not stop:
-        epoch = state["epoch"]
-        order = torch.randperm(len(train_items), generator=torch.Generator().manual_seed(seed * 100_003 + epoch))
-        losses = []
-        for b in range(state["batch"], n_batches):
-            if state["elapsed_s"] >= budget:
-                stop = True
-                break
-            t0 = time.monotonic()
-            chunk = [train_items[i] for i in order[b * bs:(b + 1) * bs].tolist()]
-            x, mask = _pad([it["features"] for it in chunk])
-            # caption choice depends only on (seed, epoch, batch): a resumed run sees the same data
-            emb = sentences(_pick_captions(chunk, np.random.default_rng([seed, epoch, b])))
-            mz = model.encode_motion_normalized(x, mask)
-            tz = model.encode_text_embeddings(emb)
-            dup = duplicate_mask(emb, dup_threshold, labels=[clip_label(it["name"]) for it in chunk])
-            loss = info_nce(mz, tz, cfg.temperature, dup)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-            losses.append(float(loss.detach()))
-            state["batch"] = b + 1
-            state["steps"] += 1
-            state["elapsed_s"] += time.monotonic() - t0
-            if state["steps"] % 20 == 0:
-                log(f"epoch {epoch + 1} batch {b + 1}/{n_batches} loss {np.mean(losses[-20:]):.3f} "
-                    f"({state['elapsed_s']:.0f} s trained)")
-        if state["batch"] >= n_batches:  # epoch complete
-            state["epoch"] += 1
-            state["batch"] = 0
-            record = {"epoch": state["epoch"], "loss": float(np.mean(losses)) if losses else None,
-                      "elapsed_s": round(state["elapsed_s"], 1)}
-            if val_items:
-                record["val"] = validate(model, val_items, sentences, seed)
-                v = record["val"]  # all three R-Precisions count; MM-Dist breaks ties
-                score = v["top1"] + v["top2"] + v["top3"] - 1e-3 * v["mm_dist"]
-            else:
-                score = -record["loss"]
-            if state["best"] is None or score > state["best"]["score"]:
-                state["best"] = {"score": score, "epoch": state["epoch"], "record": record}
-                model.save(out)
-            state["history"].append(record)
-            log(json.dumps(record))
-        _save_ckpt(work, model, opt, state)
-    if state["best"] is None:  # budget ran out inside the first epoch: keep what there is
-        model.save(out)
-        state["best"] = {"score": None, "epoch": state["epoch"], "record": None}
-        _save_ckpt(work, model, opt, state)
-    manifest = {
-        "what": "GuidedMotion evaluator: text-motion feature space for R-Precision/FID/MM-Dist/Diversity/MModality",
-        "command": command or "core.eval.train_evaluator.train(...) from Python",
-        "commit": _git_commit(),
-        "data": str(data),
-        "data_hash": _data_hash(data),
-        "n_train": len(train_items), "n_val": len(val_items),
-        "config": asdict(cfg),
-        "training": {"batch_size": bs, "lr": lr, "weight_decay": weight_decay, "dup_threshold": dup_threshold,
-                     "seed": seed, "threads": threads, "minutes_budget": minutes, "epochs_done": state["epoch"],
-                     "steps": state["steps"], "train_seconds": round(state["elapsed_s"], 1),
-                     "wall_seconds_this_run": round(time.monotonic() - t_start, 1)},
-        "best_epoch": state["best"]["epoch"], "best": state["best"]["record"],
-        "history": state["history"],
-        "torch": torch.__version__, "python": platform.python_version(),
-        "licence": "CC BY-NC 4.0 (inherited from the Bandai-Namco data; see LICENSE)",
-    }
-    model_best = Evaluator.from_pretrained(out)
-    model_best.save(out, manifest)
-    (out / "LICENSE").write_text(DATA_LICENCE)
-    return manifest
+    tcfg = EvaluatorTrainConfig(batch_size=batch_size, lr=lr, weight_decay=weight_decay,
+                                dup_threshold=dup_threshold, seed=seed, epochs=max_epochs)
+    trainer = EvaluatorTrainer(cfg, tcfg, train_items, val_items, SentenceCache(encode_sentences), out, work,
+                               data=data, mean=mean, std=std, minutes=minutes, threads=threads, command=command,
+                               log=log)
+    return trainer.train(max_epochs)
 
 
 def main(argv=None) -> int:

@@ -44,6 +44,8 @@ class TrainTask(Protocol):
     def validate(self) -> dict[str, float]: ...                # {} without validation data
     def format_epoch(self, rec: dict, lr: float) -> str: ...   # the epoch's log line
     def save(self) -> None: ...                                # checkpoint (every rank calls it)
+    # Optional: `epoch_done(rec)` is called with each finished epoch's record before its log line
+    # and checkpoint, so what it keeps in `state` (e.g. the best epoch) is checkpointed with it.
     def export(self, final: bool = True) -> dict: ...          # write final/; returns its metrics
     def log(self, msg: str) -> None: ...
 
@@ -221,6 +223,9 @@ class TrainLoop:
                "train": {k: v / n for k, v in sums.items()}, "val": self.task.validate()}
         st["history"].append(rec)
         st.update(epoch=epoch + 1, batch=0, epoch_sums={})
+        done = getattr(self.task, "epoch_done", None)
+        if done is not None:
+            done(rec)
         self.task.log(self.task.format_epoch(rec, self.lr(st["step"])))
         return self._no_progress(rec["val"])
 

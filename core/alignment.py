@@ -24,7 +24,7 @@ __all__ = ["pose_features", "frame_costs", "segment", "align_actions", "boundary
 PELVIS, L_HIP, R_HIP, L_SHOULDER, R_SHOULDER = 0, 1, 2, 16, 17
 FPS = 20.0
 # Chosen on 100 val-split compositions aligned against the shipped model's own local actions
-# (twelfth session; mean boundary error 9.3 -> 6.1 frames; docs/MODEL_NOTES.md): without the yaw
+# (2026-12-21; mean boundary error 9.3 -> 6.1 frames; docs/MODEL_NOTES.md): without the yaw
 # rate a turn looks like a walk, and a strong length prior overrules the poses, since a
 # composition's walk is cropped to any length. Against other takes of the clips (181 test
 # compositions) the error was 1.8 frames with the earlier 0.5 length weight and no yaw rate.

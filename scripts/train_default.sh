@@ -12,15 +12,15 @@ PY=.venv/bin/python
 SRC="${GM_BANDAI:-$ROOT/../shared/data/bandai-namco}"
 DATA="${GM_DATA:-$ROOT/.cache/datasets/bandai}"
 RUN="${GM_RUN:-$ROOT/runs/default}"
-# The diffusion trains once, on the finished VAEs' latents (seventh session; before, it trained after
+# The diffusion trains once, on the finished VAEs' latents (2026-12-15; before, it trained after
 # vae_specific and diffusion_specific re-fitted its specific level to the later VAE_s).
-# vae_specific_waves is in the default list since the twenty-fourth session (the shipped VAE_s);
+# vae_specific_waves is in the default list since 2026-12-23 (the shipped VAE_s);
 # diffusion_restart and diffusion_specific (not in it) continue the diffusion: tried, not kept
 # (docs/MODEL_NOTES.md).
 STAGES="${GM_STAGES:-data vae_motion vae_action vae_specific vae_specific_decoder vae_specific_feet vae_specific_feet2 vae_specific_hands vae_specific_waves vae_specific_swing diffusion export}"
 # Each VAE level runs its own step budget (the cosine lr spans it); the minutes are only a safety
 # cap, set well above the budgets: on a slower machine a tight cap ends a stage early and changes
-# the weights (2026-12-15, fourth session: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
+# the weights (2026-12-15: 0.39 s/step for VAE_s and 0.51 for the diffusion, against
 # 0.31 and 0.39 before, hit the old 25- and 35-minute caps at 3,888 and ~4,100 steps).
 # The specific level decodes every generated take, so it gets the most steps.
 declare -A VAE_STEPS=([motion]="${GM_VAE_STEPS_MOTION:-1200}" [action]="${GM_VAE_STEPS_ACTION:-1800}" [specific]="${GM_VAE_STEPS_SPECIFIC:-4000}")
@@ -58,7 +58,7 @@ WAVES_RESTARTS="${GM_WAVES_RESTARTS:-2e-4:6000}"
 # vae_specific_swing: VAE_s's decoder alone once more (encoder, Mean/Std and latent scale kept: the
 # latent space stays), from vae_specific's final/ with a fresh optimizer (in RUN/swing), with the
 # phase-free wrist-swing term (SWING_CONFIG's swing_weight): the small, fast "feminine" wave flicks,
-# which the per-frame losses average away (twenty-sixth session); its final/ then replaces
+# which the per-frame losses average away (2026-12-23); its final/ then replaces
 # RUN/vae_specific/final (the one it started from stays in RUN/swing/from).
 SWING_CONFIG="${GM_SWING_CONFIG:-configs/vae_small_swing.json}"
 SWING_STEPS="${GM_SWING_STEPS:-3000}"
@@ -66,13 +66,13 @@ SPEC_STEPS="${GM_SPEC_STEPS:-3000}"
 SPEC_LR="${GM_SPEC_LR:-5e-4}"
 SPEC_RESTARTS="${GM_SPEC_RESTARTS:-3e-4:6000}"   # then warm restarts "LR:STEPS" in turn
 # diffusion_specific (optional): only the specific denoiser, re-fitted from the diffusion stage's
-# weights to a VAE_s trained after it, e.g. by vae_specific_waves (how the sixth session's model was
-# made; the twenty-second session's candidate).
+# weights to a VAE_s trained after it, e.g. by vae_specific_waves (how the 2026-12-15 model was
+# made; the 2026-12-22 candidate).
 # The diffusion stage the export reads (default: diffusion_specific when it finished after the
 # diffusion stage, else diffusion; export refuses a stage whose VAEs changed since), and the
 # classifier-free guidance scale stored in the folder: lower at the motion and specific levels,
 # where a high scale made the seeds too alike (MModality; the sweeps in docs/MODEL_NOTES.md: 1.5
-# there until the tenth session, 1.25 since the eleventh)
+# until the motion level read the action nodes, 1.25 since; 2026-12-21)
 export_stage() {
   if [[ -n "${GM_EXPORT_DIFFUSION:-}" ]]; then echo "$GM_EXPORT_DIFFUSION"
   elif [[ "$RUN/diffusion_specific/final/manifest.json" -nt "$RUN/diffusion/final/manifest.json" ]]; then echo diffusion_specific

@@ -109,7 +109,7 @@ def test_test_split_compositions(data, other_take):
         if n == 40:
             break
     assert n == 40
-    # 1.32 frames; 2.57 before the turning rate and the lighter length prior (twelfth session)
+    # 1.32 frames; 2.57 before the turning rate and the lighter length prior (2026-12-21)
     assert np.mean(errs) <= 2.0, np.mean(errs)
     assert np.mean(errs) < 0.5 * np.mean(prior_errs), (np.mean(errs), np.mean(prior_errs))
 

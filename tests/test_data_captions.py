@@ -230,10 +230,10 @@ def test_sampled_captions_parse_into_their_actions():
     # spaCy's small model sometimes tags a rarer verb after "human" as a noun and hangs its words
     # on the next verb ("the human first marches forwards ..., then turns right" -> turn, turn):
     # a bound, measured at 0.999 (one clip) and 0.98 (sequences of 2-5 actions) over 6 seeds;
-    # seeds 0-2 pooled, sequences: 0.971 with the tenth session's tables, 0.967 with the eleventh's
-    # wave wordings (other captions drawn; the misses lost the action after "then <adverb> <verb>",
+    # seeds 0-2 pooled, sequences: 0.971 with the caption tables of the morning of 2026-12-21, 0.967 with the
+    # later wave wordings of that day (other captions drawn; the misses lost the action after "then <adverb> <verb>",
     # whichever verb came before it), 0.976 since the parser reads "then (adverbs) <verb>s" as a verb
-    # (twelfth session; the bound back at 0.97, where the eleventh session had loosened it to 0.965)
+    # (2026-12-21; the bound back at 0.97, after the wave wordings had needed 0.965)
     assert right[single].mean() >= 0.995, f"single-clip parse accuracy {right[single].mean():.3f}; e.g. {bad[:5]}"
     assert right[~single].mean() >= 0.97, f"sequence parse accuracy {right[~single].mean():.3f}; e.g. {bad[:5]}"
     for (_, c, _), g in zip(samples, graphs):   # sequences keep their order

@@ -39,9 +39,9 @@ def test_raise_slider_adds_the_raise_between_walk_and_bow(default_pipe):
 
 def test_demo_settings_walk_raise_bow(default_pipe):
     """scripts/demo.sh's settings: the walk's and the raise's sliders at 1, the bow at its GAT weight.
-    Over seeds 0-7. The walk is checked by its speed over its own range (>= 0.8 m/s): since the
-    twenty-seventh session it lasts what a walk lasts inside the training sequences (~45 of 196
-    frames, 2-3 m) rather than its length alone; since the twenty-eighth, a slider at 1 gives its action
+    Over seeds 0-7. The walk is checked by its speed over its own range (>= 0.8 m/s): since
+    2026-12-24 it lasts what a walk lasts inside the training sequences (~45 of 196
+    frames, 2-3 m) rather than its length alone; a slider at 1 gives its action
     1.43 times that (stretch_from 0.75). Measured: all three in 7 of 8 (seed 7 keeps the arms below
     the head; 6 of 8 before)."""
     passed = 0

@@ -58,8 +58,9 @@ def joints_latent(pipe, joints: np.ndarray) -> np.ndarray:
 def timed_local_latents(pipe, local_joints: list[np.ndarray], lambdas=None) -> tuple[torch.Tensor, torch.Tensor]:
     """The local actions' VAE_a latents re-timed to their stretches of the take, as `timed`
     guidance places them (core.diffusion.guidance.timed_references: the actions in prompt order,
-    each as long as its local action, longer where its λ > 1 (`stretch_lengths`): `lambdas`, the
-    take's; None: every λ <= 1): references (K, Q, D) and token weights (K, Q)."""
+    each as long as its local action, longer where its λ > stretch_from (0.75;
+    `stretch_lengths`: n_k · max(1, λ_k / stretch_from)^stretch_growth): `lambdas`, the take's;
+    None: every λ <= stretch_from): references (K, Q, D) and token weights (K, Q)."""
     return _retime(pipe, _local_latents(pipe, local_joints), local_joints, lambdas)
 
 

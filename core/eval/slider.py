@@ -11,7 +11,8 @@ stays at its GAT weight; same seed, so only λ changes) and these numbers are ke
 - Spearman:    of that distance over the five λ (<= -0.9);
 - on its stretch: the same two against c_k re-timed to the action's own stretch of the take
                (controllability.stretch_distance): what `timed` guidance pulls toward; each take
-               on its own stretches (under `timed` a λ > 1 lengthens its action: stretch_growth);
+               on its own stretches (under `timed` a λ above stretch_from, 0.75, lengthens its action:
+               n_k · (λ / stretch_from)^stretch_growth frames, stretch_lengths);
 - skating:     foot skating (core.eval.footskate, the take's own contact flags) at λ = 2 and 0;
 - max feature: the largest |decoded feature| over every take, in std units of the data.
 

@@ -15,6 +15,8 @@ import sys
 
 import numpy as np
 
+from core.lambda_args import action_dicts
+
 from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
                            default_model_dir, resolve_model_dir, used_variants, variant_request)
 from .worker_client import WorkerBackend
@@ -23,13 +25,6 @@ __all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput",
            "get_backend", "default_model_dir", "resolve_model_dir", "ROOT"]
 
 _NEEDED_IN_PROCESS = ("torch", "numpy", "safetensors", "transformers", "spacy")
-
-
-def _actions(graph, weights, known=None) -> list[dict]:
-    known = list(known) if known is not None else [None] * len(graph.actions)
-    return [{"verb": a.verb, "text": a.text, "local_description": a.local_description,
-             "weight": float(w), "span": list(a.span), "known": kn}
-            for a, w, kn in zip(graph.actions, weights, known)]
 
 
 def missing_in_process() -> list[str]:
@@ -69,7 +64,7 @@ class InProcessBackend(Backend):
 
     def parse(self, text: str) -> dict:
         parsed = self.pipeline.parse(text)
-        return {"actions": _actions(parsed.graph, parsed.weights, parsed.known),
+        return {"actions": action_dicts(parsed.graph, parsed.lambdas, parsed.known),
                 "graph": parsed.graph.to_dict(), "frames": parsed.n_frames}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
@@ -83,7 +78,7 @@ class InProcessBackend(Backend):
                           cancel=cancel_check(cancel))
         return GenerationOutput(
             joints=np.asarray(r.joints, dtype=np.float32), lambdas=list(r.lambdas),
-            actions=_actions(r.graph, r.lambdas, pipe.known_verbs(r.graph)), timings=dict(r.timings),
+            actions=action_dicts(r.graph, r.lambdas, pipe.known_verbs(r.graph)), timings=dict(r.timings),
             action_ranges=[(int(s), int(e)) for s, e in (r.action_ranges or [])],
             local_actions=[None if j is None else np.asarray(j, dtype=np.float32) for j in (r.local_actions or [])],
             variants=used_variants(r.variants), seed=r.seed, fps=r.fps, placement=r.placement)

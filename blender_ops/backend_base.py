@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from core.lambda_args import action_key
+
 from .errors import BackendError, GenerationCancelled
 
 __all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput", "ROOT", "cancel_check",
@@ -22,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 @dataclass
 class GenerationOutput:
     joints: np.ndarray  # (T, 22, 3) float32, metres, Y up, 20 fps
-    lambdas: list[float]  # the per-action weights used
-    actions: list[dict] = field(default_factory=list)  # {verb, text, local_description, weight, span, known}
+    lambdas: list[float]  # the per-action λ used
+    # {verb, text, local_description, lambda, span, known} (+ "weight", lambda's protocol-2 name)
+    actions: list[dict] = field(default_factory=list)
     timings: dict = field(default_factory=dict)  # seconds per stage
     # per action, its frames [start, end) in `joints` (20 fps, end exclusive); empty when unknown
     action_ranges: list[tuple[int, int]] = field(default_factory=list)
@@ -61,16 +64,6 @@ def cancel_check(cancel):
     raise TypeError(f"cancel must be a threading.Event or a callable returning bool, not {type(cancel).__name__}")
 
 
-def _action_key(key):
-    """An action index (int, or a digit string from JSON) or a verb (str)."""
-    if isinstance(key, str) and not key.strip().lstrip("-").isdigit():
-        return key
-    try:
-        return int(key)
-    except (TypeError, ValueError):
-        raise ValueError(f"variants: {key!r} is neither an action index nor a verb") from None
-
-
 def variant_request(variants, n_variants) -> tuple[dict | None, int]:
     """({action index or verb: variant} or None, n_variants) from what a caller passed.
 
@@ -86,7 +79,7 @@ def variant_request(variants, n_variants) -> tuple[dict | None, int]:
         for k, v in variants.items():
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
                 raise ValueError(f"variants: action {k!r} needs a whole variant number, got {v!r}")
-            picked[_action_key(k)] = int(v)
+            picked[action_key(k, "variants")] = int(v)
     elif isinstance(variants, (str, bytes)) or not hasattr(variants, "__len__"):
         raise ValueError(f"variants must be a dict {{action index or verb: variant}} or a list, got {variants!r}")
     else:
@@ -106,7 +99,7 @@ class Backend:
 
     generate(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variants, foot_lock,
     placement, progress, cancel) -> GenerationOutput, the same arguments on every backend:
-      lambdas: None (the GAT weights) | list aligned with the actions | {verb or index: weight};
+      lambdas: None (the GAT weights) | list aligned with the actions | {verb or index: λ};
       local_actions: {action index: joints (T, 22, 3)} user clips;
       n_variants: local-action samples per action (None: as many as `variants` needs);
       variants: {action index: variant} (an action left out: the mean over its variants);
@@ -122,7 +115,7 @@ class Backend:
         raise NotImplementedError
 
     def parse(self, text: str) -> dict:
-        """{"actions": [{verb, text, local_description, weight, span, known}], "graph": {...},
+        """{"actions": [{verb, text, local_description, lambda, weight, span, known}], "graph": {...},
         "frames": the model's length for the prompt (None from a worker that does not say)}."""
         raise NotImplementedError
 

@@ -20,12 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
+from core.lambda_args import action_lambda
 from core.worker import PROTOCOL, ProtocolError, encode_message, read_message
 
 from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
                            resolve_model_dir, used_variants, variant_request)
 
 _EOF = object()
+
+
+def _wire_actions(actions) -> list[dict]:
+    """The reply's actions with their "lambda" (a worker of this protocol before the name sends
+    only "weight")."""
+    return [{**a, "lambda": action_lambda(a)} for a in actions]
 
 
 def default_python() -> Path:
@@ -244,7 +251,7 @@ class WorkerBackend(Backend):
 
     def parse(self, text: str) -> dict:
         reply, _ = self._request({"type": "parse", "text": text})
-        return {"actions": reply["actions"], "graph": reply["graph"], "frames": reply.get("frames")}
+        return {"actions": _wire_actions(reply["actions"]), "graph": reply["graph"], "frames": reply.get("frames")}
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
                  n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,
@@ -262,7 +269,7 @@ class WorkerBackend(Backend):
             header["lambdas"] = ({str(k): float(v) for k, v in lambdas.items()} if isinstance(lambdas, dict)
                                  else [float(v) for v in lambdas])
         reply, arrays_in = self._request(header, arrays or None, progress, cancel)
-        actions = reply["actions"]
+        actions = _wire_actions(reply["actions"])
         return GenerationOutput(
             joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=actions, timings=reply.get("timings", {}),
             action_ranges=[(int(s), int(e)) for s, e in reply.get("action_ranges") or []],

@@ -5,7 +5,11 @@ Order of work in `generate`: parse + encode the prompt (cached per text) -> moti
 unguided at the motion + action levels in one batch of n_variants per action, or a user clip
 encoded by VAE_a; cached) -> action level with local-action guidance -> specific level -> VAE_s
 decoder -> joints -> each action's frame range (core.alignment: the local actions aligned against
-the take). Changing only the lambdas (or the chosen variants) re-runs the last two levels. Every
+the take). `generate` runs these as numbered steps (1. check inputs ... 9. place); the guidance
+policy is core.diffusion.guidance.build_guides. The levels that do not depend on λ (the prompt's
+encoding, its motion level, the local actions) live in `GuidedMotionPipeline.cache` (LevelCache,
+keyed by text, seed, steps and n_variants), so `regenerate(result, lambdas=...)` with new λ (or
+variants, placement, length, foot lock) re-runs only the action and specific levels. Every
 level draws its noise from its own generator seeded from (seed, level[, action, variant]);
 nothing uses the global RNG.
 
@@ -24,20 +28,21 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 import torch
 
-from .diffusion.guidance import LocalActionGuide, stretch_lengths, timed_references
 from .cancel import GenerationCancelled
+from .diffusion.guidance import Guides, build_guides, wants_specific_guide
 from .diffusion.sampler import derive_seed, initial_noise, sample_level
 from .diffusion.scheduler import make_scheduler
+from .lambda_args import action_key
 from .models.config import PLACEMENTS
 from .models.io import LoadedModel, load_model
 
-__all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationCancelled", "resolve_device",
-           "LAMBDA_RANGE"]
+__all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationRequest", "LevelCache",
+           "GenerationCancelled", "resolve_device", "LAMBDA_RANGE"]
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
 LEVEL_ID = {"motion": 0, "action": 1, "specific": 2}
@@ -53,14 +58,38 @@ MAX_STEPS = 1000  # DDIM sub-samples the 1,000 training timesteps; more steps th
 # the guidance stays stable (docs/GUIDANCE.md). Outside it: a ValueError, never a silent NaN.
 LAMBDA_RANGE = (0.0, 4.0)
 MAX_VARIANTS = 16  # local-action samples per action; each one costs a row of the local batch
+_KEEP = object()  # regenerate: "keep the take's value" (None already means the default)
 
 
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
-    weights: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: shares, sequence_shares + share_floor)
+    lambdas: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: shares, sequence_shares + share_floor)
     known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
     n_frames: int = 0          # the take's length when generate() is given none (the model's length rule)
+
+    @property
+    def weights(self) -> list[float]:
+        """The default λ under its first name (docs/INTERFACES.md lists `ParsedPrompt.weights`)."""
+        return self.lambdas
+
+
+@dataclass
+class GenerationRequest:
+    """What one take was asked for: `generate`'s arguments less the callback and cancel, as given
+    (kept on the result, so `regenerate` can ask again with some of them changed)."""
+    text: str
+    lambdas: Any = None
+    seed: int = 0
+    n_frames: int | None = None
+    steps: Any = (50, 50, 50)
+    local_actions: dict | None = None
+    n_variants: int = 1
+    variant: int | None = None
+    variants: Any = None
+    ranges: bool = True
+    foot_lock: bool = True
+    placement: str | None = None
 
 
 @dataclass
@@ -68,7 +97,7 @@ class MotionResult:
     joints: np.ndarray         # (T, 22, 3) metres, Y up
     features: np.ndarray       # (T, 263) un-normalised HumanML3D features
     graph: Any
-    lambdas: list[float]       # the per-action weights w_k actually used
+    lambdas: list[float]       # the per-action λ actually used
     local_actions: list        # per action: joints (T_k, 22, 3) of its reference (the chosen variant;
                                # variant 0 when averaging), or None when not computed
     timings: dict = field(default_factory=dict)
@@ -82,6 +111,7 @@ class MotionResult:
     n_variants: int = 1
     decoded_features: np.ndarray | None = None  # the decoder's own output, before foot locking
     placement: str = "whole"   # where the λ pulled: "whole" take or each action's own stretch ("timed")
+    request: GenerationRequest | None = None  # what was asked for: `regenerate` starts from it
 
 
 @dataclass
@@ -89,7 +119,82 @@ class _Prompt:
     graph: Any
     V: torch.Tensor            # (B, N, node_dim) GAT node embeddings
     kinds: torch.Tensor        # (B, N) node kinds
-    weights: torch.Tensor      # (B, K) e~_k
+    gat_weights: torch.Tensor  # (B, K) e~_k, where the default λ come from
+
+
+@dataclass
+class _Take:
+    """A request's per-action arguments read against the prompt's actions (step 2 of generate)."""
+    lambdas: list[float]
+    placement: str
+    variants: list             # per action: the variant it follows, or None (the mean)
+    n_frames: int
+    clips: dict                # {action index: joints (T, 22, 3)} user clips
+    auto: tuple[int, ...]      # the actions whose local action is sampled (no clip)
+
+
+class MotionKey(NamedTuple):
+    """A motion level: the prompt's and its local-action samples' (`auto`: the actions sampled)."""
+    text: str
+    seed: int
+    motion_steps: int
+    n_variants: int
+    auto: tuple
+
+
+class LocalKey(NamedTuple):
+    """A local-action set: sampled at `local_steps` on that motion level, plus the user clips."""
+    text: str
+    seed: int
+    motion_steps: int
+    local_steps: int
+    n_variants: int
+    clips: tuple               # ((action index, sha1 of the clip's joints), ...)
+
+
+class _LRU:
+    """A dict that keeps its `size` most recently used entries."""
+
+    def __init__(self, size: int):
+        self.size, self._d = size, OrderedDict()
+
+    def get(self, key):
+        if key in self._d:
+            self._d.move_to_end(key)
+            return self._d[key]
+        return None
+
+    def put(self, key, value):
+        self._d[key] = value
+        self._d.move_to_end(key)
+        while len(self._d) > self.size:
+            self._d.popitem(last=False)
+        return value
+
+    def __contains__(self, key) -> bool:
+        return key in self._d
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+
+class LevelCache:
+    """The levels a take shares with every other take of the same text and seed, which
+    `regenerate` reuses. None of them depends on λ, the variants picked, the placement, the
+    length or the foot lock; each sub-cache keeps its CACHE_SIZE most recent entries.
+
+    - prompts: text -> the prompt's graph and GAT embeddings; (text, auto) -> its local descriptions'
+    - motion: MotionKey -> (z^m of the prompt (1, Q, D), z^m of the local-action samples or None)
+    - locals: LocalKey -> {"refs" (K, V, Q, D), "lengths", "auto", and, filled on first use,
+      "refs_s" (their specific level) and "joints" (decoded)}
+    """
+
+    def __init__(self, size: int = CACHE_SIZE):
+        self.prompts, self.motion, self.locals = _LRU(size), _LRU(size), _LRU(size)
+
+    def holds(self, motion_key: MotionKey, local_key: LocalKey | None = None) -> bool:
+        """Whether a take with these keys finds its motion level (and local-action set) here."""
+        return motion_key in self.motion and (local_key is None or local_key in self.locals)
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -111,42 +216,15 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
     return torch.device("cpu")
 
 
-def _make_guide(refs: torch.Tensor, ref_w: torch.Tensor, cfg, lengths=None, lambdas=None) -> LocalActionGuide:
-    """The guide over one level's references (K, V, Q, D) with weights (K, V); with `lengths`
-    (timed) each reference is re-timed to, and confined to, its action's stretch. `lambdas` (K,):
-    each action's λ, which sets how long its variants pull (`GuidanceConfig.lambda_window`)."""
-    k, n_var, q, d = refs.shape
-    lam = None if lambdas is None else lambdas.reshape(k, 1).expand(k, n_var).reshape(1, k * n_var)
-    token_w = None
-    if lengths is not None:
-        refs, token_w = timed_references(refs, lengths)
-        token_w = token_w[:, None].expand(k, n_var, -1).reshape(1, k * n_var, -1)
-    return LocalActionGuide(refs.reshape(1, k * n_var, q, d), ref_w.reshape(1, k * n_var), cfg, token_w, lam)
-
-
-def _lru_put(cache: OrderedDict, key, value):
-    cache[key] = value
-    cache.move_to_end(key)
-    while len(cache) > CACHE_SIZE:
-        cache.popitem(last=False)
-
-
-def _lru_get(cache: OrderedDict, key):
-    if key in cache:
-        cache.move_to_end(key)
-        return cache[key]
-    return None
-
-
-def _diverged(what: str, weights=None) -> str:
-    lam = f" with lambdas {[round(w, 3) for w in weights]}" if weights is not None else ""
-    return (f"the {what} is not finite (NaN or infinite){lam}: the model diverged. Try lower lambdas or "
+def _diverged(what: str, lambdas=None) -> str:
+    said = f" with lambdas {[round(x, 3) for x in lambdas]}" if lambdas is not None else ""
+    return (f"the {what} is not finite (NaN or infinite){said}: the model diverged. Try lower lambdas or "
             "another seed; if it persists, the model folder is broken (re-export it)")
 
 
-def _check_finite(z: torch.Tensor, what: str, weights=None) -> None:
+def _check_finite(z: torch.Tensor, what: str, lambdas=None) -> None:
     if not bool(torch.isfinite(z).all()):
-        raise RuntimeError(_diverged(what, weights))
+        raise RuntimeError(_diverged(what, lambdas))
 
 
 def _clip_digest(joints: np.ndarray) -> str:
@@ -199,9 +277,8 @@ class GuidedMotionPipeline:
         return cls(loaded, encoder, dev, num_threads)
 
     def clear_cache(self) -> None:
-        self._prompts: OrderedDict = OrderedDict()
-        self._motion: OrderedDict = OrderedDict()
-        self._locals: OrderedDict = OrderedDict()
+        """Forget every cached level (the next take computes them again, to the same bits)."""
+        self.cache = LevelCache()
 
     # ------------------------------------------------------------------ text
     def _embed_graphs(self, graphs) -> _Prompt:
@@ -218,23 +295,23 @@ class GuidedMotionPipeline:
 
         if not isinstance(text, str) or not text.strip():
             raise ValueError("text must be a non-empty description, e.g. 'a person walks forward then sits down'")
-        hit = _lru_get(self._prompts, text)
+        hit = self.cache.prompts.get(text)
         if hit is None:
             graph = parse(text)
             hit = self._embed_graphs([graph])
             hit.graph = graph
-            _lru_put(self._prompts, text, hit)
+            self.cache.prompts.put(text, hit)
         return hit
 
     def _default_lambdas(self, prompt: _Prompt) -> list[float]:
         """Each action's λ when the caller gives none: its GAT weight ẽ_k; a sequence's are
         renormalised over its actions (`GuidanceConfig.sequence_shares`) and mixed with equal
         shares (`share_floor`)."""
-        w = [float(x) for x in prompt.weights[0, :len(prompt.graph.actions)].cpu()]
-        total, g = sum(w), self.cfg.guidance
-        if g.sequence_shares and len(w) > 1 and total > 0:
-            w = [(1.0 - g.share_floor) * x / total + g.share_floor / len(w) for x in w]
-        return w
+        gat = [float(x) for x in prompt.gat_weights[0, :len(prompt.graph.actions)].cpu()]
+        total, g = sum(gat), self.cfg.guidance
+        if g.sequence_shares and len(gat) > 1 and total > 0:
+            gat = [(1.0 - g.share_floor) * x / total + g.share_floor / len(gat) for x in gat]
+        return gat
 
     def parse(self, text: str) -> ParsedPrompt:
         with torch.inference_mode():
@@ -251,15 +328,20 @@ class GuidedMotionPipeline:
     # ------------------------------------------------------------------ arguments
     @staticmethod
     def _action_indices(graph, key, what: str) -> list[int]:
-        """The actions a per-action argument's key names: an index, or a verb (every action with it)."""
+        """The actions a per-action argument's key names (core.lambda_args.action_key): an index,
+        or a verb (every action with it)."""
         k = len(graph.actions)
         verbs = [a.verb for a in graph.actions]
-        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-            if not 0 <= key < k:
-                raise ValueError(f"{what}: action index {key} out of range; the prompt has {k} action(s): {verbs}")
-            return [int(key)]
-        if isinstance(key, str) and key in verbs:
-            return [i for i, v in enumerate(verbs) if v == key]
+        try:
+            name = action_key(key, what)
+        except ValueError:
+            name = None
+        if isinstance(name, int):
+            if not 0 <= name < k:
+                raise ValueError(f"{what}: action index {name} out of range; the prompt has {k} action(s): {verbs}")
+            return [name]
+        if name in verbs:
+            return [i for i, v in enumerate(verbs) if v == name]
         raise ValueError(f"{what}: {key!r} is neither an action index nor a verb of the prompt; "
                          f"its actions are {verbs}")
 
@@ -270,29 +352,29 @@ class GuidedMotionPipeline:
         if lambdas is None:
             pass
         elif isinstance(lambdas, dict):
-            for key, w in lambdas.items():
+            for key, value in lambdas.items():
                 for i in self._action_indices(graph, key, "lambdas"):
-                    given[i] = w
+                    given[i] = value
         else:
             if isinstance(lambdas, (str, bytes)) or not hasattr(lambdas, "__len__"):
-                raise ValueError(f"lambdas must be a list with one weight per action or a dict "
-                                 f"{{verb or index: weight}}, got {lambdas!r}")
+                raise ValueError(f"lambdas must be a list with one λ per action or a dict "
+                                 f"{{verb or index: λ}}, got {lambdas!r}")
             if len(lambdas) != k:
-                raise ValueError(f"lambdas has {len(lambdas)} weight(s) but the prompt has {k} action(s) "
-                                 f"{verbs}; give one weight per action or a dict")
+                raise ValueError(f"lambdas has {len(lambdas)} value(s) but the prompt has {k} action(s) "
+                                 f"{verbs}; give one λ per action or a dict")
             given = dict(enumerate(lambdas))
         out = list(defaults)
         lo, hi = LAMBDA_RANGE
-        for i, w in given.items():
+        for i, value in given.items():
             try:
-                w = float(w)
+                value = float(value)
             except (TypeError, ValueError):
-                raise ValueError(f"lambdas: the weight of action {i} ({verbs[i]!r}) must be a number "
-                                 f"from {lo:g} to {hi:g}, got {w!r}") from None
-            if not (math.isfinite(w) and lo <= w <= hi):
-                raise ValueError(f"lambdas: the weight of action {i} ({verbs[i]!r}) is {w:g}; allowed range is "
+                raise ValueError(f"lambdas: the λ of action {i} ({verbs[i]!r}) must be a number "
+                                 f"from {lo:g} to {hi:g}, got {value!r}") from None
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"lambdas: the λ of action {i} ({verbs[i]!r}) is {value:g}; allowed range is "
                                  f"{lo:g} to {hi:g} (0 switches its guidance off)")
-            out[i] = w
+            out[i] = value
         return out
 
     def _placement(self, placement) -> str:
@@ -438,20 +520,19 @@ class GuidedMotionPipeline:
         if not auto:
             return None
         key = (text, auto)
-        hit = _lru_get(self._prompts, key)
+        hit = self.cache.prompts.get(key)
         if hit is None:
             acts = prompt.graph.actions
             graphs = [parse(acts[i].local_description or acts[i].text) for i in auto]
-            hit = self._embed_graphs(graphs)
-            _lru_put(self._prompts, key, hit)
+            hit = self.cache.prompts.put(key, self._embed_graphs(graphs))
         return hit
 
     def _motion_level(self, text, prompt, locals_prompt, auto, seed, steps, n_variants, callback, cancel):
         """Motion level of the prompt and of every auto local-action sample, in one batch:
         returns (z^m of the prompt (1, Q, D), z^m of the samples (len(auto) * n_variants, Q, D) or None).
         The batch is the same whatever the lambdas, so the cached result equals a fresh one."""
-        key = (text, seed, steps[0], n_variants, auto)
-        hit = _lru_get(self._motion, key)
+        key = MotionKey(text, seed, steps[0], n_variants, auto)
+        hit = self.cache.motion.get(key)
         if hit is not None:
             return hit
         V, kinds = [prompt.V], [prompt.kinds]
@@ -465,9 +546,7 @@ class GuidedMotionPipeline:
         kinds = torch.cat([torch.nn.functional.pad(x, (0, n - x.shape[1]), value=-1) for x in kinds])
         z = self._cfg_sample("motion", V, kinds, None, self._noise("motion", seeds), steps[0],
                              self.schedulers["motion"], callback=callback, cancel=cancel)
-        hit = (z[:1], z[1:] if locals_prompt is not None else None)
-        _lru_put(self._motion, key, hit)
-        return hit
+        return self.cache.motion.put(key, (z[:1], z[1:] if locals_prompt is not None else None))
 
     def local_action_steps(self, steps) -> int:
         return max(1, round(steps[1] * self.cfg.guidance.local_steps))
@@ -478,8 +557,8 @@ class GuidedMotionPipeline:
         graph = prompt.graph
         k = len(graph.actions)
         n_la = self.local_action_steps(steps)
-        key = (text, seed, steps[0], n_la, n_variants, tuple(sorted((i, _clip_digest(c)) for i, c in clips.items())))
-        hit = _lru_get(self._locals, key)
+        key = self._local_key(text, seed, steps, n_variants, clips)
+        hit = self.cache.locals.get(key)
         if hit is not None:
             return hit
         d = self.cfg.denoiser("action")
@@ -504,9 +583,11 @@ class GuidedMotionPipeline:
                 raise ValueError(f"local_actions[{i}] ({graph.actions[i].verb!r}): {exc}") from None
             refs[i] = z[None].expand(n_variants, -1, -1)
             lengths[i] = n
-        local = {"refs": refs, "lengths": lengths, "auto": auto, "joints": None}
-        _lru_put(self._locals, key, local)
-        return local
+        return self.cache.locals.put(key, {"refs": refs, "lengths": lengths, "auto": auto, "joints": None})
+
+    def _local_key(self, text, seed, steps, n_variants, clips) -> LocalKey:
+        digests = tuple(sorted((i, _clip_digest(c)) for i, c in clips.items()))
+        return LocalKey(text, seed, steps[0], self.local_action_steps(steps), n_variants, digests)
 
     def _local_specific(self, local, locals_prompt, seed, steps, clips, callback, cancel) -> torch.Tensor:
         """Specific-level references (K, n_variants, Q, D) for the timed specific-level pull: each
@@ -565,106 +646,145 @@ class GuidedMotionPipeline:
         `decoded_features`. `placement` ("whole" or "timed"; None: the model's setting) says where
         an action's λ pulls: the whole take toward its local action, or only its own stretch, in
         prompt order (docs/GUIDANCE.md: "timed" keeps the other actions of a sequence)."""
-        from .alignment import align_actions
-        from .motion.features import features_to_joints
-        from .motion.foot_lock import lock_feet
+        request = GenerationRequest(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variant,
+                                    variants, ranges, foot_lock, placement)
+        return self._generate(request, callback, cancel)
 
+    def regenerate(self, take: MotionResult | GenerationRequest, *, lambdas=_KEEP, variant=_KEEP, variants=_KEEP,
+                   placement=_KEEP, n_frames=_KEEP, foot_lock=_KEEP, ranges=_KEEP,
+                   callback: Callable | None = None, cancel=None) -> MotionResult:
+        """`take` (a MotionResult, or the GenerationRequest it was made from) again with new λ, or
+        other variants, placement, length, foot lock or ranges; an argument not given keeps the
+        take's (`lambdas=None`: the GAT defaults, as in generate). Text, seed, steps, n_variants
+        and the user clips stay, so the prompt's encoding, its motion level and the local actions
+        come from `self.cache` (LevelCache: MotionKey, LocalKey) and only the action and specific
+        levels run; the result is the one `generate` gives for the same arguments, bit for bit
+        (an entry the cache has dropped is computed again, to the same bits)."""
+        request = take.request if isinstance(take, MotionResult) else take
+        if not isinstance(request, GenerationRequest):
+            raise ValueError("regenerate takes a MotionResult from generate (or a GenerationRequest); "
+                             f"got {type(take).__name__}" + (" without its request" if request is None else ""))
+        changes = {name: value for name, value in (("lambdas", lambdas), ("variant", variant), ("variants", variants),
+                                                   ("placement", placement), ("n_frames", n_frames),
+                                                   ("foot_lock", foot_lock), ("ranges", ranges)) if value is not _KEEP}
+        return self._generate(dataclasses.replace(request, **changes), callback, cancel)
+
+    def _generate(self, req: GenerationRequest, callback, cancel) -> MotionResult:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
-        steps = self._steps(steps)
-        n_variants = self._n_variants(n_variants)
-        seed = int(seed)
+        # 1. check inputs (those that need no prompt)
+        steps, n_variants, seed = self._steps(req.steps), self._n_variants(req.n_variants), int(req.seed)
         with torch.inference_mode(), self._threads():
-            prompt = self._prompt(text)
-            graph = prompt.graph
-            k = len(graph.actions)
-            weights = self._resolve_lambdas(graph, self._default_lambdas(prompt), lambdas)
-            placement = self._placement(placement)
-            chosen = self._resolve_variants(graph, variant, variants, n_variants)
-            T = self._n_frames(graph, n_frames)
-            clips = self._user_clips(graph, local_actions)
+            # 2. parse and encode (cached per text); the per-action arguments read against its actions
+            prompt = self._prompt(req.text)
+            take = self._take(prompt, req, n_variants)
             timings["text"] = time.perf_counter() - t0
 
+            # 3. motion level: the prompt's and its local-action samples' (cached per text and seed)
             t = time.perf_counter()
-            auto = tuple(i for i in range(k) if i not in clips)
-            locals_prompt = self._local_prompts(text, prompt, auto)
-            z_m, z_m_locals = self._motion_level(text, prompt, locals_prompt, auto, seed, steps, n_variants,
+            locals_prompt = self._local_prompts(req.text, prompt, take.auto)
+            z_m, z_m_locals = self._motion_level(req.text, prompt, locals_prompt, take.auto, seed, steps, n_variants,
                                                  callback, cancel)
             _check_finite(z_m, "motion level")
             timings["motion"] = time.perf_counter() - t
 
-            # Local actions: when some action is guided (w != 0), a clip is given, or ranges are wanted.
+            # 4. local actions (cached), when some λ is not 0, a clip is given or the ranges are wanted
             t = time.perf_counter()
-            guided = any(w != 0.0 for w in weights)
-            guide, guide_s, local_joints, all_joints, local = None, None, [None] * k, None, None
-            stretch = None  # each action's share of the take under timed guidance (its frames)
-            if k and (guided or clips or ranges):
-                local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants,
-                                        clips, callback, cancel)
-                if guided:
-                    w = torch.tensor(weights, dtype=torch.float32, device=self.device)
-                    ref_w = torch.zeros(k, n_variants, device=self.device)
-                    for i, v in enumerate(chosen):
-                        if v is None:  # the pull goes to the mean of the variants
-                            ref_w[i] = w[i] / n_variants
-                        else:
-                            ref_w[i, v] = w[i]
-                    gs, timed = self.cfg.guidance, placement == "timed"
-                    if k == 1 and gs.one_action_window > 0:
-                        gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
-                    if timed:  # one action: its stretch is the whole take, whatever the length
-                        stretch = stretch_lengths(local["lengths"], weights, gs.stretch_growth, gs.stretch_from)
-                    guide = _make_guide(local["refs"], ref_w, gs, stretch, w)
-                    if timed and gs.specific_rho > 0 and k > 1:  # one action: timed == whole
-                        refs_s = self._local_specific(local, locals_prompt, seed, steps, clips, callback, cancel)
-                        ref_w_s = ref_w.clone()
-                        if not gs.specific_turns:  # a turn drawn alone is not the end of a walk
-                            turns = set(self.cfg.length.turn_verbs)
-                            for j, i in enumerate(local["auto"]):
-                                if locals_prompt.graph[j].actions[0].verb in turns:
-                                    ref_w_s[i] = 0.0
-                        if self.model.parts["vae_specific"] != "full":  # no VAE_s encoder: a clip has no reference
-                            ref_w_s[list(clips)] = 0.0
-                        guide_s = _make_guide(refs_s, ref_w_s, dataclasses.replace(gs, rho=gs.specific_rho),
-                                              stretch, w)
-                all_joints = self._local_joints(local)
-                local_joints = [js[0 if v is None or len(js) == 1 else v] for js, v in zip(all_joints, chosen)]
+            local = None
+            if take.lambdas and (any(x != 0.0 for x in take.lambdas) or take.clips or req.ranges):
+                local = self._local_set(req.text, prompt, locals_prompt, z_m_locals, take.auto, seed, steps,
+                                        n_variants, take.clips, callback, cancel)
+                self._local_joints(local)
+
+            # 5. guides (core.diffusion.guidance.build_guides)
+            guides = self._guides(local, locals_prompt, take, seed, steps, callback, cancel)
             timings["local"] = time.perf_counter() - t
 
+            # 6. action level, guided by the local actions
             t = time.perf_counter()
-            z_a = self._cfg_sample("action", prompt.V, prompt.kinds, z_m,
-                                   self._noise("action", [derive_seed(seed, LEVEL_ID["action"])]), steps[1],
-                                   self.schedulers["action"], guide=guide, callback=callback, cancel=cancel)
-            _check_finite(z_a, "action level", weights)
+            z_a = self._level("action", prompt, z_m, seed, steps[1], guides.action, callback, cancel)
+            _check_finite(z_a, "action level", take.lambdas)
             timings["action"] = time.perf_counter() - t
+
+            # 7. specific level (guided too under timed placement, GuidanceConfig.specific_rho)
             t = time.perf_counter()
-            z_s = self._cfg_sample("specific", prompt.V, prompt.kinds, z_a,
-                                   self._noise("specific", [derive_seed(seed, LEVEL_ID["specific"])]), steps[2],
-                                   self.schedulers["specific"], guide=guide_s, callback=callback, cancel=cancel)
-            _check_finite(z_s, "specific level", weights)
+            z_s = self._level("specific", prompt, z_a, seed, steps[2], guides.specific, callback, cancel)
+            _check_finite(z_s, "specific level", take.lambdas)
             timings["specific"] = time.perf_counter() - t
+
+            # 8. decode: VAE_s -> features -> foot lock -> joints
             t = time.perf_counter()
-            decoded = self._decode("specific", z_s, [T])[0]
-            feats = lock_feet(decoded) if foot_lock else decoded  # NaN passes through: checked below
-            joints = features_to_joints(feats)
-            if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
-                raise RuntimeError(_diverged("decoded motion", weights))
+            decoded, feats, joints = self._decode_take(z_s, take, req.foot_lock)
             timings["decode"] = time.perf_counter() - t
 
+        # 9. place: each action's frames in the take (the local actions aligned against it)
         action_ranges = None
-        if ranges:
+        if req.ranges:
             t = time.perf_counter()
-            if all_joints is None:
-                action_ranges = []  # no actions
-            else:
-                refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(all_joints, chosen)]
-                action_ranges = align_actions(joints, refs, lengths=[max(1, n) for n in (stretch or local["lengths"])])
+            action_ranges = self._place(joints, local, take, guides.stretch)
             timings["ranges"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t0
-        return MotionResult(joints=joints, features=feats, graph=graph, lambdas=weights,
-                            local_actions=local_joints, timings=timings, seed=seed, text=text, fps=self.cfg.fps,
-                            action_ranges=action_ranges, variants=chosen, n_variants=n_variants,
-                            decoded_features=decoded, placement=placement)
+        local_joints = [None] * len(take.lambdas) if local is None else \
+            [js[0 if v is None or len(js) == 1 else v] for js, v in zip(local["joints"], take.variants)]
+        return MotionResult(joints=joints, features=feats, graph=prompt.graph, lambdas=take.lambdas,
+                            local_actions=local_joints, timings=timings, seed=seed, text=req.text, fps=self.cfg.fps,
+                            action_ranges=action_ranges, variants=take.variants, n_variants=n_variants,
+                            decoded_features=decoded, placement=take.placement, request=req)
+
+    def _take(self, prompt: _Prompt, req: GenerationRequest, n_variants: int) -> _Take:
+        graph = prompt.graph
+        lambdas = self._resolve_lambdas(graph, self._default_lambdas(prompt), req.lambdas)
+        placement = self._placement(req.placement)
+        chosen = self._resolve_variants(graph, req.variant, req.variants, n_variants)
+        n_frames = self._n_frames(graph, req.n_frames)
+        clips = self._user_clips(graph, req.local_actions)
+        auto = tuple(i for i in range(len(graph.actions)) if i not in clips)
+        return _Take(lambdas, placement, chosen, n_frames, clips, auto)
+
+    def _guides(self, local, locals_prompt, take: _Take, seed, steps, callback, cancel) -> Guides:
+        """Step 5: the guides of the action and specific levels from the local actions (none
+        without them). The specific level's references are sampled only when that level is pulled."""
+        if local is None:
+            return Guides()
+        refs_s, turns = None, ()
+        if wants_specific_guide(self.cfg.guidance, take.placement, take.lambdas):
+            refs_s = self._local_specific(local, locals_prompt, seed, steps, take.clips, callback, cancel)
+            if not self.cfg.guidance.specific_turns:  # which local actions are turns (their specific pull is off)
+                turn_verbs = set(self.cfg.length.turn_verbs)
+                turns = [i for j, i in enumerate(local["auto"])
+                         if locals_prompt.graph[j].actions[0].verb in turn_verbs]
+        return build_guides(local["refs"], local["lengths"], take.lambdas, take.variants, self.cfg.guidance,
+                            placement=take.placement, refs_specific=refs_s, turns=turns, clips=list(take.clips),
+                            clip_specific=self.model.parts["vae_specific"] == "full")
+
+    def _level(self, level: str, prompt: _Prompt, prev, seed: int, n_steps: int, guide, callback, cancel):
+        """Steps 6 and 7: one level of the prompt, on its own noise stream (seed, level)."""
+        return self._cfg_sample(level, prompt.V, prompt.kinds, prev,
+                                self._noise(level, [derive_seed(seed, LEVEL_ID[level])]), n_steps,
+                                self.schedulers[level], guide=guide, callback=callback, cancel=cancel)
+
+    def _decode_take(self, z_s: torch.Tensor, take: _Take, foot_lock) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 8: (the decoder's features, the features after foot locking, joints)."""
+        from .motion.features import features_to_joints
+        from .motion.foot_lock import lock_feet
+
+        decoded = self._decode("specific", z_s, [take.n_frames])[0]
+        feats = lock_feet(decoded) if foot_lock else decoded  # NaN passes through: checked below
+        joints = features_to_joints(feats)
+        if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
+            raise RuntimeError(_diverged("decoded motion", take.lambdas))
+        return decoded, feats, joints
+
+    @staticmethod
+    def _place(joints, local, take: _Take, stretch) -> list:
+        """Step 9: each action's (start, end) frames, its local action (the variant it followed, or
+        all of them) aligned against the take at its stretch's length ([] for no actions)."""
+        from .alignment import align_actions
+
+        if local is None:
+            return []  # no actions
+        refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(local["joints"], take.variants)]
+        return align_actions(joints, refs, lengths=[max(1, n) for n in (stretch or local["lengths"])])
 
     def generate_many(self, texts, **kw) -> list[MotionResult]:
         """One result per text, each identical to `generate(text, **kw)`."""

@@ -23,6 +23,8 @@ import threading
 import time
 import traceback
 
+from core.lambda_args import action_dicts, action_keyed
+
 PROTOCOL = 2  # 2: generate takes variants / n_variants / local_paths, returns action_ranges
 MAX_HEADER = 16 * 1024 * 1024
 REQUIRED = ("numpy", "torch", "safetensors", "transformers", "spacy")
@@ -114,22 +116,6 @@ class _Out:
             self._stream.flush()
 
 
-def _graph_actions(graph, weights, known=None) -> list[dict]:
-    known = known if known is not None else [None] * len(graph.actions)
-    return [{"verb": a.verb, "text": a.text, "local_description": a.local_description,
-             "weight": float(w), "span": list(a.span), "known": k}
-            for a, w, k in zip(graph.actions, weights, known)]
-
-
-def _action_keys(obj, field: str):
-    """A JSON object's keys as the pipeline takes them: "0" -> 0, verbs stay strings; lists pass."""
-    if obj is None or isinstance(obj, list):
-        return obj
-    if not isinstance(obj, dict):
-        raise ValueError(f"{field} must be a JSON object {{action index or verb: value}} or a list, got {obj!r}")
-    return {int(k) if str(k).isdigit() else k: v for k, v in obj.items()}
-
-
 class Server:
     def __init__(self, out: _Out, model_dir: str | None, device: str):
         self.out, self.model_dir, self.device = out, model_dir, device
@@ -185,7 +171,7 @@ class Server:
             elif kind == "parse":
                 parsed = self.pipe.parse(header["text"])
                 self.out.send({"type": "result", "id": rid,
-                               "actions": _graph_actions(parsed.graph, parsed.weights, parsed.known),
+                               "actions": action_dicts(parsed.graph, parsed.lambdas, parsed.known),
                                "graph": parsed.graph.to_dict(), "frames": parsed.n_frames})
             elif kind == "generate":
                 self._generate(rid, header, arrays, cancel)
@@ -219,18 +205,18 @@ class Server:
                 self.out.send({"type": "progress", "id": rid, "level": level, "step": int(step), "total": int(total)})
 
         local = {int(k.split(":", 1)[1]): v for k, v in arrays.items() if k.startswith("local:")}
-        for key, path in (_action_keys(header.get("local_paths"), "local_paths") or {}).items():
+        for key, path in (action_keyed(header.get("local_paths"), "local_paths") or {}).items():
             if key in local:
                 raise ValueError(f"local_paths: action {key} also has a local:{key} array; give one clip per action")
             local[key] = str(path)  # a .bvh the pipeline loads with load_bvh(path, rig="auto")
-        r = self.pipe.generate(header["text"], lambdas=_action_keys(header.get("lambdas"), "lambdas"),
+        r = self.pipe.generate(header["text"], lambdas=action_keyed(header.get("lambdas"), "lambdas"),
                                seed=int(header.get("seed", 0)), n_frames=header.get("n_frames"),
                                steps=tuple(header.get("steps", (50, 50, 50))), local_actions=local or None,
                                n_variants=header.get("n_variants") or 1, variant=header.get("variant"),
-                               variants=_action_keys(header.get("variants"), "variants"),
+                               variants=action_keyed(header.get("variants"), "variants"),
                                ranges=bool(header.get("ranges", True)), foot_lock=bool(header.get("foot_lock", True)),
                                placement=header.get("placement"), callback=progress, cancel=cancel.is_set)
-        actions = _graph_actions(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
+        actions = action_dicts(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
         ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]
         self.out.send({"type": "result", "id": rid, "lambdas": [float(x) for x in r.lambdas], "actions": actions,
                        "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps,

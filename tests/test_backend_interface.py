@@ -36,6 +36,33 @@ def inprocess(model_dir):
     backend.close()
 
 
+def test_one_action_key_normaliser():
+    """core.lambda_args.action_key: what the pipeline, the worker, the backends and --lambda all read."""
+    from core.lambda_args import action_dicts, action_key, action_keyed, action_lambda, parse_lambda_items
+
+    assert [action_key(k) for k in (0, np.int64(2), "1", " 3 ", "-1", "walk", " sit down ")] == \
+        [0, 2, 1, 3, -1, "walk", "sit down"]
+    for bad in (True, None, 1.5, "", "  "):
+        with pytest.raises(ValueError, match="variants: .* is neither an action index nor a verb"):
+            action_key(bad, "variants")
+    assert action_keyed({"0": 1, "jump": 2}, "lambdas") == {0: 1, "jump": 2} and action_keyed([1, 2], "x") == [1, 2]
+    with pytest.raises(ValueError, match="lambdas must be an object"):
+        action_keyed("walk", "lambdas")
+    assert parse_lambda_items(["walk=1.5+0=0", " 1 = 2"]) == {"walk": 1.5, 0: 0.0, 1: 2.0}
+    assert variant_request({"1": 2, "jump": 0}, None) == ({1: 2, "jump": 0}, 3)
+    assert action_lambda({"lambda": 0.3, "weight": 0.9}) == 0.3 and action_lambda({"weight": 0.9}) == 0.9
+
+    class _Action:
+        verb, text, local_description, span = "walk", "walks", "a person walks", (2, 7)
+
+    class _Graph:
+        actions = [_Action()]
+
+    assert action_dicts(_Graph(), [0.25], [True]) == [{"verb": "walk", "text": "walks", "local_description":
+                                                        "a person walks", "lambda": 0.25, "weight": 0.25,
+                                                        "span": [2, 7], "known": True}]
+
+
 def test_both_backends_take_the_interfaces_arguments():
     want = list(inspect.signature(Backend.generate).parameters)
     assert want == ["self", "text", "lambdas", "seed", "n_frames", "steps", "local_actions", "n_variants",
@@ -105,9 +132,10 @@ def test_the_worker_gives_what_the_in_process_backend_gives(inprocess, model_dir
             assert theirs.placement == mine.placement == request.get("placement", "timed")
             assert theirs.action_ranges == mine.action_ranges and theirs.variants == mine.variants
             # Two processes may sum the GAT weights in another order: equal to float32 rounding.
-            strip = lambda acts: [{k: v for k, v in a.items() if k != "weight"} for a in acts]  # noqa: E731
+            strip = lambda acts: [{k: v for k, v in a.items() if k not in ("lambda", "weight")} for a in acts]  # noqa: E731
             assert strip(theirs.actions) == strip(mine.actions)
-            assert [a["weight"] for a in theirs.actions] == pytest.approx([a["weight"] for a in mine.actions], abs=1e-5)
+            assert [a["lambda"] for a in theirs.actions] == pytest.approx([a["lambda"] for a in mine.actions], abs=1e-5)
+            assert all(a["weight"] == a["lambda"] for a in theirs.actions + mine.actions)  # protocol 2's name
             assert theirs.lambdas == pytest.approx(mine.lambdas, abs=1e-5)
         with pytest.raises(ValueError, match=r"variants\[1\] \('jump'\)"):
             worker.generate(PROMPT, variants={1: 2}, n_variants=2, **KW)

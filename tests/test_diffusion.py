@@ -311,3 +311,42 @@ def test_cfg_interval_limits_guidance_to_its_steps(den, conds):
     assert torch.equal(none, _sample(den, conds, cfg_scale=1.0))
     part = _sample(den, conds, cfg_scale=3.0, cfg_interval=(0.0, 0.5))
     assert not torch.equal(part, full) and not torch.equal(part, none)
+
+
+def test_build_guides_policy():
+    """core.diffusion.guidance.build_guides: generate's guidance policy on plain tensors."""
+    from core.diffusion.guidance import Guides, build_guides, reference_lambdas, wants_specific_guide
+
+    g = torch.Generator().manual_seed(5)
+    refs, refs_s = torch.randn(2, 3, 4, D, generator=g), torch.randn(2, 3, 8, D, generator=g)
+    cfg = GuidanceConfig(rho=0.05, specific_rho=0.01, stretch_from=0.75, stretch_growth=1.25)
+    # every λ 0: no guide at all (the take is the unguided one)
+    assert build_guides(refs, [40, 60], [0.0, 0.0], [None, None], cfg, placement="timed") == Guides()
+    # the mean of the variants shares the λ; a picked variant takes all of it
+    assert torch.equal(reference_lambdas(torch.tensor([0.6, 2.0]), [None, 1], 3),
+                       torch.tensor([[0.2, 0.2, 0.2], [0.0, 2.0, 0.0]]))
+    whole = build_guides(refs, [40, 60], [0.6, 2.0], [None, 1], cfg, placement="whole")
+    assert whole.specific is None and whole.stretch is None and whole.action.token_weights is None
+    assert whole.action.refs.shape == (1, 6, 4, D)
+    assert torch.equal(whole.action.weights, torch.tensor([[0.2, 0.2, 0.2, 0.0, 2.0, 0.0]]))
+    assert torch.equal(whole.action.lambdas, torch.tensor([[0.6] * 3 + [2.0] * 3]))
+    # timed: each action on its own stretch, lengthened past stretch_from; the specific level pulled too
+    assert wants_specific_guide(cfg, "timed", [0.6, 2.0]) and not wants_specific_guide(cfg, "whole", [0.6, 2.0])
+    assert not wants_specific_guide(cfg, "timed", [2.0]) and not wants_specific_guide(cfg, "timed", [0.0, 0.0])
+    with pytest.raises(ValueError, match="refs_specific"):
+        build_guides(refs, [40, 60], [0.6, 2.0], [None, 1], cfg, placement="timed")
+    timed = build_guides(refs, [40, 60], [0.6, 2.0], [None, 1], cfg, placement="timed", refs_specific=refs_s)
+    assert timed.stretch == stretch_lengths([40, 60], [0.6, 2.0], 1.25, 0.75) and timed.stretch[0] == 40.0
+    assert timed.action.token_weights.shape == (1, 6, 4) and timed.specific.cfg.rho == 0.01
+    assert torch.equal(timed.specific.weights, timed.action.weights) and timed.specific.refs.shape == (1, 6, 8, D)
+    # a turn's specific pull is off unless specific_turns; a clip's when there is no VAE_s encoder
+    turned = build_guides(refs, [40, 60], [0.6, 2.0], [None, 1], cfg, placement="timed", refs_specific=refs_s,
+                          turns=[1], clips=[0], clip_specific=False)
+    assert float(turned.specific.weights.abs().sum()) == 0.0 and torch.equal(turned.action.weights, timed.action.weights)
+    kept = build_guides(refs, [40, 60], [0.6, 2.0], [None, 1], GuidanceConfig(specific_rho=0.01, specific_turns=True),
+                        placement="timed", refs_specific=refs_s, turns=[1])
+    assert float(kept.specific.weights[0, 4]) == 2.0
+    # one action: its one_action_window sets how long it pulls; timed is the whole take
+    one = build_guides(refs[:1], [40], [0.5], [None], GuidanceConfig(one_action_window=1.0), placement="timed")
+    assert one.action.cfg.lambda_window == 1.0 and one.specific is None
+    assert torch.equal(one.action.token_weights, torch.ones(1, 3, 4))

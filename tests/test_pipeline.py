@@ -1,4 +1,5 @@
 """GuidedMotionPipeline on a tiny random-weight model folder (core.models.save_random_model)."""
+import dataclasses
 import json
 import threading
 
@@ -10,7 +11,8 @@ from core.models import save_random_model
 from core.models.config import GuidanceConfig
 from core.models.io import ModelFolderError, load_model, save_model, stored_keys
 from core.motion.bvh import Motion, save_bvh
-from core.pipeline import LAMBDA_RANGE, GenerationCancelled, GuidedMotionPipeline, MotionResult
+from core.pipeline import (LAMBDA_RANGE, GenerationCancelled, GenerationRequest, GuidedMotionPipeline, MotionResult,
+                           MotionKey)
 
 TEXT = "a person walks forward then sits down slowly"
 FAST = (4, 4, 4)
@@ -364,6 +366,34 @@ def test_cached_regeneration_equals_full_regeneration(pipe, model_dir):
     full = fresh.generate(TEXT, seed=6, n_frames=50, steps=FAST, n_variants=3, variants={1: 1}, lambdas=[0.5, 0.7])
     assert np.array_equal(regen.joints, full.joints) and regen.action_ranges == full.action_ranges
     assert all(np.array_equal(x, y) for x, y in zip(regen.local_actions, full.local_actions))
+
+
+def test_regenerate_reuses_the_cached_levels(pipe, model_dir):
+    """regenerate(result, lambdas=...) runs the action and specific levels only (the motion level and
+    the local actions come from pipe.cache, keyed by text and seed) and gives what generate gives."""
+    first = pipe.generate(TEXT, seed=11, n_frames=50, steps=FAST, lambdas=[0.3, 0.2], n_variants=2)
+    assert first.request == GenerationRequest(TEXT, [0.3, 0.2], 11, 50, FAST, n_variants=2)
+    assert pipe.cache.holds(MotionKey(TEXT, 11, FAST[0], 2, (0, 1)))
+    calls = []
+    again = pipe.regenerate(first, lambdas={"walk": 1.5}, variants={1: 1}, callback=lambda lvl, i, n: calls.append(lvl))
+    assert set(calls) == {"action", "specific"}
+    # the new λ argument replaces the take's: an action a dict leaves out is at its default
+    assert again.lambdas == [1.5, pipe.parse(TEXT).lambdas[1]] and again.variants == [None, 1]
+    assert again.request.seed == 11 and again.request.n_variants == 2
+    fresh = GuidedMotionPipeline(load_model(model_dir), pipe.text_encoder, pipe.device)
+    full = fresh.generate(TEXT, seed=11, n_frames=50, steps=FAST, lambdas={"walk": 1.5}, n_variants=2, variants={1: 1})
+    assert np.array_equal(again.joints, full.joints) and np.array_equal(again.features, full.features)
+    assert again.action_ranges == full.action_ranges
+    assert all(np.array_equal(x, y) for x, y in zip(again.local_actions, full.local_actions))
+    # from a request; what is not given stays the take's, lambdas=None is the GAT defaults
+    back = pipe.regenerate(again.request, lambdas=None, placement="whole")
+    assert back.lambdas == pipe.parse(TEXT).lambdas == pipe.parse(TEXT).weights and back.variants == [None, 1]
+    assert back.placement == "whole" and len(back.joints) == 50
+    assert np.array_equal(pipe.regenerate(first).joints, first.joints)
+    with pytest.raises(ValueError, match="regenerate takes a MotionResult"):
+        pipe.regenerate(dataclasses.replace(first, request=None))
+    with pytest.raises(TypeError):
+        pipe.regenerate(first, seed=3)  # another seed is another take: generate
 
 
 def test_callback_counts_every_step_and_cancel(pipe):

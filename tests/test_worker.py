@@ -152,7 +152,7 @@ def test_check_and_parse(worker):
     assert info["torch"] and info["python"].endswith("python") and info["model"]["device"] == "cpu"
     parsed = worker.parse(PROMPT)
     assert [a["verb"] for a in parsed["actions"]] == ["walk", "sit down"]
-    assert all(0 <= a["weight"] <= 1 for a in parsed["actions"]) and parsed["graph"]["text"] == PROMPT
+    assert all(0 <= a["lambda"] == a["weight"] <= 1 for a in parsed["actions"]) and parsed["graph"]["text"] == PROMPT
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ lambda give a bounded latent, and settings with f <= MAX_PULL (the default rho a
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -89,10 +90,11 @@ def rho_at(cfg: GuidanceConfig, step: int, n_steps: int, a_bar: float) -> float:
     return cfg.rho * scale * REFERENCE_STEPS / n_steps
 
 
-def window_end(cfg: GuidanceConfig, lam: torch.Tensor) -> torch.Tensor:
+def window_end(cfg: GuidanceConfig, lambdas: torch.Tensor) -> torch.Tensor:
     """Where each reference's pull stops, as a fraction of the sampling steps: the guided window
     [start, end) cut to its first min(1, |lambda| / lambda_window) (lambda_window 0: all of it)."""
-    share = torch.ones_like(lam) if cfg.lambda_window == 0 else (lam.abs() / cfg.lambda_window).clamp(max=1.0)
+    share = (torch.ones_like(lambdas) if cfg.lambda_window == 0
+             else (lambdas.abs() / cfg.lambda_window).clamp(max=1.0))
     return cfg.start + (cfg.end - cfg.start) * share
 
 
@@ -117,9 +119,9 @@ class LocalActionGuide:
                              f"got {tuple(self.token_weights.shape)}")
         if self.lambdas is not None and self.lambdas.shape != self.weights.shape:
             raise ValueError(f"guide: lambdas must be (B, K) = {tuple(self.weights.shape)}, got {tuple(self.lambdas.shape)}")
-        lam = self.weights if self.lambdas is None else self.lambdas
+        lambdas = self.weights if self.lambdas is None else self.lambdas
         # None: no per-reference window (lambda_window 0), so a step adds no mask to the hot loop
-        self._end = window_end(self.cfg, lam.detach().double().cpu()) if self.cfg.lambda_window > 0 else None
+        self._end = window_end(self.cfg, lambdas.detach().double().cpu()) if self.cfg.lambda_window > 0 else None
 
     def _weights(self, dtype, frac: float | None = None) -> torch.Tensor:
         """(B, K, Q or 1, 1): w_k, times the token weights when given; at step fraction `frac`,
@@ -161,3 +163,87 @@ class LocalActionGuide:
             update = update * scale.to(update.dtype)[:, None, None]
         # Zero weights give an exact zero update (z - 0 == z bit for bit): w = 0 is unguided.
         return z_prev - update
+
+
+# ------------------------------------------------------------------ the pipeline's guidance policy
+
+@dataclass
+class Guides:
+    """What `build_guides` gives the sampler: the action level's guide, the specific level's
+    (None: that level runs unguided) and, under timed placement, each action's stretch in frames
+    (None: the local actions' own lengths place them)."""
+    action: LocalActionGuide | None = None
+    specific: LocalActionGuide | None = None
+    stretch: list[float] | None = None
+
+
+def make_guide(refs: torch.Tensor, ref_lambdas: torch.Tensor, cfg: GuidanceConfig, lengths=None,
+               lambdas: torch.Tensor | None = None) -> LocalActionGuide:
+    """The guide over one level's references (K, V, Q, D) with each reference's λ (K, V); with
+    `lengths` (timed) each reference is re-timed to, and confined to, its action's stretch.
+    `lambdas` (K,): each action's λ, which sets how long its variants pull (`lambda_window`)."""
+    k, n_var, q, d = refs.shape
+    per_ref = None if lambdas is None else lambdas.reshape(k, 1).expand(k, n_var).reshape(1, k * n_var)
+    token_w = None
+    if lengths is not None:
+        refs, token_w = timed_references(refs, lengths)
+        token_w = token_w[:, None].expand(k, n_var, -1).reshape(1, k * n_var, -1)
+    return LocalActionGuide(refs.reshape(1, k * n_var, q, d), ref_lambdas.reshape(1, k * n_var), cfg, token_w,
+                            per_ref)
+
+
+def reference_lambdas(lambdas: torch.Tensor, variants, n_variants: int) -> torch.Tensor:
+    """(K, n_variants): action k's λ on the variant it picked, or spread evenly over all of its
+    variants when it picked none (the pull then goes to their mean)."""
+    out = torch.zeros(len(variants), n_variants, device=lambdas.device)
+    for i, v in enumerate(variants):
+        if v is None:
+            out[i] = lambdas[i] / n_variants
+        else:
+            out[i, v] = lambdas[i]
+    return out
+
+
+def wants_specific_guide(cfg: GuidanceConfig, placement: str, lambdas) -> bool:
+    """Whether the specific level is pulled too: timed placement, `specific_rho` > 0, some λ not 0
+    and at least two actions (with one, timed is whole and the action level's pull is enough)."""
+    return placement == "timed" and cfg.specific_rho > 0 and len(lambdas) > 1 and any(x != 0.0 for x in lambdas)
+
+
+def build_guides(refs: torch.Tensor, lengths, lambdas, variants, cfg: GuidanceConfig, *, placement: str = "whole",
+                 refs_specific: torch.Tensor | None = None, turns=(), clips=(), clip_specific: bool = True) -> Guides:
+    """The guidance policy of one take (docs/GUIDANCE.md), from its local actions.
+
+    refs (K, V, Q, D): the action-level references (V variants each); lengths: K frame counts
+    (each local action's); lambdas: K λ; variants: K entries, the variant each action follows or
+    None (the mean of its V); placement "whole" | "timed". Every λ 0: no guides (the take is the
+    unguided one bit for bit). A one-action prompt pulls for `one_action_window` when that is set;
+    under "timed" each action pulls on its own stretch (`stretch_lengths`: a λ past
+    `stretch_from` lengthens it). With `wants_specific_guide`, `refs_specific` (K, V, Q', D') pull
+    the specific level at `specific_rho`, except the actions in `turns` (local actions that are
+    turns, unless `specific_turns`: a turn drawn alone is not the end of a walk) and, when
+    `clip_specific` is False (no VAE_s encoder), the actions in `clips` (user clips)."""
+    if not any(x != 0.0 for x in lambdas):
+        return Guides()
+    k, n_variants = refs.shape[:2]
+    lam = torch.tensor(list(lambdas), dtype=torch.float32, device=refs.device)
+    ref_lambdas = reference_lambdas(lam, variants, n_variants)
+    gs, timed = cfg, placement == "timed"
+    if k == 1 and gs.one_action_window > 0:
+        gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
+    # one action: its stretch is the whole take, whatever the length
+    stretch = stretch_lengths(lengths, lambdas, gs.stretch_growth, gs.stretch_from) if timed else None
+    guides = Guides(make_guide(refs, ref_lambdas, gs, stretch, lam), None, stretch)
+    if wants_specific_guide(gs, placement, lambdas):
+        if refs_specific is None:
+            raise ValueError("build_guides: the specific level is pulled (timed, specific_rho > 0, >= 2 actions) "
+                             "but no refs_specific were given")
+        ref_lambdas_s = ref_lambdas.clone()
+        if not gs.specific_turns:
+            for i in turns:
+                ref_lambdas_s[i] = 0.0
+        if not clip_specific:  # no VAE_s encoder: a clip has no specific-level reference
+            ref_lambdas_s[list(clips)] = 0.0
+        guides.specific = make_guide(refs_specific, ref_lambdas_s, dataclasses.replace(gs, rho=gs.specific_rho),
+                                     stretch, lam)
+    return guides

@@ -42,7 +42,7 @@ from .models.config import PLACEMENTS
 from .models.io import LoadedModel, load_model
 
 __all__ = ["GuidedMotionPipeline", "MotionResult", "ParsedPrompt", "GenerationRequest", "LevelCache",
-           "GenerationCancelled", "resolve_device", "LAMBDA_RANGE"]
+           "LocalReferences", "GenerationCancelled", "resolve_device", "LAMBDA_RANGE"]
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
 LEVEL_ID = {"motion": 0, "action": 1, "specific": 2}
@@ -131,6 +131,15 @@ class _Take:
     n_frames: int
     clips: dict                # {action index: joints (T, 22, 3)} user clips
     auto: tuple[int, ...]      # the actions whose local action is sampled (no clip)
+
+
+@dataclass
+class LocalReferences:
+    """What the action level of a take is guided toward (steps 3 and 4 of generate, every action's
+    local action sampled): tensors shared with `GuidedMotionPipeline.cache`, not to be modified."""
+    motion: torch.Tensor       # (1, Q, D) z^m of the prompt, the action level's condition
+    refs: torch.Tensor         # (K, n_variants, Q, D) the local actions' action-level latents c_k
+    lengths: list[int]         # per action: its local action's frames
 
 
 class MotionKey(NamedTuple):
@@ -785,6 +794,38 @@ class GuidedMotionPipeline:
             return []  # no actions
         refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(local["joints"], take.variants)]
         return align_actions(joints, refs, lengths=[max(1, n) for n in (stretch or local["lengths"])])
+
+    # ------------------------------------------------------------------ single levels
+    # generate's own steps, one at a time, for tools that re-run one level under other settings
+    # (core.eval.calibrate): the same calls, noise streams and cache, so the same bits.
+    def threads(self):
+        """A context in which torch uses the pipeline's thread count (generate sets it itself)."""
+        return self._threads()
+
+    def local_references(self, text: str, *, seed: int = 0, steps=(50, 50, 50),
+                         n_variants: int = 1) -> LocalReferences:
+        """Steps 2-4 of generate for `text` with no user clips: the prompt's motion level and
+        every action's local action (from `self.cache` when generate has made them)."""
+        steps, n_variants, seed = self._steps(steps), self._n_variants(n_variants), int(seed)
+        with torch.inference_mode(), self._threads():
+            prompt = self._prompt(text)
+            auto = tuple(range(len(prompt.graph.actions)))
+            locals_prompt = self._local_prompts(text, prompt, auto)
+            z_m, z_m_locals = self._motion_level(text, prompt, locals_prompt, auto, seed, steps, n_variants,
+                                                 None, None)
+            local = self._local_set(text, prompt, locals_prompt, z_m_locals, auto, seed, steps, n_variants, {},
+                                    None, None)
+        return LocalReferences(z_m, local["refs"], list(local["lengths"]))
+
+    def sample_level(self, level: str, text: str, prev: torch.Tensor, *, seed: int = 0, n_steps: int = 50,
+                     guide=None) -> torch.Tensor:
+        """Step 6 or 7 of generate alone: the "action" or "specific" level of `text` conditioned on
+        `prev` (the latent of the level above), on generate's noise stream for (seed, level), with
+        `guide` (a core.diffusion.guidance guide, or None: unguided)."""
+        if level not in ("action", "specific"):
+            raise ValueError(f"sample_level samples the 'action' or 'specific' level, got {level!r}")
+        with torch.inference_mode(), self._threads():
+            return self._level(level, self._prompt(text), prev, int(seed), int(n_steps), guide, None, None)
 
     def generate_many(self, texts, **kw) -> list[MotionResult]:
         """One result per text, each identical to `generate(text, **kw)`."""

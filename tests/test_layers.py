@@ -11,13 +11,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 TOP = ("core", "blender_ops", "guidedmotion_addon")
 
-# Package edges allowed although they close a loop, each with where it goes.
-KNOWN = {
-    # core.diffusion.calibrate drives core.pipeline (and its private methods) to measure guidance
-    # scales; it moves to core/eval once core/pipeline.py's restructuring is in. Then delete this.
-    ("core.diffusion.calibrate", "core.pipeline"),
-}
-
 
 def _modules() -> dict[str, tuple[Path, bool]]:
     """{dotted name: (file, is a package)} for every .py under the three top-level packages."""
@@ -92,13 +85,13 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-def _package_graph(exempt=KNOWN) -> tuple[dict[str, set[str]], dict[tuple[str, str], list[tuple[str, str]]]]:
+def _package_graph() -> tuple[dict[str, set[str]], dict[tuple[str, str], list[tuple[str, str]]]]:
     graph: dict[str, set[str]] = {}
     why: dict[tuple[str, str], list[tuple[str, str]]] = {}
     for m, targets in GRAPH.items():
         for t in targets:
             a, b = package_of(m), package_of(t)
-            if a != b and (m, t) not in exempt:
+            if a != b:
                 graph.setdefault(a, set()).add(b)
                 why.setdefault((a, b), []).append((m, t))
     return graph, why
@@ -133,6 +126,8 @@ def test_layer_rules():
     # The model (what generation loads) needs neither sampling, training nor evaluation.
     for upper in ("core.diffusion", "core.pipeline", "core.train", "core.eval"):
         assert not imported("core.models", upper), imported("core.models", upper)
+    # Sampling is below the pipeline; tools that drive the pipeline (calibrate) live in core.eval.
+    assert not imported("core.diffusion", "core.pipeline"), imported("core.diffusion", "core.pipeline")
     # Evaluation reads trained VAEs through core.models.io; only the evaluator's own training
     # runs through core.train (its loop and checkpoints).
     assert {m for m, _ in imported("core.eval", "core.train")} <= {"core.eval.train_evaluator"}

@@ -694,3 +694,29 @@ def test_cfg_interval_config_and_cli(model_dir):
                 ["--cfg-scale", "1,2"]):
         with pytest.raises(SystemExit):
             ap.parse_args(bad)
+
+
+def test_single_levels_are_generates_own(pipe):
+    """local_references and sample_level (what core.eval.calibrate drives) are generate's steps:
+    with every λ 0, the action and specific levels sampled on their own give generate's take bit for bit."""
+    ref = pipe.local_references(TEXT, seed=3, steps=FAST)
+    assert ref.refs.shape[:2] == (2, 1) and ref.motion.shape[0] == 1 and min(ref.lengths) > 0
+    z_a = pipe.sample_level("action", TEXT, ref.motion, seed=3, n_steps=FAST[1])
+    z_s = pipe.sample_level("specific", TEXT, z_a, seed=3, n_steps=FAST[2])
+    take = pipe.generate(TEXT, lambdas=[0, 0], seed=3, steps=FAST, foot_lock=False)
+    with torch.inference_mode():
+        mask = torch.ones(1, len(take.joints), dtype=torch.bool)
+        feats = (pipe.model.decode("specific", z_s, mask) * pipe.std + pipe.mean)[0].float().cpu().numpy()
+    assert np.array_equal(feats, take.decoded_features)
+    with pytest.raises(ValueError, match="'action' or 'specific'"):
+        pipe.sample_level("motion", TEXT, None)
+
+
+def test_calibrate_rows(pipe):
+    from core.eval.calibrate import measure
+
+    with torch.inference_mode():  # as its main() runs it
+        rows = measure(pipe, TEXT, 0, [GuidanceConfig(rho=0.0), GuidanceConfig(rho=0.3)], steps=FAST)
+    assert [r["setting"].rho for r in rows] == [0.0, 0.3]
+    assert rows[0]["change"] == 0.0 and rows[0]["pull"] == pytest.approx(1.0)
+    assert rows[1]["change"] > 0 and all(np.isfinite(r["feat"]) and r["feat_unguided"] > 0 for r in rows)

@@ -1,5 +1,5 @@
 """Measure local-action guidance settings on a model folder (docs/GUIDANCE.md):
-`python -m core.diffusion.calibrate --model models/default [--rhos 0.01 0.03 0.1 0.3] [--seeds 0 1]`.
+`python -m core.eval.calibrate --model models/default [--rhos 0.01 0.03 0.1 0.3] [--seeds 0 1]`.
 
 For each prompt and seed the motion level and the local-action references c_k are sampled once;
 the action level is then re-sampled under each setting (energy x schedule x rho x window) with the
@@ -18,9 +18,8 @@ import sys
 
 import torch
 
+from ..diffusion.guidance import LocalActionGuide
 from ..models.config import GuidanceConfig
-from .guidance import LocalActionGuide
-from .sampler import derive_seed
 
 PROMPTS = [
     "a person walks forward then sits down slowly",
@@ -30,23 +29,19 @@ PROMPTS = [
 
 
 def measure(pipe, text: str, seed: int, settings: list[GuidanceConfig], steps=(50, 50, 50), n_frames=120) -> list[dict]:
-    """One row per setting for this prompt and seed (see the module docstring)."""
-    prompt = pipe._prompt(text)
-    k = len(prompt.graph.actions)
+    """One row per setting for this prompt and seed (see the module docstring). `pipe` is a
+    core.pipeline.GuidedMotionPipeline; its levels are generate's own (same noise, same cache)."""
+    parsed = pipe.parse(text)
+    k = len(parsed.graph.actions)
     if k == 0:
         return []
-    auto = tuple(range(k))
-    lp = pipe._local_prompts(text, prompt, auto)
-    z_m, z_m_loc = pipe._motion_level(text, prompt, lp, auto, seed, steps, 1, None, None)
-    local = pipe._local_set(text, prompt, lp, z_m_loc, auto, seed, steps, 1, {}, None, None)
-    refs = local["refs"].reshape(1, k, *local["refs"].shape[2:])
-    w = torch.tensor([pipe._default_lambdas(prompt)], dtype=torch.float32, device=pipe.device)  # what generate() uses
-    noise_a = pipe._noise("action", [derive_seed(seed, 1)])
-    noise_s = pipe._noise("specific", [derive_seed(seed, 2)])
+    local = pipe.local_references(text, seed=seed, steps=steps)
+    z_m, refs = local.motion, local.refs.reshape(1, k, *local.refs.shape[2:])
+    w = torch.tensor([parsed.lambdas], dtype=torch.float32, device=pipe.device)  # what generate() uses
 
     def run(guide):
-        z_a = pipe._cfg_sample("action", prompt.V, prompt.kinds, z_m, noise_a, steps[1], pipe.schedulers["action"], guide=guide)
-        z_s = pipe._cfg_sample("specific", prompt.V, prompt.kinds, z_a, noise_s, steps[2], pipe.schedulers["specific"])
+        z_a = pipe.sample_level("action", text, z_m, seed=seed, n_steps=steps[1], guide=guide)
+        z_s = pipe.sample_level("specific", text, z_a, seed=seed, n_steps=steps[2])
         mask = torch.ones(1, n_frames, dtype=torch.bool, device=pipe.device)
         feats = pipe.model.decode("specific", z_s, mask)  # normalised: std units
         return z_a, float(feats.abs().max())
@@ -65,7 +60,7 @@ def measure(pipe, text: str, seed: int, settings: list[GuidanceConfig], steps=(5
 def main(argv=None) -> int:
     from ..pipeline import GuidedMotionPipeline
 
-    p = argparse.ArgumentParser(prog="python -m core.diffusion.calibrate", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m core.eval.calibrate", description=__doc__.splitlines()[0])
     p.add_argument("--model", default=None, help="model folder (default models/default)")
     p.add_argument("--rhos", type=float, nargs="+", default=[0.01, 0.03, 0.1, 0.3, 1.0])
     p.add_argument("--energies", nargs="+", default=["x0", "zt"])
@@ -80,7 +75,7 @@ def main(argv=None) -> int:
         a, b = (float(x) for x in win.split(":"))
         settings.append(GuidanceConfig(rho=r, energy=e, schedule=s, start=a, end=b))
     table: dict[int, list[dict]] = {i: [] for i in range(len(settings))}
-    with torch.inference_mode(), pipe._threads():
+    with torch.inference_mode(), pipe.threads():
         for text in PROMPTS:
             for seed in args.seeds:
                 for i, row in enumerate(measure(pipe, text, seed, settings, steps=(args.steps,) * 3)):

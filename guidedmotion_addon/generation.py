@@ -109,6 +109,8 @@ def start_parse(context) -> Job:
 def fill_actions(settings, prompt: str, actions: list[dict], frames=None):
     """One row (text, λ slider at the GAT weight, toggle, variant) per action of the graph; `frames`:
     the model's length for the prompt (what Auto gives), shown beside the duration."""
+    from core.lambda_args import action_lambda  # standard library only; vendor/ in the extension
+
     settings.parsed_frames = int(frames or 0)
     settings.actions.clear()
     for a in actions:
@@ -117,9 +119,9 @@ def fill_actions(settings, prompt: str, actions: list[dict], frames=None):
         item.verb = a.get("verb", "")
         item.text = a.get("text", "")
         item.local_description = a.get("local_description", "")
-        weight = float(a.get("weight", 1.0))
-        item.gat_weight = weight
-        item.lam = weight
+        lam = action_lambda(a)  # "lambda"; "weight" from a protocol-2 worker
+        item.gat_weight = lam
+        item.lam = lam
         known = a.get("known")
         item.known = "UNKNOWN" if known is None else ("YES" if known else "NO")
     settings.active_action = 0

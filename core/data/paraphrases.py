@@ -178,7 +178,7 @@ _WAVE = [
     ("wave", "gives a wave with {obj}"),
     ("greet", "greets someone by waving {obj}"),
     ("wave", "waves {obj} to say hello"),
-    # Other describers' words for the same swing (eleventh session): KIT-ML's own wave
+    # Other describers' words for the same swing (2026-12-21): KIT-ML's own wave
     # descriptions ("makes a waving motion", "waves twice", "waves goodbye") and verbs of a
     # side-to-side hand movement, so a wave is not only the word "wave" (docs/MODEL_NOTES.md).
     ("make", "makes a waving motion with {obj}"),

@@ -57,7 +57,7 @@ class DenoiserConfig:
     freq_shift: float = 0.0
     # The node kinds this denoiser reads, a superset of the paper's LEVEL_NODE_KINDS (None: those). [0, 1] at the
     # motion level lets it read the action nodes, in order, besides the motion node: the GAT's
-    # motion node can collapse onto one action of three (docs/MODEL_NOTES.md, eleventh session).
+    # motion node can collapse onto one action of three (docs/experiments/2026-12-21-model.md).
     reads: list[int] | None = None
 
     def __post_init__(self):
@@ -124,8 +124,8 @@ class GuidanceConfig:
     # "timed": action k pulls only the latent tokens of its own stretch of the take (the actions
     # follow each other, each as long as its local action), toward its reference re-timed to that
     # stretch; "whole": every token toward every reference (the paper's Eq. 4 read literally).
-    # "timed" keeps the rest of a sequence when one action's λ is raised (docs/GUIDANCE.md,
-    # fourteenth session).
+    # "timed" keeps the rest of a sequence when one action's λ is raised (docs/GUIDANCE.md; chosen
+    # 2026-12-21, docs/experiments/2026-12-21-guidance.md).
     placement: str = "timed"
     # "timed" with two or more actions only: rho of the same pull one level down, each stretch of
     # the specific level toward its action's specific-level local action (the action level alone
@@ -136,28 +136,28 @@ class GuidanceConfig:
     # level too. In the data a turn is the end of a walk clip, never a clip of its own, so a turn
     # drawn alone gives the action level its shape but not the fine detail of that walk's end:
     # pulled at the specific level too, the 102 test clips of one walk that turns got guided FID
-    # 0.339 against 0.146 without (unguided 0.123; docs/GUIDANCE.md, twenty-seventh session).
+    # 0.339 against 0.146 without (unguided 0.123; docs/GUIDANCE.md; docs/experiments/2026-12-24.md).
     # False: turns pull at the action level only; walks, gestures and user clips at both.
     specific_turns: bool = False
     # > 0: the λ at which an action's pull lasts the whole guided window; a smaller λ_k pulls only
     # during the first λ_k / lambda_window of it (the noisy steps, which set the motion's shape),
     # so the slider keeps moving the take up to that λ instead of reaching the pull's floor by
     # λ ≈ 0.5. It costs the guidance's gain on multi-action prompts at the GAT weights, which
-    # needs the whole window, so it is off (docs/GUIDANCE.md, eighteenth session). 0: every λ
+    # needs the whole window, so it is off (docs/experiments/2026-12-22.md). 0: every λ
     # pulls over the whole window.
     lambda_window: float = 0.0
     # > 0: the lambda_window of a one-action prompt (which then ignores lambda_window). Its local
     # action is another draw of the prompt, so a pull over every step averages two draws and
     # narrows the seeds' spread (MModality 0.431 unguided, 0.391 at 0); at 1 the GAT weight
     # (0.4-0.8) pulls only in the noisy steps (0.415) and λ >= 1 is the whole window as before.
-    # Multi-action prompts, whose gain needs the whole window, keep lambda_window (docs/GUIDANCE.md,
-    # nineteenth session). 0: as lambda_window.
+    # Multi-action prompts, whose gain needs the whole window, keep lambda_window
+    # (docs/experiments/2026-12-22.md). 0: as lambda_window.
     one_action_window: float = 1.0
     # Two or more actions: their default λ are the GAT weights renormalised over the actions. The
     # motion node's attention to itself is no action's share, and the raw weights can leave every
     # action of a sequence near 0 (e.g. wave 0.00002, bow 0.08), i.e. unguided. One action keeps
     # its raw weight: its local action is a draw of the prompt itself, and a full pull toward it
-    # narrows the seeds' spread (docs/GUIDANCE.md, sixteenth and eighteenth sessions).
+    # narrows the seeds' spread (docs/experiments/2026-12-21-guidance.md, docs/experiments/2026-12-22.md).
     sequence_shares: bool = True
     # With sequence_shares: each of K actions gets at least share_floor / K of the sequence's
     # whole pull, λ_k = (1 - share_floor) ẽ_k / Σ ẽ_j + share_floor / K (the shares still sum to
@@ -167,8 +167,8 @@ class GuidanceConfig:
     # timed, two or more actions: a λ_k above stretch_from also lengthens action k's stretch of the
     # take, length_k = n_k · (λ_k / stretch_from) ** stretch_growth (n_k: its local action's
     # frames), the others sharing what is left. The stretch's pull is at its floor by λ ≈ 0.5, so
-    # past that a slider buys time. 0: λ sets the pull's strength only (docs/GUIDANCE.md, twentieth
-    # and twenty-eighth sessions).
+    # past that a slider buys time. 0: λ sets the pull's strength only (docs/GUIDANCE.md, 'What a
+    # slider does'; docs/experiments/2026-12-24.md).
     stretch_growth: float = 1.25
     # 0.75 is the largest default λ of a sequence (share_floor 0.5, two actions): every default take
     # keeps n_k, while λ 0.75 -> 1 already buys time. From 1, λ 0.5 and 1 gave the same take.
@@ -289,7 +289,7 @@ class GuidedMotionConfig:
     cfg_scale: float | dict = 7.5   # one scale, or {level: scale} for motion / action / specific
     # Where CFG applies, as [lo, hi] of t / T (one pair, or {level: pair}); outside it a step uses the
     # conditional prediction alone. Skipping the noisiest steps spreads the seeds but costs FID and
-    # Top-3 (docs/MODEL_NOTES.md, twenty-fifth session); [0, 1] is CFG at every step.
+    # Top-3 (docs/experiments/2026-12-23.md); [0, 1] is CFG at every step.
     cfg_interval: list | dict = field(default_factory=lambda: [0.0, 1.0])
     cond_drop: float = 0.1
     nfeats: int = 263
@@ -305,7 +305,7 @@ class GuidedMotionConfig:
     # Exposure to the previous level's own errors: in a share `prev_pred` of the training rows the
     # previous-level latent is that level's denoiser's one-step estimate of it from a noised copy
     # (timestep ~ U(0, prev_pred_t * T)), not the truth. At sampling time a level reads the level
-    # above's sample, which is less sharp than the truth (ninth session: a walk before gestures lost
+    # above's sample, which is less sharp than the truth (measured 2026-12-21: a walk before gestures lost
     # half its travel at each level down, not with the true latent above).
     prev_pred: float = 0.0
     prev_pred_t: float = 0.5

@@ -156,7 +156,7 @@ def vae_normalization(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
 def _dataset_items(data: Path, split: str, max_frames: int, norm=None):
     """The split's items, normalised with `norm` (the VAEs' Mean/Std) when given, else the data
     folder's. A data folder rebuilt since the VAEs were trained has a slightly other pair; encoding
-    with it would shift every latent off what the decoders learnt (eighth session: 9.6 -> 22 cm)."""
+    with it would shift every latent off what the decoders learnt (measured 2026-12-15: 9.6 -> 22 cm)."""
     from ..data import MotionTextDataset
 
     ds = MotionTextDataset(data, split, max_frames=max_frames, seed=0, norm=norm)

@@ -254,7 +254,7 @@ def test_measure_rejects_bad_joints():
     with pytest.raises(ValueError, match="NaN"):
         P.measure(bad)
     with pytest.raises(ValueError, match="unknown probe family"):
-        P.check("jump", np.zeros((10, 22, 3)))
+        P.check("fly", np.zeros((10, 22, 3)))
 
 
 # --------------------------------------------------------------------------- plumbing
@@ -384,7 +384,7 @@ def test_cli_reports_bad_inputs(tmp_path, data, capsys):
     assert main(["probes", "--real-only", "--data", str(tmp_path)]) == 2
     assert "build-bandai" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["probes", "--families", "jump"])
+        main(["probes", "--families", "fly"])
 
 
 def test_real_only_table(data, capsys):

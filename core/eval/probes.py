@@ -28,6 +28,12 @@ Calibration (Bandai test split, 600 clips of the families): real pass 0.97 (run)
 rest), false positives <= 0.008; on the val split (not used to set them) 0.85-1.00 and <= 0.015.
 Mirrored clips are labelled by their own side (`clip_label`); recordings the dataset build found
 turning against their label (meta.json) are left out.
+
+`--families cmu` (or `all`) runs the thirteen CMU families of `core.eval.probe_checks` (jump, squat,
+kick, sit down, walk backwards, side-step, spin around, pick up, throw, punch, lie down, get up,
+hop on one leg), calibrated on the CMU folder of `--cmu-data` (its test, val and train splits by
+default: the test split alone holds no squat, sit-down or one-leg-hop clip), with targets of their
+own: >= 0.6 of their takes pass, and >= 0.4 in at least 10 of the 13.
 """
 from __future__ import annotations
 
@@ -42,10 +48,12 @@ import numpy as np
 
 from core.data.captions import mirror_label
 from core.data.trajectory import facing_headings, rotate_y, summarize_path
-from core.eval.probe_prompts import VERB_CLASSES, WORDINGS, side_of, verb_class
+from core.eval.probe_checks import CMU_FAMILIES, CMUClip, check_cmu, load_cmu, measure_cmu
+from core.eval.probe_prompts import ALL_WORDINGS, VERB_CLASSES, WORDINGS, side_of, verb_class
 from core.motion.masks import true_runs
 
-FAMILIES = list(WORDINGS)
+FAMILIES = list(WORDINGS)          # the eleven Bandai families
+FAMILY_SETS = {"bandai": FAMILIES, "cmu": list(CMU_FAMILIES), "all": FAMILIES + list(CMU_FAMILIES)}
 # family -> Bandai content labels of its real clips (after undoing the mirror's name)
 FAMILY_LABELS: dict[str, tuple[str, ...]] = {
     "walk": ("walk",), "run": ("run",), "turn left": ("walk-turn-left",), "turn right": ("walk-turn-right",),
@@ -169,9 +177,13 @@ def _arm_check(m: Measures, kind: str, side: str) -> CheckResult:
 
 
 def check(family: str, joints=None, *, measures: Measures | None = None) -> CheckResult:
-    """Run `family`'s check on joints (T, 22, 3) (or on their `measure`)."""
+    """Run `family`'s check on joints (T, 22, 3) (or on their `measure`; a CMU family's check
+    reads the joints)."""
+    if family in CMU_FAMILIES:
+        r = check_cmu(family, joints)
+        return CheckResult(r.passed, r.reason)
     if family not in FAMILY_LABELS:
-        raise ValueError(f"unknown probe family {family!r}; choose one of {FAMILIES}")
+        raise ValueError(f"unknown probe family {family!r}; choose one of {FAMILY_SETS['all']}")
     m = measures if measures is not None else measure(joints)
     kind, side = verb_class(family), side_of(family)
     if kind == "walk":
@@ -291,6 +303,40 @@ def calibrate(clips: list[RealClip], matrix: dict | None = None) -> dict[str, Ca
     return out
 
 
+def cmu_pass_matrix(clips: list[CMUClip]) -> dict:
+    """{family: {"own": (passed, n), "other": (passed, n), "by_family": {other family: (passed, n)}}}
+    of every CMU check over the CMU clips. "Other" clips are those of other families that no
+    description of theirs says do this family's action too."""
+    measures = [measure_cmu(c.joints) for c in clips]
+    out = {}
+    for f in CMU_FAMILIES:
+        own, other, by = [0, 0], [0, 0], {}
+        for c, m in zip(clips, measures):
+            if f in c.families:
+                own[0] += check_cmu(f, measures=m).passed
+                own[1] += 1
+            elif c.families and f not in c.mentioned:
+                ok = check_cmu(f, measures=m).passed
+                other[0] += ok
+                other[1] += 1
+                for g in c.families:
+                    p, n = by.get(g, (0, 0))
+                    by[g] = (p + ok, n + 1)
+        out[f] = {"own": tuple(own), "other": tuple(other), "by_family": by}
+    return out
+
+
+def calibrate_cmu(clips: list[CMUClip], matrix: dict | None = None) -> dict[str, Calibration]:
+    matrix = matrix if matrix is not None else cmu_pass_matrix(clips)
+    out = {}
+    for f in CMU_FAMILIES:
+        (p, n), (fp, fn) = matrix[f]["own"], matrix[f]["other"]
+        lengths = [len(c.joints) for c in clips if f in c.families]
+        out[f] = Calibration(f, n, p / n if n else float("nan"), fn, fp / fn if fn else float("nan"),
+                             int(np.median(lengths)) if lengths else 0)
+    return out
+
+
 # --------------------------------------------------------------------------- wordings
 
 def parse_wording(text: str, family: str) -> tuple[bool, str]:
@@ -362,6 +408,15 @@ class ProbeReport:
 TARGET_OVERALL = 0.75
 TARGET_FAMILY = 0.5
 TARGET_RECON_RATIO = 0.9
+TARGET_CMU_OVERALL = 0.6
+TARGET_CMU_FAMILY = 0.4
+TARGET_CMU_FAMILIES = 10      # of the 13 at >= TARGET_CMU_FAMILY
+CMU_DEFAULT_FRAMES = 120      # generated length where the CMU folder holds no clip of the family
+
+
+def _overall(fams) -> float:
+    n = sum(f.takes for f in fams)
+    return sum(sum(sum(w.passed) for w in f.wordings) for f in fams) / n if n else float("nan")
 
 
 def probe_generated(pipe, calibration: dict[str, Calibration], *, families=None, seeds=(0, 1, 2, 3),
@@ -374,7 +429,7 @@ def probe_generated(pipe, calibration: dict[str, Calibration], *, families=None,
     for fam in families or FAMILIES:
         res = FamilyResult(fam, calibration[fam])
         n = None if model_length else max(2, min(calibration[fam].frames, pipe.cfg.max_frames))
-        for text in WORDINGS[fam]:
+        for text in ALL_WORDINGS[fam]:
             ok, note = parse_wording(text, fam)
             w = WordingResult(text, ok, note)
             for seed in seeds:
@@ -492,13 +547,23 @@ def markdown(report: ProbeReport) -> str:
         lines.append(row)
     if report.mode != "generated":
         return "\n".join(lines)
-    fam_ok = sum(1 for f in fams if f.generated_pass >= TARGET_FAMILY)
-    n = sum(f.takes for f in fams)
-    lines += ["", f"Overall: {_f(report.overall)} of {n} generated takes pass (target ≥ {TARGET_OVERALL}); "
-                  f"{fam_ok} of {len(fams)} families ≥ {TARGET_FAMILY}. Seeds {report.info.get('seeds')}, "
-                  f"steps {report.info.get('steps')}, length: {report.info.get('length')}"
-                  + (f", guidance {report.info['guidance']}" if report.info.get("guidance") else "") + ".", "",
-              "| Family | wording | parsed verb | pass |", "|---|---|---|---|"]
+    bandai = [f for f in fams if f.family not in CMU_FAMILIES]
+    cmu = [f for f in fams if f.family in CMU_FAMILIES]
+    tail = (f"Seeds {report.info.get('seeds')}, steps {report.info.get('steps')}, length: {report.info.get('length')}"
+            + (f", guidance {report.info['guidance']}" if report.info.get("guidance") else "") + ".")
+    lines.append("")
+    if bandai:
+        fam_ok = sum(1 for f in bandai if f.generated_pass >= TARGET_FAMILY)
+        n = sum(f.takes for f in bandai)
+        lines.append(f"Overall: {_f(_overall(bandai))} of {n} generated takes pass (target ≥ {TARGET_OVERALL}); "
+                     f"{fam_ok} of {len(bandai)} families ≥ {TARGET_FAMILY}. " + tail)
+    if cmu:
+        fam_ok = sum(1 for f in cmu if f.generated_pass >= TARGET_CMU_FAMILY)
+        n = sum(f.takes for f in cmu)
+        lines.append(f"CMU families: {_f(_overall(cmu))} of {n} generated takes pass (target ≥ {TARGET_CMU_OVERALL}); "
+                     f"{fam_ok} of {len(cmu)} families ≥ {TARGET_CMU_FAMILY} (target ≥ {TARGET_CMU_FAMILIES} of 13)."
+                     + ("" if bandai else " " + tail))
+    lines += ["", "| Family | wording | parsed verb | pass |", "|---|---|---|---|"]
     for f in fams:
         for w in f.wordings:
             verb = w.parse_note if w.parse_ok else f"**parse: {w.parse_note}**"
@@ -519,10 +584,18 @@ def to_json(report: ProbeReport) -> dict:
             d["recon_pass"] = f.recon_pass
         fams.append(d)
     out = {"mode": report.mode, "families": fams, "info": report.info}
-    if report.mode == "generated":
-        out.update(overall=report.overall, targets={"overall": TARGET_OVERALL, "family": TARGET_FAMILY},
-                   met=bool(report.overall >= TARGET_OVERALL and
-                            all(f.generated_pass >= TARGET_FAMILY for f in report.families)))
+    bandai = [f for f in report.families if f.family not in CMU_FAMILIES]
+    cmu = [f for f in report.families if f.family in CMU_FAMILIES]
+    if report.mode == "generated" and bandai:
+        out.update(overall=_overall(bandai), targets={"overall": TARGET_OVERALL, "family": TARGET_FAMILY},
+                   met=bool(_overall(bandai) >= TARGET_OVERALL and
+                            all(f.generated_pass >= TARGET_FAMILY for f in bandai)))
+    if report.mode == "generated" and cmu:
+        at = sum(1 for f in cmu if f.generated_pass >= TARGET_CMU_FAMILY)
+        out["cmu"] = {"overall": _overall(cmu), "families_at_target": at,
+                      "targets": {"overall": TARGET_CMU_OVERALL, "family": TARGET_CMU_FAMILY,
+                                  "families": TARGET_CMU_FAMILIES},
+                      "met": bool(_overall(cmu) >= TARGET_CMU_OVERALL and at >= TARGET_CMU_FAMILIES)}
     return out
 
 
@@ -549,12 +622,16 @@ def _steps(text: str) -> tuple[int, int, int]:
 
 
 def _families(text: str) -> list[str]:
+    """`bandai` (the eleven), `cmu` (the thirteen), `all`, or a comma-separated list of families."""
     import argparse
 
+    if text.strip() in FAMILY_SETS:
+        return list(FAMILY_SETS[text.strip()])
     fams = [f.strip() for f in text.split(",") if f.strip()]
-    bad = [f for f in fams if f not in FAMILY_LABELS]
+    bad = [f for f in fams if f not in FAMILY_SETS["all"]]
     if bad or not fams:
-        raise argparse.ArgumentTypeError(f"unknown famil(ies) {bad}; choose from {', '.join(FAMILIES)}")
+        raise argparse.ArgumentTypeError(f"unknown famil(ies) {bad}; choose bandai, cmu, all or from "
+                                         f"{', '.join(FAMILY_SETS['all'])}")
     return fams
 
 
@@ -578,7 +655,13 @@ def main(argv=None) -> int:
     ap.add_argument("--split", default="test")
     ap.add_argument("--seeds", type=int, default=4, help="seeds per wording (0..N-1)")
     ap.add_argument("--steps", type=_steps, default=(50, 50, 50), help="DDIM steps per level m,a,s")
-    ap.add_argument("--families", type=_families, default=None, help="comma-separated subset of the families")
+    ap.add_argument("--families", type=_families, default=None,
+                    help="bandai (the eleven, the default), cmu (the thirteen CMU families), all, "
+                         "or a comma-separated list of families")
+    ap.add_argument("--cmu-data", default=str(root / ".cache" / "datasets" / "cmu"),
+                    help="built CMU folder whose clips calibrate the CMU families")
+    ap.add_argument("--cmu-splits", default="test,val,train",
+                    help="CMU splits to calibrate on (the test split alone lacks some families)")
     ap.add_argument("--model-length", action="store_true",
                     help="let the model choose each take's length (default: the median length of the family's real clips)")
     ap.add_argument("--device", default="auto")
@@ -606,10 +689,23 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     try:
         try:
-            clips = load_real(args.data, args.split, features=args.recon is not None)
-            matrix = pass_matrix(clips)
-            cal = calibrate(clips, matrix)
             fams = args.families or FAMILIES
+            cmu_fams = [f for f in fams if f in CMU_FAMILIES]
+            if cmu_fams and args.recon is not None:
+                raise ValueError("--recon runs the Bandai families only (pass --families bandai or some of them)")
+            if len(cmu_fams) < len(fams):
+                clips = load_real(args.data, args.split, features=args.recon is not None)
+                matrix = pass_matrix(clips)
+                cal = calibrate(clips, matrix)
+            else:
+                matrix, cal = {}, {}
+            cmu_matrix = {}
+            if cmu_fams:
+                cmu_clips = load_cmu(args.cmu_data, [s.strip() for s in args.cmu_splits.split(",") if s.strip()])
+                cmu_matrix = cmu_pass_matrix(cmu_clips)
+                for f, c in calibrate_cmu(cmu_clips, cmu_matrix).items():
+                    cal[f] = c if c.frames else Calibration(f, c.real_n, c.real_pass, c.fp_n, c.false_positive,
+                                                            CMU_DEFAULT_FRAMES)
             t = time.perf_counter()
             if args.recon is not None:
                 dev = "cuda" if args.device == "auto" and torch.cuda.is_available() else \
@@ -636,7 +732,13 @@ def main(argv=None) -> int:
             print(f"core.eval probes: {e}", file=sys.stderr)
             return 2
         report.info.update(data=args.data, split=args.split, seconds=round(time.perf_counter() - t, 1),
-                           real_pass_matrix={f: {lab: list(pn) for lab, pn in sorted(matrix[f].items())} for f in fams})
+                           real_pass_matrix={f: {lab: list(pn) for lab, pn in sorted(matrix[f].items())}
+                                             for f in fams if f in matrix})
+        if cmu_matrix:
+            report.info.update(cmu_data=args.cmu_data, cmu_splits=args.cmu_splits, cmu_real_pass_matrix={
+                f: {"own": list(cmu_matrix[f]["own"]), "other": list(cmu_matrix[f]["other"]),
+                    "by_family": {g: list(pn) for g, pn in sorted(cmu_matrix[f]["by_family"].items())}}
+                for f in fams if f in cmu_matrix})
         body = markdown(report)
         print(body)
         if args.json:

@@ -23,8 +23,8 @@ core.render_preview; --png-renderer forces one).
 A new scene holds only what the takes need: their armatures, Actions and a camera framing them (no
 factory cube or light). On a user's file (--scene, or a .blend opened by Blender) the batch adds
 Actions to --armature and changes nothing else: not the frame range, not the selection, no camera.
-Progress goes to stdout, with a warning for every action the model was not trained on;
-takes.json lists what was written (per take: the frames of each action, the unseen actions).
+Progress goes to stdout (the blender_ops.batch logger, core.log.setup_console), with a warning for
+every action the model was not trained on; takes.json lists what was written (per take: the frames of each action, the unseen actions).
 Any failure prints "error: ..." and exits non-zero (1; 2 for bad arguments), leaving the scene as
 it was and saving nothing for it.
 """
@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import re
 import sys
 import time
@@ -44,6 +45,8 @@ _ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "blender_ops"]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
+# Named, not __name__: run as a script this module is __main__, outside the blender_ops logger.
+_log = logging.getLogger("blender_ops.batch")
 
 
 class BatchError(Exception):
@@ -155,7 +158,7 @@ def _progress_printer(index: int, total: int):
         quarter = (4 * step) // max(steps, 1)
         if last.get(level) != quarter:
             last[level] = quarter
-            print(f"[{index}/{total}]   {level:<8} {step:>3}/{steps}", flush=True)
+            _log.info(f"[{index}/{total}]   {level:<8} {step:>3}/{steps}")
 
     return report
 
@@ -278,29 +281,29 @@ def run(argv: list[str]) -> int:
                              f"(objects: {sorted(o.name for o in bpy.data.objects)[:10]})")
         check_target(target, mapping)  # a mesh or an unmappable rig fails now, not after the generation
     elif mapping != "auto":
-        print("(--mapping applies to --armature; the new SMPL-22 armatures need none)", flush=True)
+        _log.info("(--mapping applies to --armature; the new SMPL-22 armatures need none)")
     renderer = None
-    print(f"GuidedMotion batch: Blender {bpy.app.version_string}, {len(prompts)} prompt(s) -> {out}", flush=True)
+    _log.info(f"GuidedMotion batch: Blender {bpy.app.version_string}, {len(prompts)} prompt(s) -> {out}")
     backend = get_backend(args.backend, python=args.python, model_dir=args.model, device=args.device)
     manifest, framed = [], []
     try:
         t0 = time.perf_counter()
-        print(f"backend: {backend.kind} ({backend.check().get('python', '')})", flush=True)
-        print(f"backend ready in {time.perf_counter() - t0:.1f} s", flush=True)
+        _log.info(f"backend: {backend.kind} ({backend.check().get('python', '')})")
+        _log.info(f"backend ready in {time.perf_counter() - t0:.1f} s")
         for i, prompt in enumerate(prompts, 1):
-            print(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}", flush=True)
+            _log.info(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}")
             t = time.perf_counter()
             actions = backend.parse(prompt)["actions"]
             clip_of = _clip_for(clips, actions)
             guided = {j: clip_joints[key] for j, key in clip_of.items()}
             idle = sorted(map(str, set(clips) - set(clip_of.values())))
             if idle:
-                print(f"  (--clip {', '.join(idle)} not in this prompt; its actions: "
-                      f"{[a['verb'] for a in actions]})", flush=True)
+                _log.info(f"  (--clip {', '.join(idle)} not in this prompt; its actions: "
+                          f"{[a['verb'] for a in actions]})")
             unseen = _unseen(actions, guided)
             for a in unseen:
-                print(f"  warning: {a['text']}: not in the training data; give it a reference clip with "
-                      f"--clip {a['verb'].replace(' ', '_')}=FILE.bvh", flush=True)
+                _log.warning(f"  warning: {a['text']}: not in the training data; give it a reference clip with "
+                             f"--clip {a['verb'].replace(' ', '_')}=FILE.bvh")
             result = backend.generate(prompt, lambdas=_lambdas_for(actions, lambdas), seed=args.seed,
                                       n_frames=args.frames, steps=steps, local_actions=guided or None,
                                       foot_lock=args.foot_lock, placement=args.placement,
@@ -371,7 +374,7 @@ def _lambdas_for(actions: list[dict], lambdas: dict | None) -> dict | None:
     keep = {k: w for k, w in lambdas.items() if (k in verbs if isinstance(k, str) else k < len(actions))}
     dropped = sorted(map(str, set(lambdas) - set(keep)))
     if dropped:
-        print(f"  (--lambda {', '.join(dropped)} not in this prompt; its actions: {sorted(verbs)})", flush=True)
+        _log.info(f"  (--lambda {', '.join(dropped)} not in this prompt; its actions: {sorted(verbs)})")
     return keep or None
 
 
@@ -382,7 +385,7 @@ def _pick_renderer(choice: str) -> str:
     from blender_ops.take_render import workbench_available
 
     ok = workbench_available()
-    print(f"--png: {'Workbench renders' if ok else 'no Workbench render here: stick figures'}", flush=True)
+    _log.info(f"--png: {'Workbench renders' if ok else 'no Workbench render here: stick figures'}")
     return "workbench" if ok else "sticks"
 
 
@@ -411,6 +414,9 @@ def _preview(backend, joints, path: Path, label: str) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from core.log import setup_console
+
+    setup_console()  # progress on stdout with the takes written; errors on stderr
     argv = script_args(sys.argv if argv is None else argv)
     try:
         return run(argv)

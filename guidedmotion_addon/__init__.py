@@ -11,7 +11,7 @@ from . import vendor_path
 
 vendor_path.add()
 
-from . import handlers, history, library, operators, panels, preferences, properties  # noqa: E402
+from . import handlers, history, library, log, operators, panels, preferences, properties  # noqa: E402
 
 _CLASSES = (
     *properties.CLASSES,
@@ -25,6 +25,7 @@ _CLASSES = (
 
 def register():
     vendor_path.add()
+    log.install()
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
     properties.register_props()
@@ -36,4 +37,5 @@ def unregister():
     properties.unregister_props()
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)
+    log.remove()
     vendor_path.remove()

@@ -1,10 +1,12 @@
 """Turning failures into sentences a user can act on: one line in the panel, the rest (a traceback,
-a worker's last words) on the system console (stderr) for whoever debugs it."""
+a worker's last words) on the system console (stderr, through the log: guidedmotion_addon/log.py)
+for whoever debugs it."""
 from __future__ import annotations
 
-import sys
+import logging
 import traceback as _traceback
 
+_log = logging.getLogger(__name__)
 CONSOLE_NOTE = "(traceback printed to the system console)"
 
 
@@ -46,12 +48,12 @@ def user_message(exc: BaseException) -> str:
 
 
 def report_failure(exc: BaseException, traceback_text: str = "", stream=None) -> str:
-    """The one line the panel shows for `exc`; prints to `stream` (stderr) what the line leaves out.
+    """The one line the panel shows for `exc`; what the line leaves out goes to the system console
+    (logged at ERROR, console only; written to `stream` instead when one is given).
 
-    An unexpected failure prints its full traceback (`traceback_text` from the job thread, else
-    the exception's own); an expected one prints only what its message does not hold (a worker's
+    An unexpected failure gives its full traceback (`traceback_text` from the job thread, else
+    the exception's own); an expected one only what its message does not hold (a worker's
     traceback in BackendError.details, the stderr tail after the first line)."""
-    stream = stream if stream is not None else sys.stderr
     message = user_message(exc)
     first, _, rest = message.strip().partition("\n")
     extra = [rest.strip()] if rest.strip() else []
@@ -60,10 +62,12 @@ def report_failure(exc: BaseException, traceback_text: str = "", stream=None) ->
     if not is_expected(exc) and not isinstance(exc, ModuleNotFoundError):
         extra.append((traceback_text or "".join(_traceback.format_exception(exc))).rstrip())
     if extra:
-        print(f"GuidedMotion: {first}", file=stream)
-        for block in extra:
-            print(block, file=stream)
-        stream.flush()
+        text = "\n".join([f"GuidedMotion: {first}", *extra])
+        if stream is not None:
+            stream.write(text + "\n")
+            stream.flush()
+        else:  # console only: the panel and the operator's report show `first` already
+            _log.error(text, extra={"console_only": True})
         if CONSOLE_NOTE not in first:
             first = f"{first} (details in the system console)"
     return first

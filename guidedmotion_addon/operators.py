@@ -10,7 +10,7 @@ import traceback
 import bpy
 from bpy.props import BoolProperty, IntProperty
 
-from . import generation, library
+from . import generation, library, log
 from .driver import JobDriver, generate_steps, one_slice
 from .errors import report_failure
 from .jobs import DONE, SLOT
@@ -42,11 +42,13 @@ class _JobOperator:
         message = report_failure(exc, traceback_text)  # one line; an unexpected traceback goes to stderr
         settings = context.scene.guidedmotion
         settings.error, settings.busy, settings.progress = message, False, 0.0
+        log.report_to(self)
         self.report({"ERROR"}, message)
         return {"CANCELLED"}
 
     def _outcome(self, context, state):
         settings = context.scene.guidedmotion
+        log.report_to(self)  # what the job logged (core, blender_ops, the add-on), before its outcome
         if state == DONE and not settings.error:
             self.report({"INFO"}, settings.status)
             return {"FINISHED"}
@@ -92,6 +94,7 @@ class _JobOperator:
                 SLOT.clear()
                 return self._error(context, exc, traceback.format_exc())
             if state is None:
+                log.report_to(self)
                 if context.workspace is not None:
                     status = context.scene.guidedmotion.status
                     context.workspace.status_text_set(f"GuidedMotion: {status}   (Esc: cancel)")

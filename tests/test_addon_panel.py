@@ -273,3 +273,23 @@ def test_an_unexpected_failure_shows_one_line_and_prints_the_traceback(addon, ca
     assert "Traceback (most recent call last)" in err and "broken_backend" in err and "KeyError: 'joints'" in err
     log = draw("GUIDEDMOTION_PT_generate")
     assert " ".join(e[2] for e in log if e[0] == "label" and e[1].effective("alert")) == settings.error
+
+
+def test_the_log_reaches_the_console_and_the_operator_reports(addon, capsys):
+    import logging
+
+    addon.log.PANEL.drain()
+    logging.getLogger("blender_ops.worker_client").info("worker ready\nsecond line")
+    logging.getLogger("core.pipeline").warning("λ clipped")
+    logging.getLogger("core.models").debug("not shown")
+    addon.errors.report_failure(KeyError("joints"))  # its traceback: console only
+    assert addon.log.PANEL.drain() == [("INFO", "worker ready"), ("WARNING", "λ clipped")]
+    err = capsys.readouterr().err
+    assert "worker ready\nsecond line\n" in err and "λ clipped" in err and "not shown" not in err
+    assert "GuidedMotion: Unexpected KeyError" in err
+    addon_utils.disable(MODULE, default_set=True)
+    try:  # unregistered: nothing of the add-on's is left on the loggers
+        assert not any(h is addon.log.PANEL or h.name == addon.log.CONSOLE
+                       for n in addon.log.PACKAGES for h in logging.getLogger(n).handlers)
+    finally:
+        addon_utils.enable(MODULE, default_set=True)

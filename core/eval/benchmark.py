@@ -9,6 +9,7 @@ Diversity/MModality subsets. The CI therefore covers metric sampling, not genera
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -19,6 +20,8 @@ import torch
 
 from core.eval import footskate, metrics
 from core.eval.testset import EvalClip, pick_captions
+
+_log = logging.getLogger(__name__)
 
 LEVELS = ("motion", "action", "specific")
 
@@ -106,11 +109,12 @@ def _skate(features_list, joints_list) -> float:
         joints_list, [footskate.contacts_from_features(f)[: len(j) - 1] for f, j in zip(features_list, joints_list)])
 
 
-def full_vaes(model, run=None, device="cpu", log=print) -> dict:
+def full_vaes(model, run=None, device="cpu", log=None) -> dict:
     """{level: MotionVAE with encoder and decoder}. A model folder written for generation leaves
     out VAE_m and VAE_s's encoder; those come from the training run (`run`, e.g. runs/default):
     only a run whose encoder is the model's (the same latent scale), and with the model's own
     decoder where the folder has one, so the row scores the shipped decoder and not the run's."""
+    log = log or _log.info
     vaes = {lvl: model.vaes[lvl] for lvl in LEVELS if model.parts.get(f"vae_{lvl}", "full") == "full"}
     missing = [lvl for lvl in LEVELS if lvl not in vaes]
     if missing and run is not None:
@@ -177,10 +181,11 @@ def _subset(n: int, limit: int | None, seed: int) -> list[int]:
     return sorted(np.random.default_rng([seed, 7]).choice(n, limit, replace=False).tolist())
 
 
-def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=print, vae_run=None) -> Report:
+def run(pipe, evaluator, clips: list[EvalClip], settings: Settings, log=None, vae_run=None) -> Report:
     """`vae_run`: training run folder holding the VAEs the model folder leaves out (runs/default)."""
     from core.motion.features import features_to_joints
 
+    log = log or _log.info
     t_start = time.perf_counter()
     s = settings
     sc = Scorer(evaluator, clips, s)

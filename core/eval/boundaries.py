@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 import time
 from pathlib import Path
 
@@ -27,6 +27,7 @@ import numpy as np
 
 from ..alignment import align_actions, boundary_errors
 
+_log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT / ".cache" / "datasets" / "bandai"
 
@@ -97,6 +98,8 @@ def run(model_dir, data_dir=DEFAULT_DATA, split: str = "test", n: int = 50, seed
 
 
 def main(argv=None) -> int:
+    from core.log import setup_console
+
     ap = argparse.ArgumentParser(prog="python -m core.eval boundaries", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
     ap.add_argument("--data", default=str(DEFAULT_DATA), help="built dataset folder (with actions/)")
@@ -109,10 +112,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.n < 1:
         ap.error("--n must be >= 1")
+    setup_console("stderr")  # progress on stderr, the table on stdout
     res = run(args.model, args.data, split=args.split, n=args.n, seed=args.seed, steps=tuple(args.steps),
               device=args.device,
-              progress=lambda i, n, it: print(f"[{i}/{n}] {it['name']}: take {it['take']} data {it['data']}",
-                                              file=sys.stderr, flush=True))
+              progress=lambda i, n, it: _log.info(f"[{i}/{n}] {it['name']}: take {it['take']} data {it['data']}"))
     print(f"boundary error in frames (20 fps), {res['n']} compositions of {res['split']} "
           f"({len(res['skipped'])} skipped: no caption with the true number of actions), {res['seconds']} s")
     print(f"{'':6s} {'mean':>6s} {'median':>6s} {'<=10':>6s} {'n':>4s}")

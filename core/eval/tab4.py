@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -24,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from core.eval import metrics
+
+_log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parents[2]
 TARGET_FID_CHANGE = -0.10   # relative, guided vs unguided
@@ -77,10 +80,11 @@ def top3(evaluator_z: np.ndarray, text_z: np.ndarray, seed: int) -> float:
 
 
 def run(pipe, evaluator, clips, *, draws: int = 5, seed: int = 0, steps=(10, 10, 20), limit: int | None = None,
-        log=print) -> Tab4Report:
+        log=None) -> Tab4Report:
     """Tab. 4 over `draws` caption draws of the complex clips among `clips` (core.eval.testset)."""
     from core.eval.testset import pick_captions
 
+    log = log or _log.info
     if draws < 2:
         raise ValueError(f"draws must be at least 2 (the interval is over the draws), got {draws}")
     cx = [c for c in clips if c.is_complex]
@@ -147,6 +151,7 @@ def to_json(report: Tab4Report) -> dict:
 
 def main(argv=None) -> int:
     from core.eval.cli_args import add_cfg_args, apply_cfg_args, load_scoring_inputs, steps_arg
+    from core.log import setup_console
 
     ap = argparse.ArgumentParser(prog="python -m core.eval tab4", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=str(ROOT / "models" / "default"), help="model folder")
@@ -164,13 +169,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="also write the numbers here")
     ap.add_argument("--results", default=None, help="also write the table into this markdown file (docs/RESULTS.md)")
     args = ap.parse_args(argv)
-    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    setup_console("stderr")  # progress on stderr, the table on stdout
     try:
         pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split, device="cpu",
                                                      threads=args.threads, guidance=args.guidance)
         cfg_over = apply_cfg_args(pipe, args)
-        report = run(pipe, evaluator, clips, draws=args.draws, seed=args.seed, steps=args.steps, limit=args.limit,
-                     log=log)
+        report = run(pipe, evaluator, clips, draws=args.draws, seed=args.seed, steps=args.steps, limit=args.limit)
     except (ValueError, FileNotFoundError) as e:
         print(f"core.eval tab4: {e}", file=sys.stderr)
         return 2
@@ -186,7 +190,7 @@ def main(argv=None) -> int:
 
         cmd = "python -m core.eval tab4 " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[2:]))
         replace_block(args.results, BEGIN, END, [f"Command: `{cmd}`  ", "", body])
-        log(f"[tab4] wrote {args.results}")
+        _log.info(f"[tab4] wrote {args.results}")
     return 0
 
 

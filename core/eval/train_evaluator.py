@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import logging
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -28,6 +29,8 @@ from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info
 # One training loop and one checkpoint / manifest format for every trained part of the project.
 from core.train.common import atomic_write_json, data_hash, find_checkpoint, git_commit, save_checkpoint
 from core.train.loop import TrainLoop, resume_checkpoint
+
+_log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA_LICENCE = (
@@ -143,12 +146,12 @@ class EvaluatorTrainer:
 
     def __init__(self, cfg: EvaluatorConfig, tcfg: EvaluatorTrainConfig, train_items: list[dict],
                  val_items: list[dict], sentences: SentenceCache, out: Path, work: Path, *, data: Path,
-                 mean=None, std=None, minutes: float, threads: int | None, command: str | None, log=print):
+                 mean=None, std=None, minutes: float, threads: int | None, command: str | None, log=None):
         self.cfg, self.tcfg = cfg, tcfg
         self.train_items, self.val_items, self.sentences = train_items, val_items, sentences
         self.out, self.work, self.data = out, work, data
         self.minutes, self.threads, self.command = minutes, threads, command
-        self.log = log
+        self.log = log or _log.info
         self.device = torch.device("cpu")
         self.bs = min(tcfg.batch_size, len(train_items))
         self.labels = [clip_label(it["name"]) for it in train_items]
@@ -279,12 +282,13 @@ def _record(rec: dict) -> dict:
 def train(data, out, *, cfg: EvaluatorConfig | None = None, work=None, minutes: float = 8.0,
           max_epochs: int = 200, batch_size: int = 128, lr: float = 3e-4, weight_decay: float = 0.01,
           dup_threshold: float = 0.995, seed: int = 0, threads: int | None = 1, encode_sentences=None,
-          train_items=None, val_items=None, command: str | None = None, log=print) -> dict:
+          train_items=None, val_items=None, command: str | None = None, log=None) -> dict:
     """Train (or resume) and write the best epoch's evaluator to `out`. Returns the manifest.
 
     `train_items` / `val_items` (lists of dataset items) may be given instead of reading `data`;
     `encode_sentences` defaults to `core.text.TextEncoder(cfg.text_encoder).encode_sentences`.
     """
+    log = log or _log.info
     prev_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
@@ -326,6 +330,8 @@ def _train(data, out, *, cfg, work, minutes, max_epochs, batch_size, lr, weight_
 
 
 def main(argv=None) -> int:
+    from core.log import setup_console
+
     ap = argparse.ArgumentParser(prog="python -m core.eval.train_evaluator", description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="HumanML3D-layout dataset folder (train.txt, val.txt, Mean.npy ...)")
     ap.add_argument("--out", default=str(ROOT / "models" / "evaluator"))
@@ -341,6 +347,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 when other training shares the CPU)")
     ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --work")
     args = ap.parse_args(argv)
+    setup_console()  # progress and the epoch lines on stdout, as before the JSON summary
     cfg_path = Path(args.config) if args.config else ROOT / "configs" / "evaluator.json"
     cfg = EvaluatorConfig.from_json(cfg_path.read_text()) if cfg_path.is_file() else EvaluatorConfig()
     if args.fresh and args.work:

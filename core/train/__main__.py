@@ -28,6 +28,9 @@ def _load_stage(name: str):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from core.log import setup_console
+
+    setup_console()  # the stages' progress lines (RunLog, caches, warnings) on stdout
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in STAGES:
         usage = "\n".join(f"  {k:16s} {v}" for k, v in STAGES.items())

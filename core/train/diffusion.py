@@ -29,6 +29,7 @@ import argparse
 import contextlib
 import hashlib
 import json
+import logging
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -49,6 +50,8 @@ from .common import (add_run_arguments, atomic_write_json, check_run_arguments, 
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 from .losses import diffusion_loss
 from .sampling import content_class, rank_batches, sampling_weights, weighted_order
+
+_log = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
 LICENCE_NOTE = ("trained on the Bandai-Namco Research Motion Dataset (CC BY-NC 4.0; "
@@ -165,10 +168,11 @@ def _dataset_items(data: Path, split: str, max_frames: int, norm=None):
 
 
 @torch.no_grad()
-def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=print) -> dict:
+def precompute_latents(vaes, ds, batch_size: int = 32, device="cpu", log=None) -> dict:
     """mu / latent_scale of every item (epoch-0 crop of long clips) at each level."""
     from ..data import collate
 
+    log = log or _log.info
     out = {lvl: [] for lvl in LEVELS}
     lengths, caps, names, acts = [], [], [], []
     t0 = time.monotonic()
@@ -194,11 +198,12 @@ def item_action_frames(actions: list[dict], n: int) -> list[int]:
     return [max(0, min(int(a["end"]), n) - min(int(a["start"]), n)) for a in actions]
 
 
-def precompute_text(captions: list[str], encoder_name: str, log=print) -> tuple[list, list[torch.Tensor]]:
+def precompute_text(captions: list[str], encoder_name: str, log=None) -> tuple[list, list[torch.Tensor]]:
     """Parse + encode every caption: graphs and (num_nodes, D) node features."""
     from ..graph import parse_many
     from ..text import TextEncoder
 
+    log = log or _log.info
     t0 = time.monotonic()
     graphs = parse_many(captions)
     enc = TextEncoder(encoder_name, device="cpu", cache_size=16)
@@ -284,9 +289,10 @@ def cache_keys(run: Path, data: Path, split: str, encoder_name: str) -> tuple[st
     return text_key, lat_key
 
 
-def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=print) -> TrainingCache:
+def build_cache(run: Path, data: Path, split: str, vaes, encoder_name: str, log=None) -> TrainingCache:
     """Load the cache for `split` or compute and save it (rank 0 computes, the others wait).
     Training always reads the stored copy (fp16 node features), so a resumed run sees the same inputs."""
+    log = log or _log.info
     folder = run / "diffusion" / "cache"
     text_key, lat_key = cache_keys(run, data, split, encoder_name)
     rank, world, _ = dist_info()
@@ -430,14 +436,14 @@ def make_batch(cache: TrainingCache, idx: list[int], rng: np.random.Generator, d
 class DiffusionTrainer:
     def __init__(self, cfg: GuidedMotionConfig, tcfg: DiffusionTrainConfig, model: GuidedMotion,
                  train: TrainingCache, val: TrainingCache | None, out_dir: Path, *, data_dir: Path,
-                 resume: bool = False, device="cpu", command=None, log=print, train_levels=None, init_from=None,
+                 resume: bool = False, device="cpu", command=None, log=None, train_levels=None, init_from=None,
                  init_stage=None):
         from ..diffusion.scheduler import make_scheduler
 
         self.rank, self.world, _ = dist_info()
         self.cfg, self.tcfg, self.model = cfg, tcfg, model.to(device)
         self.train_cache, self.val_cache = train, val
-        self.out_dir, self.data_dir, self.device, self.log = Path(out_dir), data_dir, device, log
+        self.out_dir, self.data_dir, self.device, self.log = Path(out_dir), data_dir, device, log or _log.info
         self.command = command
         for p in model.vaes.parameters():
             p.requires_grad_(False)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -29,6 +30,8 @@ import numpy as np
 from ..models.config import LEVELS
 from ..models.io import save_model
 from .common import data_hash, git_commit, stage_summary
+
+_log = logging.getLogger(__name__)
 
 SIZE_LIMIT_MB = 40.0
 
@@ -123,8 +126,8 @@ def _size_info(out: Path) -> dict:
     size_mb = info["size_bytes"] / 2**20
     info["size_mb"] = round(size_mb, 2)
     if size_mb > SIZE_LIMIT_MB:
-        print(f"warning: the model folder's weights take {size_mb:.1f} MB (> {SIZE_LIMIT_MB:.0f} MB); "
-              "export with --fp16 or use a smaller preset", file=sys.stderr)
+        _log.warning(f"warning: the model folder's weights take {size_mb:.1f} MB (> {SIZE_LIMIT_MB:.0f} MB); "
+                     "export with --fp16 or use a smaller preset")
     return info
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shlex
 from pathlib import Path
 from types import SimpleNamespace
@@ -19,12 +20,15 @@ from ..models.config import GuidedMotionConfig
 from .common import atomic_write_json, data_hash
 from .diffusion import cached_captions, fit_length_rule, item_action_frames
 
+_log = logging.getLogger(__name__)
 
-def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> SimpleNamespace:
+
+def parsed_captions(data: Path, split: str, max_frames: int, log=None) -> SimpleNamespace:
     """lengths, item_captions (indices) and graphs of the split, parsed here (no cache)."""
     from ..data import MotionTextDataset
     from ..graph import parse_many
 
+    log = log or _log.info
     ds = MotionTextDataset(data, split, max_frames=max_frames, normalize=False, seed=0)
     lengths = [min(it["end"] - it["start"], max_frames) for it in ds.items]
     unique = sorted({c for it in ds.items for c, _ in it["captions"]})
@@ -38,10 +42,11 @@ def parsed_captions(data: Path, split: str, max_frames: int, log=print) -> Simpl
 
 
 def refit(model_dir, data, *, run=None, split: str = "train", dry_run: bool = False,
-          force: bool = False, command: str | None = None, log=print) -> GuidedMotionConfig:
+          force: bool = False, command: str | None = None, log=None) -> GuidedMotionConfig:
     """Fit the rule on DATA's split and write it into MODEL_DIR's config.json (and a note in its
     manifest.json). A data folder other than the one the manifest records is refused unless
     `force`: the lengths must be those of the data the denoisers learnt."""
+    log = log or _log.info
     model_dir, data = Path(model_dir), Path(data)
     cfg_path, man_path = model_dir / "config.json", model_dir / "manifest.json"
     for need in (cfg_path, man_path):

@@ -14,6 +14,7 @@ position from `state`, so a resumed run replays the interrupted one step for ste
 """
 from __future__ import annotations
 
+import logging
 import os
 import time
 from dataclasses import dataclass
@@ -24,6 +25,8 @@ import torch
 import torch.distributed as dist
 
 from core.train.common import find_checkpoint, load_checkpoint, lr_at, save_checkpoint
+
+_log = logging.getLogger(__name__)
 
 
 class TrainTask(Protocol):
@@ -80,11 +83,12 @@ def stop_together(local: bool, device) -> bool:
 
 
 class RunLog:
-    """A stage's log: rank 0 echoes each line (stdout by default) and appends it to `path`."""
+    """A stage's log: rank 0 echoes each line (to the core.train.loop logger by default, which the
+    command lines show on stdout) and appends it to `path`."""
 
     def __init__(self, path: str | os.PathLike, rank: int = 0, echo: Callable[[str], None] | None = None):
         self.path, self.rank = Path(path), rank
-        self.echo = echo or (lambda s: print(s, flush=True))
+        self.echo = echo or _log.info
 
     def __call__(self, msg: str) -> None:
         if self.rank != 0:

@@ -8,6 +8,7 @@ replays exactly the run that was interrupted, whichever step the checkpoint was 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sys
@@ -33,6 +34,8 @@ from core.train.common import (add_run_arguments, atomic_write_json, check_run_a
                                save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 from core.train.sampling import boosted_weights, rank_batches, weighted_order
+
+_log = logging.getLogger(__name__)
 
 ROOT_CHANNELS = slice(0, 4)      # root angular vel, XZ linear vel, height: integrated -> drift
 RIC_CHANNELS = slice(4, 67)      # 21 x 3 root-invariant joint positions
@@ -566,8 +569,8 @@ def main(args) -> int:
         # another pair, which would shift every input off what the encoder and decoder learnt.
         own = read_normalization(stored)
         if not (np.array_equal(own[0], mean) and np.array_equal(own[1], std)):
-            print(f"[vae/{args.level}] {data}'s Mean/Std differ from the ones this stage was trained with "
-                  f"({stored}); the stage keeps its own", flush=True)
+            _log.warning(f"[vae/{args.level}] {data}'s Mean/Std differ from the ones this stage was trained with "
+                         f"({stored}); the stage keeps its own")
         mean, std = own
     if init is not None:  # the trained VAE's own Mean/Std: its encoder and decoder learnt them
         mean, std = init["norm"]

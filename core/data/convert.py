@@ -46,9 +46,9 @@ def windows(n_frames: int, max_frames: int) -> list[tuple[int, int]]:
     return list(zip(edges[:-1], edges[1:]))
 
 
-def write_sequence(out: Path, name: str, joints: np.ndarray) -> int:
+def write_sequence(out: Path, name: str, joints: np.ndarray, floor_quantile: float = 0.0) -> int:
     """Features and their joints, as HumanML3D stores them (both T-1 frames). Returns the frame count."""
-    feats = joints_to_features(joints).astype(np.float32)
+    feats = joints_to_features(joints, floor_quantile=floor_quantile).astype(np.float32)
     if not np.isfinite(feats).all():
         raise ValueError(f"{name}: non-finite features")
     np.save(out / "new_joint_vecs" / f"{name}.npy", feats)

@@ -56,16 +56,20 @@ def _check_features(shape) -> None:
         raise ValueError(f"features must have shape (..., T, 263), got {tuple(shape)}")
 
 
-def joints_to_features(joints, feet_threshold: float = FOOT_CONTACT_THRESHOLD) -> np.ndarray:
+def joints_to_features(joints, feet_threshold: float = FOOT_CONTACT_THRESHOLD, floor_quantile: float = 0.0) -> np.ndarray:
     """HumanML3D features (T-1, 263) float32 of joint positions (T, 22, 3), metres, Y up, 20 fps.
 
     Follows the dataset's procedure: retarget to the uniform skeleton (scaled by leg length), put
     the lowest joint on the floor, move frame 0's root to the origin and turn it to face +Z, then
     compute the root motion, root-invariant positions, 6-D rotations, local velocities, contacts.
+    `floor_quantile` > 0 puts that quantile of the per-frame lowest joint on the floor instead of
+    the lowest joint of all frames: a capture whose feet sink through the floor for a few frames
+    (CMU jump landings, up to 23 cm) would otherwise float for the rest of the clip.
     """
     pos = uniform_skeleton(_check_joints(joints), reference_offsets())
 
-    pos[:, :, 1] -= pos[:, :, 1].min()
+    lowest = pos[:, :, 1].min(axis=1)
+    pos[:, :, 1] -= lowest.min() if floor_quantile <= 0 else np.quantile(lowest, floor_quantile)
     first = pos[0].copy()
     pos -= first[0] * np.array([1.0, 0.0, 1.0])
     # the feature code's across vector: right minus left (hips and shoulders)

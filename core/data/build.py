@@ -8,6 +8,7 @@ README and meta.json. A finished build with the same settings and source is left
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing as mp
 import shutil
 import time
@@ -176,8 +177,12 @@ def _write_composition(job) -> int:
     return write_sequence(Path(out), name, joints)
 
 
-def build(settings: BuildSettings, log=print) -> dict:
-    """Build (or find up to date) the dataset folder; returns the summary stored in meta.json."""
+logger = logging.getLogger(__name__)
+
+
+def build(settings: BuildSettings, log=logger.info) -> dict:
+    """Build (or find up to date) the dataset folder; returns the summary stored in meta.json.
+    `log`: where progress lines go (the module's logger by default)."""
     settings.validate()
     bandai.source_kind(Path(settings.src))  # a clear error before any worker starts
     if is_up_to_date(Path(settings.out), settings):

@@ -29,7 +29,7 @@ def _steps(text: str) -> tuple[int, int, int]:
 
 
 SUBCOMMANDS = {"probes": "core.eval.probes", "boundaries": "core.eval.boundaries", "slider": "core.eval.slider",
-               "tab4": "core.eval.tab4"}
+               "tab4": "core.eval.tab4", "coverage": "core.eval.coverage"}
 
 
 def main(argv=None) -> int:
@@ -87,7 +87,12 @@ def _evaluate(args, argv) -> int:
     from core.eval.cli_args import apply_cfg_args, load_scoring_inputs
     from core.eval.table import render, to_json, write_results
 
-    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
+    import logging
+
+    from core.log import setup_console
+
+    setup_console("stderr")  # progress on stderr, the table on stdout
+    log = logging.getLogger("core.eval").info
     try:
         pipe, evaluator, clips = load_scoring_inputs(args.model, args.evaluator, args.data, args.split,
                                                      device=args.device, threads=args.threads, guidance=args.guidance)

@@ -681,7 +681,12 @@ def main(argv=None) -> int:
             guidance_override(GuidanceConfig(), args.guidance)
         except ValueError as e:
             ap.error(str(e))
-    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731  progress on stderr, table on stdout
+    import logging
+
+    from core.log import setup_console
+
+    setup_console("stderr")  # progress on stderr, the table on stdout
+    log = logging.getLogger("core.eval.probes").info
 
     import torch
 

@@ -53,8 +53,37 @@ The code that produced and runs these weights is GPL-3.0-or-later (see the repos
 """
 
 
+CMU_LICENSE = """
+These weights were also trained on CMU motion with human-written descriptions:
+- Motion: CMU Graphics Lab Motion Capture Database. The data used in this project was obtained from
+  mocap.cs.cmu.edu. The database was created with funding from NSF EIA-0196217. (CMU's terms: free to
+  use, including in products; the data itself may not be resold.) Positions from the CMU conversion
+  shipped with the Action2Motion code (Guo et al., ACM MM 2020).
+- Descriptions: HumanML3D (Guo et al., CVPR 2022), KIT Motion-Language Dataset (Plappert, Mandery,
+  Asfour 2016), CMU index (B. Hahne). The HumanML3D copy came with a non-commercial licence, so these
+  weights are for non-commercial use only, like the Bandai-Namco terms above.
+"""
+
+
 def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def trained_on_cmu(data_dir) -> bool:
+    """Whether a built data folder holds the CMU build (itself, or as a part of a combined folder)."""
+    if data_dir is None:
+        return False
+    settings = _read_json(Path(data_dir) / "meta.json").get("settings", {})
+    kinds = [settings.get("kind")] + [p.get("kind") for p in settings.get("parts", [])]
+    return "cmu" in kinds
+
+
+def model_licence(data_dir) -> str:
+    """The weights' LICENSE: the Bandai-Namco terms, plus the CMU credits and terms when trained on them."""
+    if not trained_on_cmu(data_dir):
+        return MODEL_LICENSE
+    head, tail = MODEL_LICENSE.split("\nThe model implements:", 1)
+    return head + CMU_LICENSE + "\nThe model implements:" + tail
 
 
 LICENCE_LINE = "CC BY-NC 4.0 (Bandai-Namco Research Motion Dataset; Kobayashi et al. 2023, arXiv 2306.08861)"
@@ -115,7 +144,7 @@ def _export_with_folder_diffusion(run: Path, out: Path, folder: Path, *, fp16: b
     # FOLDER may be OUT: read its vocabulary before the folder is rewritten
     vocab = (folder / "vocabulary.json").read_text() if (folder / "vocabulary.json").is_file() else None
     save_model(out, model, lm.mean.cpu().numpy(), lm.std.cpu().numpy(), manifest=manifest,
-               license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
+               license_text=model_licence(lm.manifest.get("data_dir")), fp16=fp16, inference_only=not full)
     if vocab is not None:
         (out / "vocabulary.json").write_text(vocab)
     return _size_info(out)
@@ -185,7 +214,8 @@ def export_model(run, out, *, fp16: bool = False, data=None, command=None, full:
     stages = {f"vae_{l}": _stage_info(run, f"vae_{l}") for l in LEVELS}
     stages["diffusion"] = _diffusion_stage_info(run, diffusion_stage)
     manifest = _manifest(str(data_dir), data_hash(data_dir), stages, command)
-    save_model(out, model, mean, std, manifest=manifest, license_text=MODEL_LICENSE, fp16=fp16, inference_only=not full)
+    save_model(out, model, mean, std, manifest=manifest, license_text=model_licence(data_dir), fp16=fp16,
+               inference_only=not full)
     # What the model was trained on (verbs and content labels with counts): the add-on and the
     # batch warn about actions outside it.
     vocab = run / diffusion_stage / "final" / "vocabulary.json"

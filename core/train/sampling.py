@@ -23,6 +23,11 @@ def content_class(name: str) -> str:
     if name.startswith("comp_"):
         return "composition"
     mirrored, parts = _name_parts(name)
+    if parts[0] == "cmu" and len(parts) >= 3:
+        # a CMU item (core.data.cmu: cmu_<subject>_<trial>_<tag>) has no content label; its subject
+        # stands for one (a subject's trials share a theme: 13 boxes, 79 mimes, 105 jumps and
+        # steps), so the ~110 subjects are balanced against each other and the Bandai classes
+        return f"cmu-{parts[1]}"
     if len(parts) < 3:
         return name
     return mirror_label(parts[1]) if mirrored else parts[1]

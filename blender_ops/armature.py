@@ -24,7 +24,7 @@ MIN_BONE = 0.005  # metres; shorter fitted bones are taken as collapsed
 # The reference offsets put hips and collars straight out sideways, but in every HumanML3D motion
 # they sit below (hips) or above (collars) the side line, rigidly. The default rest pose uses
 # these directions (HumanML3D axes), read once off sample 012314 with rest_offsets_from_motion
-# (tests/test_blender_ops_armature.py checks them against it), so FK replays dataset motions.
+# (tests/blender_ops/test_armature.py checks them against it), so FK replays dataset motions.
 _DEFAULT_DIRECTIONS = {
     "left_hip": (0.547, -0.801, -0.243),
     "right_hip": (-0.584, -0.779, -0.228),

@@ -1,7 +1,7 @@
 """How an action is named to the user, shared by the panels and the take's notes (generation).
 
 Its own module so that generation does not import the panels, which import the library, which
-imports generation (the add-on's modules form no import loop; tests/test_layers.py checks it).
+imports generation (the add-on's modules form no import loop; tests/test_import_layers.py checks it).
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@
 #   the dataset   .cache/datasets/bandai built from ../shared/data/bandai-namco (python -m core.data build-bandai)
 #   the chroot    Debian trixie's Blender 4.3.2 binary (scripts/blender_chroot.sh build; as root: installs
 #                 debootstrap with apt-get; cached in /var/cache/guidedmotion/trixie)
-# then pytest in .venv; tests/test_bpy_versions.py runs the extension side under bpy 5.3 from there.
+# then pytest in .venv; tests/blender/test_bpy_versions.py runs the extension side under bpy 5.3 from there.
 # With CI=true (.ci/run sets it) a failed set-up step stops here, and a real-Blender test that cannot
 # run fails instead of skipping; without it those tests skip and say why.
 set -euo pipefail

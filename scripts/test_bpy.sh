@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# The extension side (tests/test_blender_ops_*.py, tests/test_addon_*.py, other bpy tests) under another
+# The extension side (tests/blender_ops/, tests/addon/, other bpy tests) under another
 # Blender version's bpy wheel, each in its own environment (scripts/bpy_env.sh), against the model that the
 # add-on's worker backend serves from .venv's Python (no torch in those environments, as in a user's
 # Blender). bpy 5.0 runs in .venv itself (scripts/test.sh); CI runs 5.3 through
-# tests/test_bpy_versions.py; 4.2 and 4.5 are run by hand and recorded in docs/BLENDER_VERSIONS.md.
+# tests/blender/test_bpy_versions.py; 4.2 and 4.5 are run by hand and recorded in docs/BLENDER_VERSIONS.md.
 #
 #   scripts/test_bpy.sh VERSION... [-- PYTEST ARGS]      e.g.  scripts/test_bpy.sh 4.2 4.5
-#   scripts/test_bpy.sh 5.3 -- tests/test_addon_panel.py  (test paths replace the default set)
+#   scripts/test_bpy.sh 5.3 -- tests/addon/test_panel.py  (test paths replace the default set)
 #
 # Ends with one line per version: "test_bpy: bpy 4.5.17 (Python 3.11.7): 97 passed, 3 deselected in 301 s".
 # Exit status: 1 when a run failed, 3 when an environment cannot be made here (no such Python), else 0.
@@ -19,13 +19,19 @@ while [[ $# -gt 0 && "$1" != "--" ]]; do versions+=("$1"); shift; done
 [[ ${#versions[@]} -gt 0 ]] || { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 2; }
 
 bash scripts/bootstrap.sh  # .venv: the worker's Python (torch + core)
-# The extension side: tests/test_blender_ops_*.py, tests/test_addon_*.py and any other test module that
-# needs bpy as a whole; not the real-binary ones (they drive the chroot's Blender from .venv).
+# The extension side: tests/blender_ops/ and tests/addon/ and any other test module that needs bpy as a
+# whole; not the real-binary ones (tests/blender/: they drive the chroot's Blender from .venv), nor the
+# three blender_ops files on the model's side of the backends (core.worker and its client, the two
+# backends' parity, blender_ops' import graph), which run from .venv only.
+model_side=(tests/blender_ops/test_worker.py tests/blender_ops/test_backend_interface.py
+            tests/blender_ops/test_backend_imports.py)
 files=()
-for f in tests/test_*.py; do
+for f in tests/*/test_*.py tests/test_*.py; do
   grep -q 'mark\.blender_binary' "$f" && continue
+  [[ " ${model_side[*]} " == *" $f "* ]] && continue
   case "$f" in
-    tests/test_blender_ops_*|tests/test_addon_*) files+=("$f") ;;
+    tests/blender_ops/*|tests/addon/*) files+=("$f") ;;
+    tests/blender/*) ;;
     *) grep -qE '^(bpy = )?pytest\.importorskip\("bpy"\)' "$f" && files+=("$f") ;;  # bpy module-wide
   esac
 done

@@ -2,7 +2,7 @@
 
 The training captions come from the phrase tables of `core.data.captions` ("raises the right
 hand", "walks forward"); a model that only reacts to those words has learnt the tables, not the
-motions. No wording here contains an action phrase of those tables (tests/test_probes.py reads
+motions. No wording here contains an action phrase of those tables (tests/core/test_probes.py reads
 them off the module and checks), and each parses into exactly one action whose verb is in the
 family's verb class, with its side (left / right / both) among the action's specifics.
 """
@@ -78,7 +78,7 @@ WORDINGS: dict[str, list[str]] = {
 }
 
 # The CMU families (core.eval.probe_checks): how users would ask for them, not in the words of the
-# CMU descriptions of their clips (tests/test_probes_cmu.py checks no four words in a row are theirs).
+# CMU descriptions of their clips (tests/core/test_probes_cmu.py checks no four words in a row are theirs).
 CMU_WORDINGS: dict[str, list[str]] = {
     "jump": ["a man springs up off the ground", "someone leaps straight up toward the ceiling",
              "a woman jumps as high as she can"],

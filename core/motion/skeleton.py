@@ -43,7 +43,7 @@ RAW_OFFSETS = np.array(
 
 # Bone lengths (metres, child to parent) of HumanML3D's uniform skeleton. Every `new_joints`
 # sample is posed on that skeleton, so these were read once off frame 0 of the reference sample
-# 012314 (../shared/data/humanml3d-reference/new_joints); tests/test_motion_features.py checks them
+# 012314 (../shared/data/humanml3d-reference/new_joints); tests/core/test_motion_features.py checks them
 # against it. Keeping them here means the core never needs the shared folder at run time.
 REFERENCE_BONE_LENGTHS = np.array(
     [

@@ -24,7 +24,7 @@ from tests.fixtures.rig_builders import (a_pose, bind_pose_bvh, build_armature, 
                                          import_bvh, mixamo_layout, smpl_tpose, unreal_layout)
 
 pytestmark = pytest.mark.bpy
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLIP = "Mdataset-1_walk_normal_001"
 HEAD, PELVIS = JOINT_NAMES.index("head"), JOINT_NAMES.index("pelvis")
 

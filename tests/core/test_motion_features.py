@@ -135,6 +135,6 @@ def test_core_motion_needs_neither_scipy_nor_torch_to_import():
     """Blender's own Python has numpy only; the add-on reads BVH clips through core.motion."""
     code = "import sys, core.motion, core.motion.bvh; print(sorted({'scipy', 'torch'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         cwd=Path(__file__).resolve().parents[1])
+                         cwd=Path(__file__).resolve().parents[2])
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 pytestmark = [pytest.mark.blender_binary, pytest.mark.slow]
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CHROOT = ROOT / "scripts" / "blender_chroot.sh"
 
 
@@ -36,7 +36,7 @@ def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path, band
     from core.models import save_random_model
 
     zip_path = build_extension.build(tmp_path / "dist")
-    from tests.test_addon_library import unpack_clips
+    from tests.addon.test_library import unpack_clips
 
     model = save_random_model(tmp_path / "model", preset="tiny")
     (tmp_path / "clips").mkdir()

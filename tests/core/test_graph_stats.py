@@ -11,7 +11,7 @@ import pytest
 from core.graph.__main__ import main
 from core.graph.stats import graph_stats, load_texts
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_load_kitml_json(shared_data):

@@ -11,7 +11,7 @@ import torch
 from core.models.vae import MotionVAE, vae_preset
 from core.train.common import atomic_write_json, save_weights
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CAPTIONS = [
     "a person walks forward then sits down",
     "a man jumps up and down",
@@ -435,7 +435,7 @@ def test_recipe_reads_key_sets_the_levels_node_kinds(tmp_path):
     from core.train.diffusion import load_recipe
 
     vaes = {lvl: vae_preset("tiny", lvl) for lvl in ("motion", "action", "specific")}
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     cfg, _ = load_recipe(root / "configs" / "diffusion_small.json", vaes)   # the shipped recipe
     assert cfg.denoiser("motion").node_kinds == (0, 1)
     assert cfg.denoiser("action").node_kinds == (0, 1) and cfg.denoiser("specific").node_kinds == (0, 1, 2)

@@ -9,7 +9,7 @@ import pytest
 from core.eval import boundaries
 from core.models import save_random_model
 
-DATA = Path(__file__).resolve().parents[1] / ".cache" / "datasets" / "bandai"
+DATA = Path(__file__).resolve().parents[2] / ".cache" / "datasets" / "bandai"
 
 
 @pytest.fixture(scope="module")

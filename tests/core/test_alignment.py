@@ -12,7 +12,7 @@ from core.alignment import align_actions, boundary_errors, frame_costs, pose_fea
 from core.data.compose import join
 from core.data.trajectory import rotate_y
 
-DATA = Path(__file__).resolve().parents[1] / ".cache" / "datasets" / "bandai"
+DATA = Path(__file__).resolve().parents[2] / ".cache" / "datasets" / "bandai"
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import pytest
 from core.eval import probes as P
 from core.eval.probe_prompts import VERB_CLASSES, WORDINGS, side_of
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("GM_BANDAI", ROOT / ".cache" / "datasets" / "bandai"))
 
 

@@ -1,5 +1,5 @@
-"""The extension side on Blender versions other than .venv's bpy 5.0: scripts/test_bpy.sh runs every
-tests/test_blender_ops_*.py and tests/test_addon_*.py file under another bpy wheel, in an environment of
+"""The extension side on Blender versions other than .venv's bpy 5.0: scripts/test_bpy.sh runs the
+tests/blender_ops/ and tests/addon/ files under another bpy wheel, in an environment of
 its own without torch (scripts/bpy_env.sh), against the model that the worker backend serves from
 .venv's Python, as in a user's Blender. The suite runs 5.3, the newest release (Python 3.13);
 GM_BPY_VERSIONS="4.2 4.5 5.3" adds the LTS runs recorded in docs/BLENDER_VERSIONS.md. And the
@@ -16,7 +16,7 @@ import pytest
 
 from tests.conftest import cannot_run
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LOCKS = {"4.2": "requirements-bpy42.lock", "4.5": "requirements-bpy45.lock", "5.0": "requirements.lock",
          "5.3": "requirements-bpy53.lock"}
 RUN_HERE = os.environ.get("GM_BPY_VERSIONS", "5.3").split()

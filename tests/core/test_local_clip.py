@@ -11,7 +11,7 @@ import pytest
 from core.motion.bvh import load_bvh
 from core.motion.skeleton import JOINT_NAMES
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLIP = "dataset-2_raise-up-both-hands_exhausted_037"  # in the built dataset's test.txt: never trained on
 PROMPT = "a person walks forward"
 SEEDS = range(4)

@@ -21,7 +21,7 @@ from core.train.common import (
 )
 from core.train.vae import VAELoss, VAETrainConfig, VAETrainer, load_normalization, load_recipe, load_trained_vae
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -16,7 +16,7 @@ from core.motion.features import joints_to_features
 from core.motion.rigs import normalize_name
 from core.motion.skeleton import JOINT_NAMES, REFERENCE_BONE_LENGTHS, bone_lengths
 
-FIXTURES = Path(__file__).parent / "fixtures" / "motion"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "motion"
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 

@@ -13,7 +13,7 @@ from core.eval import probe_checks as C
 from core.eval import probes as P
 from core.eval.probe_prompts import CMU_WORDINGS, VERB_CLASSES
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SRC = Path(os.environ.get("GM_CMU_SRC", ROOT.parent / "shared" / "data" / "cmu-mocap"))
 BUILT = ROOT / ".cache" / "datasets" / "cmu"
 

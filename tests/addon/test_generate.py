@@ -334,7 +334,7 @@ def test_keys_go_in_over_several_ticks_and_esc_between_them_changes_nothing(gm, 
 def test_library_search_by_meaning_and_a_clip_as_reference(gm, bandai_src, tmp_path):
     from blender_ops.keyframes import action_fcurves
 
-    from tests.test_addon_library import unpack_clips
+    from tests.addon.test_library import unpack_clips
 
     addon, settings = gm
     names = unpack_clips(bandai_src, tmp_path, n=4)

@@ -275,7 +275,7 @@ def test_solve_take_runs_without_bpy(scene, joints, tmp_path):
     code = f"""
 import sys, json
 sys.modules["bpy"] = None  # any bpy import fails
-sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})
 import numpy as np
 from blender_ops.pose_solver import RigRest
 from blender_ops.take_solver import RigSnapshot, solve_take

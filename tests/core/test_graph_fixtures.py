@@ -8,7 +8,7 @@ import pytest
 from core.graph import EDGE_TYPES
 from core.graph.accuracy import load_fixtures, score
 
-FIXTURES = Path(__file__).parent / "fixtures" / "graph" / "kitml_hand_checked.json"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "graph" / "kitml_hand_checked.json"
 
 
 @pytest.fixture(scope="module")

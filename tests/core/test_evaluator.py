@@ -11,7 +11,7 @@ import torch
 from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info_nce
 from core.eval import train_evaluator as te
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = EvaluatorConfig(width=32, layers=1, heads=2, ff=64, latent_dim=16, dropout=0.1, max_frames=64)
 
 

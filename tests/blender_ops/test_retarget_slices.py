@@ -13,7 +13,7 @@ from blender_ops.armature import create_smpl_armature  # noqa: E402
 from blender_ops.errors import TargetError  # noqa: E402
 from blender_ops.retarget import TakeWriter, apply_motion, capture_rig, solve_take, write_take  # noqa: E402
 
-from tests.test_blender_ops_retarget import rigify_rig  # noqa: E402
+from tests.blender_ops.test_retarget import rigify_rig  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 

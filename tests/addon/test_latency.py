@@ -1,7 +1,7 @@
 """Benchmarks (printed): click-to-keyframes for Generate and Regenerate, and the longest main-thread
 stall while a generation runs, driving the operators' start / poll / finish exactly as the modal
 timer does (every 20 ms): the longest finishing slice (key writes, history) beside the same
-regenerate with every key written in one tick. Run: pytest -m slow tests/test_addon_latency.py -s"""
+regenerate with every key written in one tick. Run: pytest -m slow tests/addon/test_latency.py -s"""
 from __future__ import annotations
 
 import sys

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLIPS = ("dataset-1_walk_sad_002", "dataset-1_bow_masculinity_001", "dataset-1_walk-back_musical_001",
          "dataset-1_dash_tired_001", "dataset-1_bye_sad_001", "dataset-1_walk-right_normal_001")
 

@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy")
 from blender_ops import keyframes  # noqa: E402
 from blender_ops.armature import edit_mode  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.bpy
 
 

@@ -1,5 +1,6 @@
 """Keyframes on the venv's bpy (5.0: layered Actions with slots), the user's Actions kept intact,
-failed takes cleaned up. The 4.2/4.3 legacy path runs in tests/test_blender_binary.py (Blender 4.3)."""
+failed takes cleaned up. The 4.2/4.3 legacy path runs in tests/blender/test_batch_in_blender_binary.py
+(Blender 4.3)."""
 from __future__ import annotations
 
 import numpy as np

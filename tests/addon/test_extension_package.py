@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("bpy")
 pytestmark = pytest.mark.bpy
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 import build_extension  # noqa: E402
 

@@ -248,7 +248,7 @@ class _RawWorker:
     def __init__(self, model_dir):
         import sys
 
-        root = Path(__file__).resolve().parents[1]
+        root = Path(__file__).resolve().parents[2]
         env = dict(os.environ, PYTHONPATH=str(root), HF_HUB_OFFLINE="1", TRANSFORMERS_OFFLINE="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "core.worker", "--model", str(model_dir), "--device", "cpu"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,

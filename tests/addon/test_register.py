@@ -117,6 +117,6 @@ def test_registers_in_a_python_without_torch(tmp_path):
     )
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), env=env)
+                          cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "ok []" in proc.stdout  # neither torch nor the core was imported

@@ -20,7 +20,7 @@ import bpy
 from . import clips
 from .checks import precheck
 from .errors import UserError, report_failure
-from .history import TAKE_TAG
+from .history import TAKE_TAG, playing
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
 from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, model_frames
 from .session import SESSION, config_from_context
@@ -306,8 +306,12 @@ def _apply_generation(context, job: Job, settings, state, ctx):
         from blender_ops.retarget import TakeWriter
 
         number = settings.take_counter + 1
-        writer = TakeWriter(target, solved, take_name(ctx["prompt"], number), scene=scene)
-        while not writer.step(FINISH_SLICE_SECONDS):  # foreach_set only; the Action is assigned last
+        writer = TakeWriter(target, solved, take_name(ctx["prompt"], number), scene=scene,
+                            set_frame_range=bool(settings.set_frame_range))
+        while True:  # foreach_set only; the Action is assigned last
+            previous = playing(target)  # what the rig plays until the last slice: the take's "before"
+            if writer.step(FINISH_SLICE_SECONDS):
+                break
             settings.status, settings.progress = "Writing keys", writer.progress
             yield from _tick(job)
         result = writer.result
@@ -327,7 +331,7 @@ def _apply_generation(context, job: Job, settings, state, ctx):
             return CANCELLED, None
         _fail(context, exc, traceback.format_exc())
         return FAILED, None
-    take = _record_take(context, settings, ctx, job, target, result, number, plan, marker_note)
+    take = _record_take(context, settings, ctx, job, target, result, number, plan, marker_note, previous)
     _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
     return DONE, take
 
@@ -407,8 +411,9 @@ def _marker_plan(scene, output, parsed, settings) -> tuple[list[tuple[str, int]]
         return None, "No timeline markers: " + report_failure(exc, traceback.format_exc())
 
 
-def _record_take(context, settings, ctx, job, target, result, number, plan, marker_note=""):
-    """Bookkeeping after the keys are in (plain property writes, nothing here can fail on input)."""
+def _record_take(context, settings, ctx, job, target, result, number, plan, marker_note="", previous=(None, "")):
+    """Bookkeeping after the keys are in (plain property writes, nothing here can fail on input).
+    `previous`: (Action, slot identifier) the armature played before the take, for History > Delete."""
     output, parsed = job.result["output"], job.result["parsed"]
     action = result.action
     action[TAKE_TAG] = number
@@ -420,6 +425,8 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     take = settings.takes.add()
     take.name, take.number = action.name, number
     take.action, take.target = action, target
+    if previous[0] is not None and previous[0] != action:
+        take.previous_action, take.previous_slot = previous[0], previous[1] or ""
     # the take's real length (Auto asks the model for it), so a regeneration keeps it
     take.prompt, take.seed, take.n_frames = ctx["prompt"], ctx["seed"], len(output.joints)
     take.steps = json.dumps(ctx["steps"])

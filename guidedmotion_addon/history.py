@@ -9,14 +9,29 @@ from bpy.props import IntProperty
 TAKE_TAG = "guidedmotion_take"
 
 
-def assign_action(obj, action):
-    """Make `action` the object's active Action (choosing its slot on Blender 4.4+)."""
+def assign_action(obj, action, slot: str = ""):
+    """Make `action` the object's active Action (on Blender 4.4+ the slot named `slot` when it has
+    one, else the first suitable slot)."""
     ad = obj.animation_data or obj.animation_data_create()
     ad.action = action
-    if hasattr(ad, "action_slot") and ad.action_slot is None:
+    if action is None or not hasattr(ad, "action_slot"):
+        return
+    chosen = next((s for s in getattr(action, "slots", []) if slot and s.identifier == slot), None)
+    if chosen is not None:
+        ad.action_slot = chosen
+    elif ad.action_slot is None:
         slots = list(getattr(ad, "action_suitable_slots", []) or [])
         if slots:
             ad.action_slot = slots[0]
+
+
+def playing(obj):
+    """(the object's active Action or None, its slot's identifier or "")."""
+    ad = getattr(obj, "animation_data", None)
+    if ad is None:
+        return None, ""
+    slot = getattr(ad, "action_slot", None)
+    return ad.action, (slot.identifier if slot is not None else "")
 
 
 def assign_take(take, scene=None) -> bool:
@@ -34,13 +49,22 @@ def assign_take(take, scene=None) -> bool:
 
 
 def delete_take(settings, index: int):
-    """Drop a take from the history; its Action goes too when the add-on made it and nothing else uses it."""
+    """Drop a take from the history; its Action goes too when the add-on made it and nothing else uses it.
+
+    An armature still playing the take gets back the Action it had before the take (the user's own,
+    or the take before), not None. A later take that had replaced this one now records that Action as
+    its previous one, so deleting takes in any order walks back to what the user had."""
     take = settings.takes[index]
     action, target = take.action, take.target
+    previous, previous_slot = take.previous_action, take.previous_slot
+    if action is not None:
+        for other in settings.takes:
+            if other.previous_action == action and other.as_pointer() != take.as_pointer():
+                other.previous_action, other.previous_slot = previous, previous_slot
     settings.takes.remove(index)
     if action is not None and action.get(TAKE_TAG) is not None:
         if target is not None and target.animation_data and target.animation_data.action == action:
-            target.animation_data.action = None
+            assign_action(target, previous, previous_slot)  # None when the rig had no Action before
         action.use_fake_user = False  # set by blender_ops when a newer take replaced it
         if action.users == 0:  # nothing else (another take, an NLA strip, a user's object) holds it
             bpy.data.actions.remove(action)

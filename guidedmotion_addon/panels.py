@@ -36,6 +36,9 @@ def draw_generate(layout, context):
     sub.active = settings.target is None
     sub.prop(settings, "create_armature")
     col.prop(settings, "foot_lock")
+    row = col.row(align=True)  # what a take may change in the scene besides the armature's Action
+    row.prop(settings, "add_markers", toggle=True)
+    row.prop(settings, "set_frame_range", toggle=True)
     col.prop(settings, "placement")
 
     busy = SLOT.busy

@@ -68,6 +68,11 @@ class GUIDEDMOTION_PG_take(bpy.types.PropertyGroup):
     markers: StringProperty(name="Markers", description="The timeline markers of this take [(name, frame)], as JSON")
     seconds: FloatProperty(name="Time", description="Click-to-keyframes time", unit="TIME_ABSOLUTE")
     number: IntProperty(name="Take")
+    # What the armature played before this take: Delete puts it back (the pointer also keeps a user's
+    # Action from being left without users while the take plays)
+    previous_action: PointerProperty(name="Previous Action", type=bpy.types.Action,
+                                     description="The Action the armature had before this take")
+    previous_slot: StringProperty(name="Previous Slot", description="That Action's slot (Blender 4.4+)")
 
 
 class GUIDEDMOTION_PG_clip(bpy.types.PropertyGroup):
@@ -111,7 +116,11 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
                                   description="Make an SMPL-22 armature when none is picked or active",
                                   default=True)
     add_markers: BoolProperty(name="Timeline Markers", default=True,
-                              description="Mark where each local action falls on the timeline")
+                              description="Mark where each local action falls on the timeline (off: the "
+                                          "timeline's markers are left as they are)")
+    set_frame_range: BoolProperty(name="Fit Scene End", default=True,
+                                  description="Set the scene's end frame to the take's last frame (off: the "
+                                              "scene's frame range is left as it is)")
     foot_lock: BoolProperty(name="Hold Planted Feet", default=True,
                             description="Bend the legs so that a foot on the floor stays put (less foot sliding; "
                                         "the body's path is kept)")

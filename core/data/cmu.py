@@ -57,7 +57,7 @@ DIRECT = [(0, _C["root"]), (1, _C["l_hip"]), (2, _C["r_hip"]), (4, _C["l_knee"])
 SPINE_FRACTIONS = (0.2385, 0.4981, 0.6021)
 # A collar as an affine mix of its neighbours, least-squares fitted on the real HumanML3D sample
 # 012314 (both sides, all frames): mean error 1.8 / 2.7 cm (left / right), at most 5.4 cm, which
-# tests/test_data_cmu.py checks. SMPL's collars sit below the neck-shoulder line, hence spine3's share.
+# tests/core/test_data_cmu.py checks. SMPL's collars sit below the neck-shoulder line, hence spine3's share.
 COLLAR_WEIGHTS = {"shoulder": 0.36, "neck": 0.34, "spine3": 0.30}
 
 _SIDE_WORDS = {"left": "right", "right": "left", "clockwise": "counterclockwise",

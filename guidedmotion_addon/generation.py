@@ -22,7 +22,7 @@ from .checks import precheck
 from .errors import UserError, report_failure
 from .history import TAKE_TAG, playing
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
-from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, model_frames
+from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, frames_for_seconds, model_frames
 from .session import SESSION, config_from_context
 from .wording import unseen_text
 
@@ -60,6 +60,26 @@ def resolve_target(context, settings):
         return None
     raise UserError("No armature to animate: pick one in Armature, make one active, "
                     "or tick 'Create SMPL-22 Armature'")
+
+
+def named_armature(name: str):
+    """The armature object called `name`, or a UserError that says what the file has."""
+    obj = bpy.data.objects.get(name)
+    armatures = sorted(o.name for o in bpy.data.objects if o.type == "ARMATURE")
+    have = f" (this file's armatures: {', '.join(armatures[:8])})" if armatures else " (this file has none)"
+    if obj is None:
+        raise UserError(f"No object named '{name}'{have}: give an armature's name, or leave armature "
+                        "empty to use the panel's Armature (or a new SMPL-22 one)")
+    if obj.type != "ARMATURE":
+        raise UserError(f"'{name}' is a {obj.type.lower()}, not an armature{have}: give an armature's name")
+    return obj
+
+
+def _seed(seed) -> int:
+    seed = int(seed)
+    if seed < 0:
+        raise UserError(f"Seed {seed} is negative: give a seed of 0 or more")
+    return seed
 
 
 def backend_config(context):
@@ -144,10 +164,17 @@ def finish_parse(context, job: Job):
 
 # ---------------------------------------------------------------- generate / regenerate
 
-def start_generate(context, regenerate: bool = False) -> Job:
-    """Check the inputs and start a generation; the scene is not touched until `finish_generate`."""
+def start_generate(context, regenerate: bool = False, *, prompt: str | None = None, seed: int | None = None,
+                   seconds: float | None = None, armature: str | None = None) -> Job:
+    """Check the inputs and start a generation; the scene is not touched until `finish_generate`.
+
+    prompt, seed, seconds, armature (an object's name): this take only, instead of the panel's
+    (None or empty: the panel's), as `guidedmotion.generate_now` gives them; not with `regenerate`."""
     settings = settings_of(context)
     settings.error = ""
+    if SLOT.busy:
+        raise UserError(f"GuidedMotion is still busy ({SLOT.kind or 'writing keys'}): wait for it to finish "
+                        "or press Cancel, then generate again")
     if regenerate:
         if not len(settings.takes):
             raise UserError("Nothing to regenerate yet: press Generate first")
@@ -159,11 +186,11 @@ def start_generate(context, regenerate: bool = False) -> Job:
                             "or press Generate for the new prompt")
         target = take.target if take.target is not None else resolve_target(context, settings)
     else:
-        prompt = _prompt(settings)
-        seed = int(settings.seed)
-        n_frames = model_frames(settings, context.scene)
+        prompt = _prompt(settings) if prompt is None or not prompt.strip() else " ".join(prompt.split())
+        seed = int(settings.seed) if seed is None else _seed(seed)
+        n_frames = model_frames(settings, context.scene) if seconds is None else frames_for_seconds(seconds)
         steps = STEP_PRESETS[settings.steps_preset]
-        target = resolve_target(context, settings)
+        target = named_armature(armature) if armature else resolve_target(context, settings)
     lambdas = _lambdas(settings, prompt)
     config = backend_config(context)
     references = clips.collect_references(settings) if lambdas is not None else {}

@@ -8,7 +8,7 @@ import time
 import traceback
 
 import bpy
-from bpy.props import BoolProperty, IntProperty
+from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 
 from . import generation, library, log
 from .driver import JobDriver, generate_steps, one_slice
@@ -157,6 +157,31 @@ class GUIDEDMOTION_OT_generate(_JobOperator, bpy.types.Operator):
     finish_steps = staticmethod(generate_steps)
 
 
+class GUIDEDMOTION_OT_generate_now(_JobOperator, bpy.types.Operator):
+    """Generate a take and return when its keys are in (scripts, background mode): the panel's Generate, waited for"""
+
+    bl_idname = "guidedmotion.generate_now"
+    bl_label = "Generate Now"
+    bl_options = {"UNDO"}
+
+    prompt: StringProperty(name="Prompt", description="What the character does (empty: the panel's prompt)")
+    seed: IntProperty(name="Seed", default=-1, min=-1, description="The take's seed (-1: the panel's seed)")
+    seconds: FloatProperty(name="Seconds", default=0.0, min=0.0,
+                           description="The take's length, 1 to 9.8 s (0: the panel's Duration, Auto by default)")
+    armature: StringProperty(name="Armature", description="Name of the armature the take goes on (empty: the "
+                                                         "panel's Armature, the active one, or a new SMPL-22)")
+
+    def start_job(self, context):
+        return generation.start_generate(
+            context, prompt=self.prompt or None, seed=None if self.seed < 0 else self.seed,
+            seconds=self.seconds or None, armature=self.armature or None)
+
+    finish_steps = staticmethod(generate_steps)
+
+    def invoke(self, context, _event):  # synchronous everywhere: the caller waits for the take
+        return self.execute(context)
+
+
 class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
     """Rank the library's clips by how close their labels and captions are to the search text (text encoder)"""
 
@@ -228,7 +253,8 @@ class GUIDEDMOTION_OT_resample(_JobOperator, bpy.types.Operator):
         return super().invoke(context, event)
 
 
-CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_search_meaning,
+CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_generate_now,
+           GUIDEDMOTION_OT_search_meaning,
            GUIDEDMOTION_OT_cancel, GUIDEDMOTION_OT_random_seed, GUIDEDMOTION_OT_resample)
 
 

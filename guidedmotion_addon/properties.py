@@ -161,8 +161,6 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
 def model_frames(settings, scene) -> int | None:
     """The duration in the model's 20 fps frames (None for Auto: the model's own length for the
     prompt); raises UserError past 9.8 s."""
-    from .errors import UserError
-
     if settings.duration_unit == "AUTO":
         return None
     if settings.duration_unit == "FRAMES":
@@ -170,6 +168,13 @@ def model_frames(settings, scene) -> int | None:
         seconds = settings.frames / fps
     else:
         seconds = settings.seconds
+    return frames_for_seconds(seconds)
+
+
+def frames_for_seconds(seconds: float) -> int:
+    """A duration in seconds as the model's 20 fps frames; raises UserError outside 1..9.8 s."""
+    from .errors import UserError
+
     n = int(round(seconds * MODEL_FPS))
     if n > MAX_MODEL_FRAMES:
         raise UserError(f"Duration {seconds:.2f} s is longer than the model's {MAX_MODEL_FRAMES / MODEL_FPS} s "

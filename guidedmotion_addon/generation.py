@@ -17,7 +17,7 @@ import traceback
 
 import bpy
 
-from . import clips
+from . import character, clips
 from .checks import precheck
 from .errors import UserError, report_failure
 from .history import TAKE_TAG, playing
@@ -309,7 +309,7 @@ def _apply_generation(context, job: Job, settings, state, ctx):
             SESSION.close()  # a crashed or confused backend: start afresh next time
         _fail(context, job.error, job.traceback)
         return state, None
-    created = writer = None
+    created = body = writer = None
     output = job.result["output"]
     scene = context.scene
     try:
@@ -322,11 +322,12 @@ def _apply_generation(context, job: Job, settings, state, ctx):
             else (None, "")
         solved = job.result["solved"]
         if target is None:
-            from blender_ops.armature import create_smpl_armature
             from blender_ops.retarget import capture_rig
 
-            # Rest pose fitted to this take's bone lengths, so the keyed armature replays it exactly.
-            target = created = create_smpl_armature(name="SMPL22", collection=scene.collection, joints=output.joints)
+            # Rest pose fitted to this take's bone lengths, so the keyed armature replays it exactly;
+            # a mannequin body on it, at the 3D cursor (beside what stands there)
+            created, body = character.create(scene, output.joints)
+            target = created
             yield from _tick(job)
             solved = yield from _solve_off_thread(capture_rig(created, scene=scene), output.joints,
                                                   output.fps or MODEL_FPS, job)
@@ -346,10 +347,7 @@ def _apply_generation(context, job: Job, settings, state, ctx):
         if writer is not None:
             writer.discard()
         if created is not None:  # leave the scene as it was
-            data = created.data
-            bpy.data.objects.remove(created, do_unlink=True)
-            if data is not None and data.users == 0:
-                bpy.data.armatures.remove(data)
+            character.remove(created, body)
         _undo_resample(settings, ctx)
         if not isinstance(exc, Exception):  # the generator closed (GeneratorExit), KeyboardInterrupt
             raise
@@ -359,6 +357,9 @@ def _apply_generation(context, job: Job, settings, state, ctx):
         _fail(context, exc, traceback.format_exc())
         return FAILED, None
     take = _record_take(context, settings, ctx, job, target, result, number, plan, marker_note, previous)
+    if created is not None:  # the next Generate goes on this character, not on a new SMPL22.001
+        settings.target = created
+        character.frame_views(context, created)
     _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
     return DONE, take
 

@@ -113,7 +113,8 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
                             description="The armature the takes go on (empty: the active armature)")
     create_armature: BoolProperty(name="Create SMPL-22 Armature",
-                                  description="Make an SMPL-22 armature when none is picked or active",
+                                  description="Make an SMPL-22 armature with a mannequin body at the 3D cursor "
+                                              "when none is picked or active (it becomes the picked Armature)",
                                   default=True)
     add_markers: BoolProperty(name="Timeline Markers", default=True,
                               description="Mark where each local action falls on the timeline (off: the "

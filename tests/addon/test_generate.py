@@ -250,14 +250,15 @@ def test_modal_tick_driver_polls_then_applies_in_slices(gm):
     job.wait(300)
     assert snapshot() == before  # the scene is untouched until the finishing ticks
     results = [driver.tick(bpy.context)]
-    assert results == [None] and len(bpy.data.objects) == len(before[0]) + 1 and not bpy.data.actions  # armature
+    # the armature and its mannequin body
+    assert results == [None] and len(bpy.data.objects) == len(before[0]) + 2 and not bpy.data.actions
     while results[-1] is None and len(results) < 2000:  # the pose solve runs off the main thread meanwhile
         results.append(driver.tick(bpy.context))
         time.sleep(0.002)
     # armature, then (solve ticks,) keys and history: at least two ticks (how many the solve and the
     # 30 ms key slices take depends on the machine; test_keys_go_in_over_several_ticks counts them)
     assert results[-1] == "DONE" and len(results) >= 2
-    assert len(settings.takes) == 1 and len(bpy.data.objects) == len(before[0]) + 1
+    assert len(settings.takes) == 1 and len(bpy.data.objects) == len(before[0]) + 2
 
     job = addon.generation.start_generate(bpy.context, regenerate=True)  # an armature to go on: solved in the job
     driver = addon.driver.JobDriver(job, addon.driver.generate_steps)

@@ -57,7 +57,12 @@ MAX_STEPS = 1000  # DDIM sub-samples the 1,000 training timesteps; more steps th
 # The sliders' range. The GAT's weights lie in (0, 1); 4 leaves room to push one action hard while
 # the guidance stays stable (docs/GUIDANCE.md). Outside it: a ValueError, never a silent NaN.
 LAMBDA_RANGE = (0.0, 4.0)
-MAX_VARIANTS = 16  # local-action samples per action; each one costs a row of the local batch
+MAX_VARIANTS = 16
+MAX_TAKE_FRAMES = 1200  # 60 s at 20 fps: longer than max_frames is made window by window (core.long_takes)
+# Auto duration goes past one window only for prompts longer than the training sequences (4 actions)
+LONG_AUTO_ACTIONS = 4
+LONG_STREAM = 2000  # seed offset of a long take's windows: (seed, 2000, window)
+EDIT_MARGIN = 10    # frames either side of an edited action's range that the re-drawn motion may use  # local-action samples per action; each one costs a row of the local batch
 _KEEP = object()  # regenerate: "keep the take's value" (None already means the default)
 
 
@@ -90,6 +95,9 @@ class GenerationRequest:
     ranges: bool = True
     foot_lock: bool = True
     placement: str | None = None
+    start_motion: Any = field(default=None, compare=False)  # joints (T, 22, 3) the take continues
+    loop: bool = False
+    in_place: bool = False
 
 
 @dataclass
@@ -112,6 +120,9 @@ class MotionResult:
     decoded_features: np.ndarray | None = None  # the decoder's own output, before foot locking
     placement: str = "whole"   # where the λ pulled: "whole" take or each action's own stretch ("timed")
     request: GenerationRequest | None = None  # what was asked for: `regenerate` starts from it
+    # a take longer than one window: [(action, start, end, the window's GenerationRequest)] in
+    # take frames (core.long_takes.layout); None for a one-window take
+    windows: list | None = None
 
 
 @dataclass
@@ -241,6 +252,21 @@ def _clip_digest(joints: np.ndarray) -> str:
     return hashlib.sha1(a.tobytes() + str(a.shape).encode()).hexdigest()
 
 
+def _continue(prev: np.ndarray, new: np.ndarray) -> np.ndarray:
+    from .long_takes import continue_from
+
+    return continue_from(prev, new)
+
+
+def _features_of(joints: np.ndarray) -> np.ndarray:
+    """(T, 263) features of joints that no decoder made (joined or spliced takes): HumanML3D's
+    procedure (T-1 rows), the last row repeated."""
+    from .motion.features import joints_to_features
+
+    f = joints_to_features(joints)
+    return np.concatenate([f, f[-1:]]).astype(np.float32)
+
+
 class GuidedMotionPipeline:
     def __init__(self, loaded: LoadedModel, text_encoder, device: torch.device, num_threads: int | None = None):
         self.loaded = loaded
@@ -325,7 +351,7 @@ class GuidedMotionPipeline:
     def parse(self, text: str) -> ParsedPrompt:
         with torch.inference_mode():
             p = self._prompt(text)
-        return ParsedPrompt(p.graph, self._default_lambdas(p), self.known_verbs(p.graph), self._n_frames(p.graph, None))
+        return ParsedPrompt(p.graph, self._default_lambdas(p), self.known_verbs(p.graph), self._take_frames(p.graph, None))
 
     def known_verbs(self, graph) -> list:
         """Per action: whether the training data had its verb (None: the model has no vocabulary.json)."""
@@ -429,6 +455,46 @@ class GuidedMotionPipeline:
         else:
             raise ValueError(f"variants must be a dict {{verb or index: variant}} or a list, got {variants!r}")
         return out
+
+    def _take_frames(self, graph, n_frames) -> int:
+        """A take's length: up to MAX_TAKE_FRAMES (made window by window past max_frames). Auto
+        (None) is the model's length rule; for a prompt of more than LONG_AUTO_ACTIONS actions the
+        rule's sum is not cut at max_frames."""
+        mx = self.cfg.max_frames
+        if n_frames is None:
+            if len(graph.actions) > LONG_AUTO_ACTIONS:
+                n = dataclasses.replace(self.cfg.length, max_frames=MAX_TAKE_FRAMES).predict_graph(graph)
+                if n > mx:
+                    return n
+            return self._n_frames(graph, None)
+        try:
+            n = int(n_frames)
+        except (TypeError, ValueError):
+            n = None
+        if isinstance(n_frames, bool) or n is None or n != n_frames or not 1 <= n <= MAX_TAKE_FRAMES:
+            raise ValueError(f"n_frames must be a whole number of frames from 1 to {MAX_TAKE_FRAMES} "
+                             f"({MAX_TAKE_FRAMES / self.cfg.fps:.0f} s at {self.cfg.fps} fps; past {mx} the take "
+                             f"is made window by window), got {n_frames!r}")
+        return n
+
+    def _start_motion(self, start_motion) -> np.ndarray | None:
+        if start_motion is None:
+            return None
+        raw = getattr(start_motion, "joints", start_motion)
+        try:
+            joints = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("start_motion must be joints (T, 22, 3) (or a core.motion.bvh.Motion), got "
+                             f"{type(start_motion).__name__}") from None
+        if joints.ndim != 3 or joints.shape[1:] != (22, 3):
+            raise ValueError(f"start_motion must be joints (T, 22, 3) in SMPL-22 order, metres, {self.cfg.fps} fps; "
+                             f"got shape {joints.shape}")
+        if len(joints) < 2:
+            raise ValueError(f"start_motion has {len(joints)} frame(s); give at least its last 2 frames "
+                             "(the join matches the last frame's velocity too)")
+        if not np.isfinite(joints).all():
+            raise ValueError("start_motion has NaN or infinite joint positions; clean the motion first")
+        return joints
 
     def _n_frames(self, graph, n_frames) -> int:
         mx = self.cfg.max_frames
@@ -646,7 +712,8 @@ class GuidedMotionPipeline:
     def generate(self, text: str, *, lambdas=None, seed: int = 0, n_frames: int | None = None,
                  steps=(50, 50, 50), local_actions: dict | None = None, n_variants: int = 1,
                  variant: int | None = None, variants=None, ranges: bool = True, foot_lock: bool = True,
-                 placement: str | None = None, callback: Callable | None = None, cancel=None) -> MotionResult:
+                 placement: str | None = None, start_motion=None, loop: bool = False, in_place: bool = False,
+                 callback: Callable | None = None, cancel=None) -> MotionResult:
         """One take. `variants` {verb or index: i} (or a list, one per action) picks variant i of
         that action's local action; actions not listed use `variant` (None: the mean of the
         n_variants). `ranges=False` skips the action ranges (and, with every lambda 0, the local
@@ -654,9 +721,13 @@ class GuidedMotionPipeline:
         (core.motion.foot_lock; the root path is kept); the decoder's own features stay in
         `decoded_features`. `placement` ("whole" or "timed"; None: the model's setting) says where
         an action's λ pulls: the whole take toward its local action, or only its own stretch, in
-        prompt order (docs/GUIDANCE.md: "timed" keeps the other actions of a sequence)."""
+        prompt order (docs/GUIDANCE.md: "timed" keeps the other actions of a sequence).
+        `n_frames` up to MAX_TAKE_FRAMES: past the model's max_frames the actions are laid out over
+        the whole take and made window by window (core.long_takes). `start_motion` (T, 22, 3): the
+        take starts at its last frame, pose, place and velocity. `loop`: the last frame's pose and
+        velocity are the first's. `in_place`: the pelvis stays put on the floor."""
         request = GenerationRequest(text, lambdas, seed, n_frames, steps, local_actions, n_variants, variant,
-                                    variants, ranges, foot_lock, placement)
+                                    variants, ranges, foot_lock, placement, start_motion, bool(loop), bool(in_place))
         return self._generate(request, callback, cancel)
 
     def regenerate(self, take: MotionResult | GenerationRequest, *, lambdas=_KEEP, variant=_KEEP, variants=_KEEP,
@@ -678,7 +749,142 @@ class GuidedMotionPipeline:
                                                    ("foot_lock", foot_lock), ("ranges", ranges)) if value is not _KEEP}
         return self._generate(dataclasses.replace(request, **changes), callback, cancel)
 
+    def edit(self, result: MotionResult, action, *, lambdas=None, seed: int | None = None,
+             callback: Callable | None = None, cancel=None) -> MotionResult:
+        """`result` with action `action` (index or verb) drawn again: at a new seed (`seed`; None:
+        the take's seed + 1 when no λ is given, else the take's) and/or a new λ (`lambdas`: that
+        action's λ as a number, or as generate takes them). Every frame more than EDIT_MARGIN
+        frames outside the action's range is kept as it was; the new stretch joins the kept frames
+        in pose and velocity (core.long_takes.splice)."""
+        from .long_takes import splice
+
+        req = result.request if isinstance(result, MotionResult) else None
+        if req is None:
+            raise ValueError("edit takes a MotionResult from generate (with its request)")
+        if not result.action_ranges:
+            raise ValueError("edit needs the take's action_ranges: generate it with ranges=True")
+        with torch.inference_mode():
+            prompt = self._prompt(req.text)
+        graph = prompt.graph
+        ks = self._action_indices(graph, action, "edit: action")
+        if len(ks) != 1:
+            raise ValueError(f"edit: {action!r} names {len(ks)} actions; give the action's index")
+        k = ks[0]
+        if lambdas is not None and not isinstance(lambdas, (dict, list, tuple)):
+            lambdas = {k: lambdas}
+        new_seed = (int(result.seed) + (1 if lambdas is None else 0)) if seed is None else int(seed)
+        T = len(result.joints)
+        start, end = result.action_ranges[k]
+        if result.windows is None:
+            full = self._resolve_lambdas(graph, result.lambdas, lambdas) if lambdas is not None else result.lambdas
+            again = self._generate(dataclasses.replace(req, lambdas=full, seed=new_seed, start_motion=None,
+                                                       loop=False), callback, cancel)
+            a, b = max(0, start - EDIT_MARGIN), min(T, end + EDIT_MARGIN)
+            seg = again.joints[a:b]
+        else:
+            # only the windows of action k are made again, each at its own new seed
+            mine = [(w, win) for w, win in enumerate(result.windows) if win[0] == k]
+            a, b = mine[0][1][1], mine[-1][1][2]
+            lam = None if lambdas is None else [self._resolve_lambdas(graph, result.lambdas, lambdas)[k]]
+            seg = None
+            for w, (_, lo, hi, sub) in mine:
+                sub = dataclasses.replace(sub, seed=self._window_seed(new_seed, w),
+                                          lambdas=lam if lam is not None else sub.lambdas)
+                r = self._generate_one(sub, callback, cancel)
+                seg = r.joints if seg is None else np.concatenate([seg, _continue(seg, r.joints)[1:]])
+            if a > 0:  # the windows after the first carry the frame they continue from
+                seg = seg[1:]
+        joints = splice(result.joints, seg, a, b).astype(np.float32)
+        new_lambdas = list(result.lambdas)
+        if lambdas is not None:
+            new_lambdas[k] = self._resolve_lambdas(graph, result.lambdas, lambdas)[k]
+        return dataclasses.replace(result, joints=joints, features=_features_of(joints), lambdas=new_lambdas,
+                                   timings={})
+
     def _generate(self, req: GenerationRequest, callback, cancel) -> MotionResult:
+        """A take of any length: one window, or (past max_frames) window by window; then the join
+        to `start_motion` and the loop closure."""
+        from .long_takes import close_loop
+
+        self._steps(req.steps), self._n_variants(req.n_variants)
+        start = self._start_motion(req.start_motion)
+        if req.loop and start is not None:
+            raise ValueError("loop=True with start_motion is not supported: a loop's first frame is its last, "
+                             "a continued take's first frame is the start motion's; drop one of them")
+        with torch.inference_mode():
+            prompt = self._prompt(req.text)
+        n = self._take_frames(prompt.graph, req.n_frames)
+        if n > self.cfg.max_frames:
+            result = self._generate_long(req, prompt, n, callback, cancel)
+        else:
+            result = self._generate_one(dataclasses.replace(req, start_motion=None, loop=False), callback, cancel)
+            result.request = req
+        if start is None and not req.loop:
+            return result
+        joints = result.joints.astype(np.float64)
+        if start is not None:
+            joints = _continue(start, joints)
+        if req.loop:
+            joints = close_loop(joints)
+        result.joints = joints.astype(np.float32)
+        result.features = _features_of(result.joints)
+        return result
+
+    @staticmethod
+    def _window_seed(seed: int, window: int) -> int:
+        return derive_seed(seed, LONG_STREAM, window) % 2 ** 31
+
+    def _generate_long(self, req: GenerationRequest, prompt: _Prompt, n_frames: int, callback, cancel) -> MotionResult:
+        """Past max_frames: every action in its own windows (core.long_takes.layout), each window a
+        take of its local description (the prompt itself for a one-action prompt) at its own seed,
+        each continuing the one before."""
+        from .long_takes import layout
+
+        t0 = time.perf_counter()
+        graph = prompt.graph
+        acts = graph.actions
+        texts = [req.text] if len(acts) <= 1 else [a.local_description or a.text for a in acts]
+        n_variants = self._n_variants(req.n_variants)
+        with torch.inference_mode():
+            subs = [self._prompt(t).graph for t in texts]
+            lambdas = (None if req.lambdas is None else
+                       self._resolve_lambdas(graph, self._default_lambdas(prompt), req.lambdas))
+            variants = self._resolve_variants(graph, req.variant, req.variants, n_variants)
+            clips = self._user_clips(graph, req.local_actions)
+        lengths = [self.cfg.length.predict_graph(g) if g.actions else self.cfg.length.min_frames for g in subs]
+        ranges, windows = layout(lengths, n_frames, self.cfg.max_frames)
+        joints, decoded, results, out_windows = None, [], {}, []
+        for w, (i, lo, hi) in enumerate(windows):
+            one = len(subs[i].actions) == 1 and len(acts) >= 1
+            sub = GenerationRequest(
+                texts[i], lambdas=[lambdas[i]] if (one and lambdas is not None) else None,
+                seed=self._window_seed(int(req.seed), w), n_frames=hi - lo + (1 if w else 0), steps=req.steps,
+                local_actions={0: clips[i]} if (one and i in clips) else None, n_variants=n_variants,
+                variant=variants[i] if (one and variants) else None, ranges=req.ranges, foot_lock=req.foot_lock,
+                placement=req.placement, in_place=req.in_place)
+            r = self._generate_one(sub, callback, cancel)
+            results.setdefault(i, r)
+            out_windows.append((i, lo, hi, sub))
+            if joints is None:
+                joints, decoded = r.joints.astype(np.float64), [r.decoded_features]
+            else:
+                joints = np.concatenate([joints, _continue(joints, r.joints)[1:]])
+                decoded.append(r.decoded_features[1:])
+        joints = joints.astype(np.float32)
+        k = len(acts)
+        first = [results[i] for i in range(len(texts))]
+        used = [r.lambdas[0] if r.lambdas else 0.0 for r in first][:k]
+        return MotionResult(
+            joints=joints, features=_features_of(joints), graph=graph, lambdas=used,
+            local_actions=[r.local_actions[0] if r.local_actions else None for r in first][:k],
+            timings={"total": time.perf_counter() - t0}, seed=int(req.seed), text=req.text,
+            fps=self.cfg.fps, action_ranges=([tuple(x) for x in ranges][:k] if req.ranges else None),
+            variants=[r.variants[0] if r.variants else None for r in first][:k], n_variants=n_variants,
+            decoded_features=np.concatenate(decoded), placement=first[0].placement, request=req,
+            windows=out_windows)
+
+    def _generate_one(self, req: GenerationRequest, callback, cancel) -> MotionResult:
+        """One window (at most max_frames): steps 1-9."""
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
         # 1. check inputs (those that need no prompt)
@@ -723,7 +929,7 @@ class GuidedMotionPipeline:
 
             # 8. decode: VAE_s -> features -> foot lock -> joints
             t = time.perf_counter()
-            decoded, feats, joints = self._decode_take(z_s, take, req.foot_lock)
+            decoded, feats, joints = self._decode_take(z_s, take, req.foot_lock, req.in_place)
             timings["decode"] = time.perf_counter() - t
 
         # 9. place: each action's frames in the take (the local actions aligned against it)
@@ -772,13 +978,20 @@ class GuidedMotionPipeline:
                                 self._noise(level, [derive_seed(seed, LEVEL_ID[level])]), n_steps,
                                 self.schedulers[level], guide=guide, callback=callback, cancel=cancel)
 
-    def _decode_take(self, z_s: torch.Tensor, take: _Take, foot_lock) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step 8: (the decoder's features, the features after foot locking, joints)."""
+    def _decode_take(self, z_s: torch.Tensor, take: _Take, foot_lock, in_place: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 8: (the decoder's features, the features after foot locking, joints). `in_place`:
+        the root's floor velocity is zeroed before the foot lock (the pelvis stays at the origin;
+        the turning stays), so the lock holds the feet against the still body."""
         from .motion.features import features_to_joints
         from .motion.foot_lock import lock_feet
 
         decoded = self._decode("specific", z_s, [take.n_frames])[0]
-        feats = lock_feet(decoded) if foot_lock else decoded  # NaN passes through: checked below
+        feats = decoded
+        if in_place:
+            feats = decoded.copy()
+            feats[:, 1:3] = 0.0  # ROOT: angular velocity, x and z velocity, height
+        feats = lock_feet(feats) if foot_lock else feats  # NaN passes through: checked below
         joints = features_to_joints(feats)
         if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
             raise RuntimeError(_diverged("decoded motion", take.lambdas))

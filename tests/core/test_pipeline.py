@@ -430,7 +430,7 @@ def test_lambda_forms_and_errors(pipe):
     with pytest.raises(ValueError, match="neither an action index nor a verb"):
         pipe.generate(TEXT, steps=FAST, lambdas={"jump": 1.0})
     with pytest.raises(ValueError, match="n_frames"):
-        pipe.generate(TEXT, steps=FAST, n_frames=500)
+        pipe.generate(TEXT, steps=FAST, n_frames=1201)  # past MAX_TAKE_FRAMES (500 is a long take now)
     with pytest.raises(ValueError, match="steps"):
         pipe.generate(TEXT, steps=(5, 5))
     with pytest.raises(ValueError, match="at most 1000 per level"):

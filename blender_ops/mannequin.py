@@ -18,7 +18,8 @@ SEGMENTS = 12  # around each capsule
 # (radius at the bone's head, radius at its tail) in metres for a 1.6 m tall figure; a bone not
 # listed gets 0.04. The head is a sphere of its own (HEAD_RADIUS).
 RADII = {
-    "pelvis": (0.13, 0.12), "spine1": (0.12, 0.12), "spine2": (0.12, 0.13), "spine3": (0.14, 0.09),
+    # the torso slimmer than a real one: SMPL-22's rest arms hang close to the spine
+    "pelvis": (0.11, 0.1), "spine1": (0.095, 0.095), "spine2": (0.095, 0.105), "spine3": (0.11, 0.07),
     "neck": (0.05, 0.05), "head": (0.05, 0.05),
     "left_collar": (0.055, 0.05), "right_collar": (0.055, 0.05),
     "left_shoulder": (0.05, 0.04), "right_shoulder": (0.05, 0.04),

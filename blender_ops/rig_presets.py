@@ -60,3 +60,18 @@ def load_mapping_file(path) -> dict[str, str]:
     if unknown:
         raise ValueError(f"the mapping file {path} names unknown joint(s) {unknown}; joints are {JOINT_NAMES}")
     return data
+
+
+def mapping_summary(bones, joint_to_bone: dict[str, str], preset: str, held=()) -> str:
+    """The mapping in one line, as the add-on's panel and the batch print it:
+    'Rigify metarig: 22 of 22 joints, 136 bones left alone' (`held`: bones no joint maps to that
+    a take keys with their reference pose; they are not left alone)."""
+    label = LABELS.get(preset) or {"custom": "Your mapping", "names": "Matched by name",
+                                   "auto": "Matched by name and hierarchy"}.get(preset, preset or "Matched by name")
+    mapped = set(joint_to_bone.values())
+    held = [b for b in held if b not in mapped]
+    alone = len([b for b in bones if b not in mapped]) - len(held)
+    line = f"{label}: {len(joint_to_bone)} of {len(JOINT_NAMES)} joints, {alone} bone{'s' * (alone != 1)} left alone"
+    if held:
+        line += f", {len(held)} held in their pose"
+    return line

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from .errors import UserError, report_failure, user_message
+from .errors import NO_MODEL, PREFERENCES, UserError, report_failure, user_message
 from .jobs import DONE, SLOT
 from .session import ADDON_ID, SESSION, BackendConfig, config_from_context
 
@@ -20,8 +20,19 @@ def precheck(config: BackendConfig) -> list[str]:
                             "<venv>/bin/python (Windows: <venv>\\Scripts\\python.exe)")
     if config.model_dir is not None and not os.path.isdir(config.model_dir):
         problems.append(f"Model folder not found: {config.model_dir}; pick the folder that holds "
-                        "config.json and the .safetensors files")
+                        f"config.json and the .safetensors files in {PREFERENCES}")
+    elif config.model_dir is None and config.kind != "worker" and not _default_model_present():
+        problems.append(NO_MODEL)
     return problems
+
+
+def _default_model_present() -> bool:
+    """Whether the model folder used when the preferences name none is there (the in-process backend's)."""
+    try:
+        from blender_ops.backend_base import default_model_dir
+    except Exception:  # the core is not importable here: the backend's own check says what is missing
+        return True
+    return default_model_dir().is_dir()
 
 
 def format_check(info: dict) -> tuple[bool, list[str]]:

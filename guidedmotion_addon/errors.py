@@ -8,6 +8,9 @@ import traceback as _traceback
 
 _log = logging.getLogger(__name__)
 CONSOLE_NOTE = "(traceback printed to the system console)"
+PREFERENCES = "Edit › Preferences › Add-ons › GuidedMotion"
+NO_MODEL = (f"No model installed yet: choose a Model Folder (the folder with config.json and the "
+            f".safetensors files) in {PREFERENCES}")
 
 
 class UserError(Exception):
@@ -39,10 +42,13 @@ def is_expected(exc: BaseException) -> bool:
 
 def user_message(exc: BaseException) -> str:
     if is_expected(exc):
-        return str(exc)
+        text = str(exc)
+        if "no default model yet" in text:  # blender_ops.backend_base.resolve_model_dir on a first run
+            return NO_MODEL
+        return text
     if isinstance(exc, ModuleNotFoundError):
         return (f"Python package '{exc.name}' is missing in Blender's Python: choose the Worker backend "
-                "in Preferences > Add-ons > GuidedMotion and point it at a Python with GuidedMotion's "
+                f"in {PREFERENCES} and point it at a Python with GuidedMotion's "
                 "requirements (press Check to test it)")
     return f"Unexpected {type(exc).__name__}: {exc} {CONSOLE_NOTE}"
 

@@ -22,9 +22,10 @@ from .checks import precheck
 from .errors import UserError, report_failure
 from .history import TAKE_TAG, playing
 from .jobs import CANCELLED, DONE, FAILED, SLOT, Job, is_cancellation
-from .properties import MAX_VARIANTS, MODEL_FPS, PLACEMENTS, STEP_PRESETS, frames_for_seconds, model_frames
+from .properties import (LAMBDA_RANGE, MAX_VARIANTS, MAX_WORDS, MODEL_FPS, PLACEMENTS, STEP_PRESETS,
+                         frames_for_seconds, mapping_key, model_frames)
 from .session import SESSION, config_from_context
-from .wording import unseen_text
+from .wording import cut_note, short_actions_note, take_label, unseen_text
 
 # Main-thread seconds of key writing per finishing tick (issue #12: no tick over 100 ms); tests set 0
 # (one bone channel per tick) to see the slices.
@@ -38,10 +39,31 @@ def settings_of(context):
 # ---------------------------------------------------------------- input checks (main thread)
 
 def _prompt(settings) -> str:
-    prompt = " ".join(settings.prompt.split())
+    return _checked_prompt(settings.prompt)
+
+
+def _checked_prompt(text: str) -> str:
+    """The prompt with its spaces tidied, or a UserError for one that has nothing to parse."""
+    prompt = " ".join(text.split())
     if not prompt:
         raise UserError("Type a description of the motion first, e.g. 'a person walks forward then sits down'")
+    if not any(ch.isalpha() for ch in prompt):  # emoji, digits, symbols: the parser reads words
+        raise UserError(f"'{prompt[:40]}' has no words to read: describe the motion in words, "
+                        "e.g. 'a person walks forward then waves'")
     return prompt
+
+
+def parse_prompt(backend, prompt: str) -> dict:
+    """backend.parse with its input errors (core.graph.clean, the pipeline's checks: ValueError) as
+    UserError, and a prompt without actions refused."""
+    try:
+        parsed = backend.parse(prompt)
+    except ValueError as exc:
+        message = str(exc)
+        raise UserError(message[:1].upper() + message[1:]) from exc
+    if not parsed.get("actions"):
+        raise _no_actions(prompt)
+    return parsed
 
 
 def _no_actions(prompt: str) -> UserError:
@@ -92,10 +114,28 @@ def backend_config(context):
 
 
 def _lambdas(settings, prompt):
-    """Slider values when the action list belongs to this prompt, else None (the GAT weights)."""
+    """Slider values when the action list belongs to this prompt, else None (the GAT weights); a
+    value outside the backend's range (core.pipeline.LAMBDA_RANGE) is refused with the allowed one."""
     if settings.parsed_prompt != prompt or not len(settings.actions):
         return None
+    lo, hi = LAMBDA_RANGE
+    for a in settings.actions:
+        if a.enabled and not lo <= float(a.lam) <= hi:
+            raise UserError(f"λ of '{a.text or a.verb}' is {a.lam:g}: give {lo:g} to {hi:g} "
+                            "(0 switches its guidance off)")
     return [float(a.lam) if a.enabled else 0.0 for a in settings.actions]
+
+
+def rig_check(target, mapping: str = "auto", snapshot=None):
+    """({joint: bone}, preset, one line for the panel) of an armature under the panel's Bone Mapping,
+    or TargetError saying what to pick instead: before the model runs."""
+    from blender_ops.retarget import capture_rig
+    from blender_ops.rig_presets import mapping_summary
+    from blender_ops.take_solver import resolve_bones
+
+    snapshot = snapshot if snapshot is not None else capture_rig(target, reference="rest")
+    joint_to_bone, preset = resolve_bones(snapshot, mapping)
+    return joint_to_bone, preset, mapping_summary(snapshot.rest.names, joint_to_bone, preset)
 
 
 def _fail(context, exc: BaseException, traceback_text: str = "") -> str:
@@ -116,22 +156,23 @@ def start_parse(context) -> Job:
 
     def work(progress, cancel):
         progress("parse", 0, 1)
-        parsed = SESSION.get(config).parse(prompt)
-        if not parsed.get("actions"):
-            raise _no_actions(prompt)
-        return parsed
+        return parse_prompt(SESSION.get(config), prompt)
 
     job = SLOT.start("parse", work, {"prompt": prompt, "scene": context.scene.name})
     _show_running(settings, job)
     return job
 
 
-def fill_actions(settings, prompt: str, actions: list[dict], frames=None):
+def fill_actions(settings, prompt: str, actions: list[dict], frames=None, graph: dict | None = None):
     """One row (text, λ slider at the GAT weight, toggle, variant) per action of the graph; `frames`:
-    the model's length for the prompt (what Auto gives), shown beside the duration."""
+    the model's length for the prompt (what Auto gives), shown beside the duration; `graph`: the
+    parse's graph dict, whose "truncated" and "text" say whether and where the parser cut the prompt."""
     from core.lambda_args import action_lambda  # standard library only; vendor/ in the extension
 
     settings.parsed_frames = int(frames or 0)
+    graph = graph or {}
+    settings.parsed_truncated = bool(graph.get("truncated", False))
+    settings.parsed_text = str(graph.get("text", "")) if settings.parsed_truncated else ""
     settings.actions.clear()
     for a in actions:
         item = settings.actions.add()
@@ -153,8 +194,9 @@ def finish_parse(context, job: Job):
     state, ctx = job.state, SLOT.context
     SLOT.clear()
     if state == DONE:
-        fill_actions(settings, ctx["prompt"], job.result["actions"], job.result.get("frames"))
+        fill_actions(settings, ctx["prompt"], job.result["actions"], job.result.get("frames"), job.result.get("graph"))
         _show_done(settings, f"Parsed {len(settings.actions)} action(s)")
+        settings.info = "\n".join(prompt_notes(settings, _planned_frames(settings, context.scene)))
     elif state == CANCELLED:
         _show_done(settings, "Parse cancelled")
     else:
@@ -186,7 +228,7 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
                             "or press Generate for the new prompt")
         target = take.target if take.target is not None else resolve_target(context, settings)
     else:
-        prompt = _prompt(settings) if prompt is None or not prompt.strip() else " ".join(prompt.split())
+        prompt = _prompt(settings) if prompt is None or not prompt.strip() else _checked_prompt(prompt)
         seed = int(settings.seed) if seed is None else _seed(seed)
         n_frames = model_frames(settings, context.scene) if seconds is None else frames_for_seconds(seconds)
         steps = STEP_PRESETS[settings.steps_preset]
@@ -198,18 +240,19 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
     foot_lock = bool(settings.foot_lock)
     placement = PLACEMENTS[settings.placement]
     snapshot = None
-    if target is not None:  # main thread: the rig as plain data; a wrong target is refused before the model runs
-        from blender_ops.retarget import capture_rig
+    mapping = mapping_key(settings)
+    rig_line = ""
+    if target is not None:  # main thread: the rig as plain data; a wrong target or mapping is refused
+        from blender_ops.retarget import capture_rig  # before the model runs
 
         snapshot = capture_rig(target, scene=context.scene)
+        rig_line = rig_check(target, mapping, snapshot)[2]
 
     def work(progress, cancel):
         backend = SESSION.get(config)
         parsed = None
         if lambdas is None:  # prompt not parsed yet: parse inside the job, sliders filled at the end
-            parsed = backend.parse(prompt)
-            if not parsed.get("actions"):
-                raise _no_actions(prompt)
+            parsed = parse_prompt(backend, prompt)
         local_actions = clips.load_references(references)
         output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
                                   local_actions=local_actions or None, variants=variants,
@@ -219,13 +262,13 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
             from blender_ops.take_solver import solve_take
 
             progress("retarget", 0, 1)
-            solved = solve_take(snapshot, output.joints, fps=output.fps or MODEL_FPS)
+            solved = solve_take(snapshot, output.joints, fps=output.fps or MODEL_FPS, mapping=mapping)
         return {"parsed": parsed, "output": output, "solved": solved}
 
     job = SLOT.start("regenerate" if regenerate else "generate", work, {
         "prompt": prompt, "seed": seed, "steps": list(steps),
         "target": target.name if target is not None else "", "scene": context.scene.name,
-        "variants": variants or {},
+        "variants": variants or {}, "rig_line": rig_line,
     })
     _show_running(settings, job)
     return job
@@ -360,7 +403,8 @@ def _apply_generation(context, job: Job, settings, state, ctx):
     if created is not None:  # the next Generate goes on this character, not on a new SMPL22.001
         settings.target = created
         character.frame_views(context, created)
-    _show_done(settings, f"{take.name}: {take.n_frames} frames in {take.seconds:.1f} s")
+    _show_done(settings, f"Take {number} ({take.label}): {take.n_frames / MODEL_FPS:.1f} s, "
+                         f"keys in after {take.seconds:.1f} s")
     return DONE, take
 
 
@@ -447,7 +491,7 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     action[TAKE_TAG] = number
     settings.take_counter = number
     if parsed is not None:
-        fill_actions(settings, ctx["prompt"], parsed["actions"], parsed.get("frames"))
+        fill_actions(settings, ctx["prompt"], parsed["actions"], parsed.get("frames"), parsed.get("graph"))
     elif output.actions and settings.parsed_prompt == ctx["prompt"]:
         _update_known(settings, output.actions)
     take = settings.takes.add()
@@ -462,6 +506,7 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     take.variants = json.dumps({str(k): int(v) for k, v in (ctx.get("variants") or {}).items()})
     take.action_ranges = json.dumps([[int(s), int(e)] for s, e in (output.action_ranges or [])])
     take.seconds = time.perf_counter() - job.started  # click to keyframes
+    take.label = take_label(ctx["seed"], _verbs(output, parsed, settings), output.lambdas or [])
     settings["active_take"] = len(settings.takes) - 1  # raw: the TakeWriter already assigned it
     if plan is not None:
         take.markers = json.dumps(plan)
@@ -469,10 +514,31 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
 
         place_markers(context.scene, plan)
     notes = [unseen_note(settings), marker_note]
-    if getattr(result, "unmapped_bones", None):
-        notes.append(f"{len(result.unmapped_bones)} bone(s) of '{target.name}' had no SMPL joint and were left alone")
-    settings.info = "; ".join(n for n in notes if n)
+    notes += prompt_notes(settings, len(output.joints), output.action_ranges, _verbs(output, parsed, settings))
+    if getattr(result, "mapping", None):
+        from blender_ops.rig_presets import mapping_summary
+
+        bones = [b.name for b in target.data.bones]
+        notes.append(f"{target.name}: " + mapping_summary(bones, result.mapping, result.preset, result.held_bones))
+    settings.info = "\n".join(n for n in notes if n)
     return take
+
+
+def _planned_frames(settings, scene) -> int:
+    """The take's length in model frames as the panel stands (Auto: the model's length for the prompt)."""
+    try:
+        return model_frames(settings, scene) or settings.parsed_frames
+    except UserError:  # a duration the panel already says is wrong
+        return settings.parsed_frames
+
+
+def prompt_notes(settings, n_frames: int, ranges=None, verbs=()) -> list[str]:
+    """The warnings of a parse or a take: the prompt cut at the parser's word limit, actions under 1 s."""
+    notes = []
+    if settings.parsed_truncated:
+        notes.append(cut_note(settings.parsed_text, MAX_WORDS))
+    notes.append(short_actions_note(len(settings.actions), int(n_frames or 0), MODEL_FPS, ranges, list(verbs)))
+    return [n for n in notes if n]
 
 
 def _update_known(settings, actions):

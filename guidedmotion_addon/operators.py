@@ -51,6 +51,8 @@ class _JobOperator:
         log.report_to(self)  # what the job logged (core, blender_ops, the add-on), before its outcome
         if state == DONE and not settings.error:
             self.report({"INFO"}, settings.status)
+            if settings.info:  # the take's warnings (prompt cut, short actions, the rig's mapping)
+                self.report({"WARNING"}, settings.info.replace("\n", "; "))
             return {"FINISHED"}
         if settings.error:
             self.report({"ERROR"}, settings.error)
@@ -167,7 +169,7 @@ class GUIDEDMOTION_OT_generate_now(_JobOperator, bpy.types.Operator):
     prompt: StringProperty(name="Prompt", description="What the character does (empty: the panel's prompt)")
     seed: IntProperty(name="Seed", default=-1, min=-1, description="The take's seed (-1: the panel's seed)")
     seconds: FloatProperty(name="Seconds", default=0.0, min=0.0,
-                           description="The take's length, 1 to 9.8 s (0: the panel's Duration, Auto by default)")
+                           description="The take's length, 1 to 60 s (0: the panel's Duration, Auto by default)")
     armature: StringProperty(name="Armature", description="Name of the armature the take goes on (empty: the "
                                                          "panel's Armature, the active one, or a new SMPL-22)")
 
@@ -275,4 +277,23 @@ class GUIDEDMOTION_OT_select_action(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = CLASSES + (GUIDEDMOTION_OT_select_action,)
+class GUIDEDMOTION_OT_show_text(bpy.types.Operator):
+    """Copy this message to the clipboard"""
+
+    bl_idname = "guidedmotion.show_text"
+    bl_label = "Message"
+    bl_options = {"INTERNAL"}
+
+    text: StringProperty(name="Text", options={"SKIP_SAVE"})
+
+    @classmethod
+    def description(cls, _context, props):
+        return props.text or cls.__doc__  # the whole message, however narrow the sidebar
+
+    def execute(self, context):
+        context.window_manager.clipboard = self.text
+        self.report({"INFO"}, "Message copied to the clipboard")
+        return {"FINISHED"}
+
+
+CLASSES = CLASSES + (GUIDEDMOTION_OT_select_action, GUIDEDMOTION_OT_show_text)

@@ -4,16 +4,19 @@ Each panel's draw is a plain function of (layout, context) so it can be drawn on
 """
 from __future__ import annotations
 
+import math
+
 import bpy
 
 from . import library
 from .jobs import SLOT
-from .properties import MAX_MODEL_FRAMES, MODEL_FPS
-from .wording import action_label, unseen_text
+from .properties import MAX_TAKE_FRAMES, MIN_TAKE_FRAMES, MODEL_FPS, duration_problem, mapping_key, scene_seconds
+from .wording import action_label, fit, line_width, unseen_text, wrap
 
 
 def draw_generate(layout, context):
     settings = context.scene.guidedmotion
+    width = line_width(context)
     col = layout.column()
     col.prop(settings, "prompt", text="")
     row = col.row(align=True)
@@ -23,10 +26,9 @@ def draw_generate(layout, context):
         row.label(text=f"{frames / MODEL_FPS:.1f} s from the prompt" if frames else "Length from the prompt")
     else:
         row.prop(settings, "seconds" if settings.duration_unit == "SECONDS" else "frames", text="")
-    if settings.duration_unit == "FRAMES":
-        fps = context.scene.render.fps / context.scene.render.fps_base
-        if settings.frames / fps * MODEL_FPS > MAX_MODEL_FRAMES:
-            col.label(text=f"At most {int(MAX_MODEL_FRAMES / MODEL_FPS * fps)} frames at {fps:g} fps", icon="ERROR")
+    problem = _duration_problem(settings, context.scene)
+    if problem:  # said, not clamped: the field keeps what was typed
+        draw_message(col, problem, width, icon="ERROR", alert=True)
     row = col.row(align=True)
     row.prop(settings, "seed")
     row.operator("guidedmotion.random_seed", text="", icon="FILE_REFRESH")
@@ -35,6 +37,7 @@ def draw_generate(layout, context):
     sub = col.row()
     sub.active = settings.target is None
     sub.prop(settings, "create_armature")
+    draw_rig(col, context, width)
     col.prop(settings, "foot_lock")
     row = col.row(align=True)  # what a take may change in the scene besides the armature's Action
     row.prop(settings, "add_markers", toggle=True)
@@ -52,35 +55,127 @@ def draw_generate(layout, context):
     regen = row.row(align=True)
     regen.enabled = len(settings.takes) > 0
     regen.operator("guidedmotion.generate", text="Regenerate", icon="FILE_REFRESH").regenerate = True
-
-    if busy or settings.busy:
-        box = col.box()
-        if hasattr(box, "progress"):
-            box.progress(factor=settings.progress, type="BAR", text=settings.status or "Working...")
-        else:
-            box.label(text=settings.status or "Working...")
-        box.operator("guidedmotion.cancel", icon="CANCEL")
-    elif settings.status:
-        col.label(text=settings.status, icon="INFO")
+    draw_status(col, settings, busy or settings.busy, width)
     if settings.error:
         box = col.box()
         box.alert = True
-        for i, line in enumerate(_wrap(settings.error, 48)):
-            box.label(text=line, icon="ERROR" if i == 0 else "BLANK1")
-    if settings.info:
-        col.label(text=settings.info, icon="INFO")
+        draw_message(box, settings.error, width - 2, icon="ERROR", copy=True)
+    for note in settings.info.splitlines():
+        draw_message(col, note, width, icon="INFO")
 
 
-def _wrap(text: str, width: int) -> list[str]:
-    """The sidebar does not wrap labels: split long messages into lines."""
-    lines, line = [], ""
-    for word in text.split():
-        if line and len(line) + 1 + len(word) > width:
-            lines.append(line)
-            line = word
+STATUS_LINES = 2  # the status box's text rows, busy or idle: the rows under it never move
+
+
+def draw_status(layout, settings, busy: bool, width: int):
+    """The same box busy or idle: a progress bar or the status (at most STATUS_LINES lines, the
+    full text in the tooltip when cut), then Cancel, enabled only while something runs."""
+    box = layout.box()
+    col = box.column(align=True)
+    if busy:
+        text = fit(settings.status or "Working...", width - 2, 1)[0]
+        if hasattr(col, "progress"):
+            col.progress(factor=settings.progress, type="BAR", text=text)
         else:
-            line = f"{line} {word}".strip()
-    return lines + [line] if line else lines
+            col.label(text=text, icon="TIME")
+        lines = ["Esc or Cancel stops it; the scene changes only at the end"]
+    else:
+        lines = fit(settings.status, width - 2, STATUS_LINES) if settings.status else ["Ready"]
+        if wrap(settings.status, width - 2)[STATUS_LINES:]:  # cut: the whole text on hover
+            op = col.operator("guidedmotion.show_text", text=lines[0], icon="INFO", emboss=False)
+            op.text = settings.status
+            lines = lines[1:]
+        else:
+            col.label(text=lines[0], icon="INFO")
+            lines = lines[1:]
+    for n in range(STATUS_LINES - 1):
+        col.label(text=wrap(lines[n], width - 2)[0] if n < len(lines) else "", icon="BLANK1")
+    row = box.row()
+    row.enabled = busy
+    row.operator("guidedmotion.cancel", icon="CANCEL")
+
+
+def draw_message(layout, text: str, width: int, icon: str = "INFO", alert: bool = False, copy: bool = False):
+    """`text` wrapped to the sidebar's width, the icon on its first line; `copy`: a button that puts
+    the whole text on the clipboard (its tooltip shows it too)."""
+    col = layout.column(align=True)
+    col.alert = alert
+    for i, line in enumerate(wrap(text, max(width - 4, 12))):
+        col.label(text=line, icon=icon if i == 0 else "BLANK1")
+    if copy:
+        op = col.operator("guidedmotion.show_text", text="Copy Message", icon="COPYDOWN", emboss=False)
+        op.text = text
+
+
+def _duration_problem(settings, scene) -> str:
+    seconds = scene_seconds(settings, scene)
+    if seconds is None:
+        return ""
+    problem = duration_problem(seconds)
+    if problem and settings.duration_unit == "FRAMES":
+        fps = scene.render.fps / scene.render.fps_base
+        return (f"{settings.frames} frames at {fps:g} fps is {seconds:.1f} s: give "
+                f"{int(math.ceil(MIN_TAKE_FRAMES / MODEL_FPS * fps))} to "
+                f"{int(MAX_TAKE_FRAMES / MODEL_FPS * fps)} frames (1 to {MAX_TAKE_FRAMES / MODEL_FPS:g} s)")
+    return problem
+
+
+def panel_armature(context):
+    """The armature a take would go on (the picked one, else the active one), or None."""
+    settings = context.scene.guidedmotion
+    if settings.target is not None:
+        return settings.target
+    view_layer = getattr(context, "view_layer", None)
+    active = view_layer.objects.active if view_layer is not None else None
+    return active if active is not None and active.type == "ARMATURE" else None
+
+
+_RIG_LINES: dict = {}  # (armature, its bones, mapping) -> (ok, line): worked out once, not on every redraw
+
+
+def rig_line(obj, mapping: str) -> tuple[bool, str]:
+    """(the mapping works, one line: 'Rigify metarig: 22 of 22 joints, 136 bones left alone' or what
+    is wrong) for an armature under a Bone Mapping, from its bone names and tree (no scene update)."""
+    bones = obj.data.bones
+    names = tuple(b.name for b in bones)
+    key = (obj.name, names, tuple(b.parent.name if b.parent else "" for b in bones), mapping)
+    if key not in _RIG_LINES:
+        _RIG_LINES[key] = _rig_line(obj.name, list(names), [names.index(p) if p else -1 for p in key[2]], mapping)
+        while len(_RIG_LINES) > 32:
+            _RIG_LINES.pop(next(iter(_RIG_LINES)))
+    return _RIG_LINES[key]
+
+
+def _rig_line(name: str, names: list[str], parents: list[int], mapping: str) -> tuple[bool, str]:
+    try:
+        from blender_ops.rig_presets import mapping_summary, resolve_mapping
+    except Exception as exc:  # the core is not importable: Generate says what is missing
+        return False, f"Bone mapping unknown ({type(exc).__name__}: {exc})"
+    if not names:
+        return False, f"'{name}' has no bones: pick a character rig"
+    try:
+        joint_to_bone, preset = resolve_mapping(names, mapping, parents)
+    except ValueError as exc:
+        return False, str(exc)
+    if not joint_to_bone:
+        return False, (f"No bone of '{name}' matches a body joint: pick its kind of rig in Bone Mapping, "
+                       "or rename its bones")
+    if "pelvis" not in joint_to_bone:
+        return False, f"No bone of '{name}' matches the pelvis/hips: pick its kind of rig in Bone Mapping"
+    return True, mapping_summary(names, joint_to_bone, preset)
+
+
+def draw_rig(layout, context, width: int):
+    """The Bone Mapping choice and what it gives on the armature, before anything runs."""
+    settings = context.scene.guidedmotion
+    obj = panel_armature(context)
+    row = layout.row()
+    row.active = obj is not None
+    row.prop(settings, "rig_mapping", text="Bones")
+    if obj is None:
+        return
+    ok, line = rig_line(obj, mapping_key(settings))
+    draw_message(layout, line, width, icon="ARMATURE_DATA" if ok else "ERROR", alert=not ok)
 
 
 def draw_unseen(layout, settings, index: int, item):
@@ -90,7 +185,7 @@ def draw_unseen(layout, settings, index: int, item):
         col.label(text=f"{action_label(item)} — not in the training data: guided by your clip", icon="INFO")
         return
     col.alert = True
-    for n, line in enumerate(_wrap(unseen_text(item), 44)):
+    for n, line in enumerate(wrap(unseen_text(item), line_width(bpy.context, 30))):
         col.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
     offers = layout.column(align=True)
     matches = library.clips_for_verb(settings, item.verb or item.text)
@@ -172,7 +267,10 @@ def draw_history(layout, context):
     row.operator("guidedmotion.take_delete", text="Delete", icon="TRASH").index = -1
     if 0 <= settings.active_take < len(settings.takes):
         take = settings.takes[settings.active_take]
-        col.label(text=f"Seed {take.seed}, λ {take.lambdas}, {take.seconds:.1f} s")
+        width = line_width(context)
+        draw_message(col, take.prompt, width, icon="TEXT")
+        draw_message(col, f"{take.label or take.name}, {take.n_frames / MODEL_FPS:.1f} s; Action "
+                          f"'{take.action.name if take.action else '(deleted)'}'", width, icon="BLANK1")
 
 
 class GUIDEDMOTION_UL_clips(bpy.types.UIList):
@@ -186,7 +284,8 @@ class GUIDEDMOTION_UL_clips(bpy.types.UIList):
 class GUIDEDMOTION_UL_takes(bpy.types.UIList):
     def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_prop, _index):
         icon = "ACTION" if item.action is not None else "ERROR"
-        layout.label(text=item.action.name if item.action is not None else f"{item.name} (deleted)", icon=icon)
+        text = item.label or item.name  # seed and λ tell a prompt's takes apart; older takes: the Action's name
+        layout.label(text=f"{item.number}. {text}" + ("" if item.action is not None else " (deleted)"), icon=icon)
 
 
 class _SidebarPanel:

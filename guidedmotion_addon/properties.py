@@ -6,7 +6,11 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 MODEL_FPS = 20  # core.motion.skeleton.FPS; not imported: core may be absent from Blender's Python
-MAX_MODEL_FRAMES = 196  # core.motion.skeleton.MAX_FRAMES (9.8 s)
+MAX_MODEL_FRAMES = 196  # core.motion.skeleton.MAX_FRAMES (9.8 s): one window of the model
+MAX_TAKE_FRAMES = 1200  # core.pipeline.MAX_TAKE_FRAMES (60 s): longer takes are made window by window
+MIN_TAKE_FRAMES = MODEL_FPS  # 1 s
+LAMBDA_RANGE = (0.0, 4.0)  # core.pipeline.LAMBDA_RANGE: the λ the backend accepts (tests/addon check they agree)
+MAX_WORDS = 75  # core.graph.clean.MAX_WORDS: the parser reads no more of a prompt
 STEP_PRESETS = {"DRAFT": (10, 10, 20), "FINAL": (50, 50, 50)}
 MAX_VARIANTS = 16  # core.pipeline.MAX_VARIANTS (local-action samples per action); Resample wraps past it
 # the panel's "λ Pulls" choice -> generate(placement=) (None: the model folder's setting)
@@ -26,7 +30,7 @@ class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
     gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action (a sequence's actions share 1, half of it evenly)")
     lam: FloatProperty(
         name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance; past 0.75 (the shipped model), under Own Stretch, the action also gets more of the take)",
-        default=1.0, min=0.0, max=10.0, soft_max=2.0, precision=3,
+        default=1.0, min=LAMBDA_RANGE[0], max=LAMBDA_RANGE[1], soft_max=2.0, precision=3,
     )
     enabled: BoolProperty(name="Use", description="Guide the motion with this local action", default=True)
     variant: IntProperty(name="Variant", description="Which sample of this local action guides the motion "
@@ -68,6 +72,7 @@ class GUIDEDMOTION_PG_take(bpy.types.PropertyGroup):
     markers: StringProperty(name="Markers", description="The timeline markers of this take [(name, frame)], as JSON")
     seconds: FloatProperty(name="Time", description="Click-to-keyframes time", unit="TIME_ABSOLUTE")
     number: IntProperty(name="Take")
+    label: StringProperty(name="Label", description="How the history names the take: its seed and each action's λ")
     # What the armature played before this take: Delete puts it back (the pointer also keeps a user's
     # Action from being left without users while the take plays)
     previous_action: PointerProperty(name="Previous Action", type=bpy.types.Action,
@@ -91,6 +96,30 @@ def _take_selected(self, context):
         assign_take(self.takes[self.active_take], self.id_data)  # id_data: the scene these settings are on
 
 
+_MAPPING_ITEMS: list = []  # kept alive: Blender does not copy the strings of a dynamic enum
+
+
+def _mapping_items(_self, _context):
+    """"Auto", then the rigs of the one rig table (blender_ops.rig_presets), then name matching."""
+    if not _MAPPING_ITEMS:
+        items = [("AUTO", "Auto", "Find the kind of rig from its bone names (else match names and hierarchy)")]
+        try:
+            from blender_ops.rig_presets import LABELS, PRESETS
+        except Exception:  # the core is not importable here: Auto only, the take says what went wrong
+            PRESETS, LABELS = {}, {}
+        items += [(key.upper(), LABELS.get(key, key), f"Bone names of the {LABELS.get(key, key)} rig")
+                  for key in sorted(PRESETS)]
+        items.append(("NAMES", "By Name and Hierarchy", "Match body parts in the bone names and the bone tree "
+                                                        "(a rig no preset knows)"))
+        _MAPPING_ITEMS.extend(items)
+    return _MAPPING_ITEMS
+
+
+def mapping_key(settings) -> str:
+    """The panel's Bone Mapping as blender_ops.rig_presets.resolve_mapping takes it ("auto", "names", a preset)."""
+    return settings.rig_mapping.lower() if settings.rig_mapping else "auto"
+
+
 class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does, e.g. 'a person walks forward then sits down'")
     duration_unit: EnumProperty(
@@ -100,9 +129,13 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
                ("SECONDS", "Seconds", ""), ("FRAMES", "Frames", "Frames at the scene's frame rate")],
         default="AUTO",
     )
-    seconds: FloatProperty(name="Duration", default=6.0, min=1.0, max=MAX_MODEL_FRAMES / MODEL_FPS,
-                           unit="TIME_ABSOLUTE", precision=2)
-    frames: IntProperty(name="Duration", description="Length in scene frames (at most 9.8 s)", default=144, min=1)
+    # Soft range only: a length outside 1-60 s is kept as typed and the panel says what is allowed
+    # (a hard range would clamp it without a word)
+    seconds: FloatProperty(name="Duration", description="Length of the take, 1 to 60 s (past 9.8 s it is made "
+                                                         "window by window)",
+                           default=6.0, min=0.0, max=3600.0, soft_min=MIN_TAKE_FRAMES / MODEL_FPS,
+                           soft_max=MAX_TAKE_FRAMES / MODEL_FPS, unit="TIME_ABSOLUTE", precision=2)
+    frames: IntProperty(name="Duration", description="Length in scene frames (1 to 60 s)", default=144, min=0)
     seed: IntProperty(name="Seed", default=0, min=0)
     steps_preset: EnumProperty(
         name="Quality",
@@ -122,6 +155,10 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     set_frame_range: BoolProperty(name="Fit Scene End", default=True,
                                   description="Set the scene's end frame to the take's last frame (off: the "
                                               "scene's frame range is left as it is)")
+    rig_mapping: EnumProperty(
+        name="Bone Mapping", items=_mapping_items,
+        description="Which bone of the armature each body joint drives: Auto finds the rig's kind from its bone "
+                    "names (else matches names and hierarchy); or pick the kind of rig")
     foot_lock: BoolProperty(name="Hold Planted Feet", default=True,
                             description="Bend the legs so that a foot on the floor stays put (less foot sliding; "
                                         "the body's path is kept)")
@@ -141,6 +178,9 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
     active_action: IntProperty()
     parsed_prompt: StringProperty(description="The prompt the action list belongs to")
     parsed_frames: IntProperty(description="The model's length for the parsed prompt (Auto duration), 0: unknown")
+    parsed_text: StringProperty(description="The words of the prompt the parser read (cut to its first words "
+                                            "when the prompt was longer)")
+    parsed_truncated: BoolProperty(description="The parser cut the prompt (too many words)")
 
     takes: CollectionProperty(type=GUIDEDMOTION_PG_take)
     active_take: IntProperty(update=_take_selected)
@@ -161,7 +201,7 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
 
 def model_frames(settings, scene) -> int | None:
     """The duration in the model's 20 fps frames (None for Auto: the model's own length for the
-    prompt); raises UserError past 9.8 s."""
+    prompt); raises UserError outside 1..60 s."""
     if settings.duration_unit == "AUTO":
         return None
     if settings.duration_unit == "FRAMES":
@@ -172,17 +212,34 @@ def model_frames(settings, scene) -> int | None:
     return frames_for_seconds(seconds)
 
 
+def duration_problem(seconds: float) -> str:
+    """What is wrong with a take of `seconds` ("" when it can be made): the panel shows it, Generate refuses."""
+    n = int(round(seconds * MODEL_FPS))
+    if n > MAX_TAKE_FRAMES:
+        return (f"Duration {seconds:.2f} s is longer than a take can be: at most {MAX_TAKE_FRAMES / MODEL_FPS:g} s "
+                f"({MAX_TAKE_FRAMES} frames at {MODEL_FPS} fps); shorten it")
+    if n < MIN_TAKE_FRAMES:
+        return f"Duration {seconds:.2f} s is too short: give at least {MIN_TAKE_FRAMES / MODEL_FPS:g} s"
+    return ""
+
+
+def scene_seconds(settings, scene) -> float | None:
+    """The panel's duration in seconds (None for Auto)."""
+    if settings.duration_unit == "AUTO":
+        return None
+    if settings.duration_unit == "FRAMES":
+        return settings.frames / (scene.render.fps / scene.render.fps_base)
+    return settings.seconds
+
+
 def frames_for_seconds(seconds: float) -> int:
-    """A duration in seconds as the model's 20 fps frames; raises UserError outside 1..9.8 s."""
+    """A duration in seconds as the model's 20 fps frames; raises UserError outside 1..60 s."""
     from .errors import UserError
 
-    n = int(round(seconds * MODEL_FPS))
-    if n > MAX_MODEL_FRAMES:
-        raise UserError(f"Duration {seconds:.2f} s is longer than the model's {MAX_MODEL_FRAMES / MODEL_FPS} s "
-                        f"({MAX_MODEL_FRAMES} frames at {MODEL_FPS} fps): shorten it")
-    if n < MODEL_FPS:
-        raise UserError(f"Duration {seconds:.2f} s is too short: give at least 1 s")
-    return n
+    problem = duration_problem(seconds)
+    if problem:
+        raise UserError(problem)
+    return int(round(seconds * MODEL_FPS))
 
 
 CLASSES = (GUIDEDMOTION_PG_action, GUIDEDMOTION_PG_take, GUIDEDMOTION_PG_clip, GUIDEDMOTION_PG_settings)

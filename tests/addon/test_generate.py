@@ -198,8 +198,8 @@ def test_cancel_leaves_no_action(gm):
 @pytest.mark.parametrize("setup, message", [
     (lambda s: setattr(s, "prompt", "   "), "Type a description of the motion first"),
     (lambda s: setattr(s, "create_armature", False), "No armature to animate"),
-    (lambda s: setattr(s, "seconds", 9.8) or setattr(s, "duration_unit", "FRAMES") or setattr(s, "frames", 400),
-     "longer than the model's 9.8 s"),
+    (lambda s: setattr(s, "seconds", 9.8) or setattr(s, "duration_unit", "FRAMES") or setattr(s, "frames", 2000),
+     "longer than a take can be: at most 60 s"),
 ])
 def test_bad_input_is_refused_before_starting(gm, setup, message):
     addon, settings = gm
@@ -238,7 +238,7 @@ def test_operator_execute_runs_parse_and_generate(gm):
     assert bpy.ops.guidedmotion.parse() == {"FINISHED"}
     assert len(settings.actions) == 2
     assert bpy.ops.guidedmotion.generate() == {"FINISHED"}
-    assert len(settings.takes) == 1 and settings.status.startswith("GM walks forward then jumps #01")
+    assert len(settings.takes) == 1 and settings.status.startswith(f"Take 1 ({settings.takes[0].label}): ")
 
 
 def test_modal_tick_driver_polls_then_applies_in_slices(gm):

@@ -101,7 +101,7 @@ def test_generate_now_uses_the_panels_settings_where_it_is_given_none(gm):
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(prompt="the sky is blue"), "No actions found in 'the sky is blue'"),
-    (dict(prompt=PROMPT, seconds=12.0), "longer than the model's 9.8 s"),
+    (dict(prompt=PROMPT, seconds=61.0), "longer than a take can be: at most 60 s"),
     (dict(prompt=PROMPT, seconds=0.5), "too short: give at least 1 s"),
     (dict(prompt=PROMPT, armature="Nobody"), "No object named 'Nobody'"),
     (dict(prompt=PROMPT, armature="Floor"), "'Floor' is a mesh, not an armature"),

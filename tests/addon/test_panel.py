@@ -130,20 +130,21 @@ def test_generate_panel_fresh(addon):
     gen, regen = ops(log, "guidedmotion.generate")
     assert gen[4].values == {"regenerate": False} and regen[4].values == {"regenerate": True}
     assert gen[1].effective("enabled") and not regen[1].effective("enabled")  # nothing to regenerate yet
-    assert not ops(log, "guidedmotion.cancel")
+    cancel, = ops(log, "guidedmotion.cancel")  # in its place while idle too, greyed: nothing moves
+    assert not cancel[1].effective("enabled")
 
 
-def test_duration_in_frames_warns_past_the_model_limit(addon):
+def test_duration_in_frames_warns_past_the_take_limit(addon):
     settings = bpy.context.scene.guidedmotion
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
-    settings.duration_unit, settings.frames = "FRAMES", 300  # 12.5 s > 9.8 s
+    settings.duration_unit, settings.frames = "FRAMES", 1500  # 62.5 s > 60 s
     log = draw("GUIDEDMOTION_PT_generate")
     assert "frames" in [e[3] for e in log if e[0] == "prop"]
-    assert "At most 235 frames at 24 fps" in labels(log)
-    with pytest.raises(addon.errors.UserError, match="longer than the model's 9.8 s"):
+    assert "1500 frames at 24 fps is 62.5 s: give 24 to 1440 frames (1 to 60 s)" in " ".join(labels(log))
+    with pytest.raises(addon.errors.UserError, match="longer than a take can be: at most 60 s"):
         addon.properties.model_frames(settings, bpy.context.scene)
-    settings.frames = 120
-    assert addon.properties.model_frames(settings, bpy.context.scene) == 100  # 5 s at 20 fps
+    settings.frames = 300  # 12.5 s: made window by window
+    assert addon.properties.model_frames(settings, bpy.context.scene) == 250
 
 
 def test_actions_panel_one_slider_per_action(addon):
@@ -182,7 +183,9 @@ def test_error_and_progress_are_shown(addon):
     log = draw("GUIDEDMOTION_PT_generate")
     lines = [e for e in log if e[0] == "label" and e[1].effective("alert")]
     assert " ".join(e[2] for e in lines) == settings.error
-    assert lines[0][3]["icon"] == "ERROR" and all(len(e[2]) <= 48 for e in lines)
+    assert lines[0][3]["icon"] == "ERROR" and all(len(e[2]) <= 40 for e in lines)  # no region here: 40 columns
+    copy, = ops(log, "guidedmotion.show_text")  # the whole message on the clipboard and in the tooltip
+    assert copy[4].values == {"text": settings.error}
 
     release = threading.Event()
     addon.jobs.SLOT.start("generate", lambda progress, cancel: release.wait(10))

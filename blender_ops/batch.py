@@ -260,6 +260,7 @@ def run(argv: list[str]) -> int:
     from blender_ops.errors import MotionError
     from blender_ops.export import export_take
     from blender_ops.retarget import capture_rig, check_target, write_take
+    from blender_ops.rig_presets import mapping_summary
     from blender_ops.take_solver import solve_take
 
     if args.scene is not None:
@@ -279,7 +280,9 @@ def run(argv: list[str]) -> int:
             flag = "--target" if "--target" in argv else "--armature"
             raise BatchError(f"{flag} {args.target!r} is not an object of the scene "
                              f"(objects: {sorted(o.name for o in bpy.data.objects)[:10]})")
-        check_target(target, mapping)  # a mesh or an unmappable rig fails now, not after the generation
+        # a mesh or an unmappable rig fails now, not after the generation
+        _, rest, joint_to_bone, preset = check_target(target, mapping)
+        _log.info(f"rig {target.name!r}: {mapping_summary(rest.names, joint_to_bone, preset)}")
     elif mapping != "auto":
         _log.info("(--mapping applies to --armature; the new SMPL-22 armatures need none)")
     renderer = None
@@ -293,7 +296,10 @@ def run(argv: list[str]) -> int:
         for i, prompt in enumerate(prompts, 1):
             _log.info(f"[{i}/{len(prompts)}] {prompt!r} seed {args.seed}")
             t = time.perf_counter()
-            actions = backend.parse(prompt)["actions"]
+            parsed = backend.parse(prompt)
+            actions = parsed["actions"]
+            for note in prompt_warnings(parsed):
+                _log.warning(f"  warning: {note}")
             clip_of = _clip_for(clips, actions)
             guided = {j: clip_joints[key] for j, key in clip_of.items()}
             idle = sorted(map(str, set(clips) - set(clip_of.values())))
@@ -326,6 +332,10 @@ def run(argv: list[str]) -> int:
                 raise
             framed.append(solved.heads_world)
             ranges = getattr(result, "action_ranges", None) or []
+            for note in short_action_warnings(ranges, [a.get("verb", "") for a in result.actions], result.fps):
+                _log.warning(f"  warning: {note}")
+            _log.info(f"  rig {rig.name!r}: "
+                      + mapping_summary([b.name for b in rig.data.bones], take.mapping, take.preset, take.held_bones))
             entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock,
                      "placement": result.placement, "action": take.action.name,
                      "object": rig.name, "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
@@ -364,6 +374,30 @@ def run(argv: list[str]) -> int:
     (out / "takes.json").write_text(json.dumps({"blender": bpy.app.version_string, "takes": manifest}, indent=1))
     print(f"done: {len(manifest)} take(s) in {out}", flush=True)
     return 0
+
+
+def prompt_warnings(parsed: dict) -> list[str]:
+    """What the parse of a prompt warns about: the prompt cut at the parser's word limit (the
+    graph's "truncated"; core.graph.clean.MAX_WORDS)."""
+    graph = parsed.get("graph") or {}
+    if not graph.get("truncated"):
+        return []
+    words = str(graph.get("text", "")).split()  # what the parser read (core.graph imports the parser: not here)
+    return [f"the prompt is longer than the {len(words)} words the model reads: it stops at "
+            f"'...{' '.join(words[-4:])}'; shorten it or split it into takes"]
+
+
+def short_action_warnings(ranges, verbs, fps: float = 20) -> list[str]:
+    """One warning per action that got under 1 s of the take ([start, end) model frames at `fps`)."""
+    out = []
+    for i, (s, e) in enumerate(ranges):
+        if e - s < fps:
+            name = verbs[i] if i < len(verbs) and verbs[i] else f"action {i + 1}"
+            out.append(f"action {i + 1} ({name}) got {(e - s) / fps:.2f} s, under 1 s: give fewer actions "
+                       "or a longer take (--frames)")
+    if len(out) > 3:  # one line for the rest: a prompt of 30 actions does not fill the log with them
+        out[3:] = [f"and {len(out) - 3} more action(s) under 1 s"]
+    return out
 
 
 def _lambdas_for(actions: list[dict], lambdas: dict | None) -> dict | None:

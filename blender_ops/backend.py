@@ -17,8 +17,9 @@ import numpy as np
 
 from core.lambda_args import action_dicts
 
-from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
-                           default_model_dir, resolve_model_dir, used_variants, variant_request)
+from .backend_base import (MAX_HELD_TAKES, ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput,
+                           UnknownTake, cancel_check, check_start_motion, default_model_dir, resolve_model_dir,
+                           used_variants, variant_request)
 from .worker_client import WorkerBackend
 
 __all__ = ["Backend", "BackendError", "GenerationCancelled", "GenerationOutput", "InProcessBackend", "WorkerBackend",
@@ -42,6 +43,16 @@ class InProcessBackend(Backend):
         self.model_dir = resolve_model_dir(model_dir)
         self.device = device
         self._pipe = None
+        self._held: dict = {}  # take id -> core MotionResult, for edit (MAX_HELD_TAKES, oldest dropped)
+        self._ids = 0
+
+    def _hold(self, result) -> str:
+        self._ids += 1
+        key = f"t{self._ids}"
+        self._held[key] = result
+        while len(self._held) > MAX_HELD_TAKES:
+            self._held.pop(next(iter(self._held)))
+        return key
 
     @property
     def pipeline(self):
@@ -69,19 +80,38 @@ class InProcessBackend(Backend):
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
                  n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,
-                 cancel=None) -> GenerationOutput:
+                 cancel=None, start_motion=None, loop=False, in_place=False) -> GenerationOutput:
+        start = check_start_motion(start_motion, loop)
+        request = dict(text=text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
+                       local_actions=local_actions, n_variants=n_variants, variants=variants, foot_lock=foot_lock,
+                       placement=placement, start_motion=start, loop=bool(loop), in_place=bool(in_place))
         picked, n_variants = variant_request(variants, n_variants)
         pipe = self.pipeline
         r = pipe.generate(text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
                           local_actions=local_actions, n_variants=n_variants, variants=picked,
-                          foot_lock=bool(foot_lock), placement=placement, callback=progress,
-                          cancel=cancel_check(cancel))
+                          foot_lock=bool(foot_lock), placement=placement, start_motion=start, loop=bool(loop),
+                          in_place=bool(in_place), callback=progress, cancel=cancel_check(cancel))
+        out = self._output(r)
+        out.request, out.loop, out.in_place = request, bool(loop), bool(in_place)
+        return out
+
+    def _edit(self, take_id, edit, progress=None, cancel=None) -> GenerationOutput:
+        held = self._held.get(take_id)
+        if held is None:
+            raise UnknownTake(take_id)
+        r = self.pipeline.edit(held, edit["action"], lambdas=edit["lambdas"], seed=edit["seed"],
+                               callback=progress, cancel=cancel_check(cancel))
+        return self._output(r)
+
+    def _output(self, r) -> GenerationOutput:
+        pipe = self.pipeline
         return GenerationOutput(
             joints=np.asarray(r.joints, dtype=np.float32), lambdas=list(r.lambdas),
             actions=action_dicts(r.graph, r.lambdas, pipe.known_verbs(r.graph)), timings=dict(r.timings),
             action_ranges=[(int(s), int(e)) for s, e in (r.action_ranges or [])],
             local_actions=[None if j is None else np.asarray(j, dtype=np.float32) for j in (r.local_actions or [])],
-            variants=used_variants(r.variants), seed=r.seed, fps=r.fps, placement=r.placement)
+            variants=used_variants(r.variants), seed=r.seed, fps=r.fps, placement=r.placement,
+            take_id=self._hold(r))
 
     def encode_sentences(self, texts):
         import torch
@@ -91,6 +121,7 @@ class InProcessBackend(Backend):
 
     def close(self) -> None:
         self._pipe = None
+        self._held.clear()
 
 
 def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "auto") -> Backend:

@@ -133,12 +133,14 @@ def _rotation_channel(mode: str, quats: np.ndarray) -> tuple[str, np.ndarray]:
     return "rotation_euler", quat_to_euler(quats, mode)
 
 
-def solve_take(snapshot: RigSnapshot, joints, *, fps: float = FPS, mapping="auto") -> SolvedTake:
+def solve_take(snapshot: RigSnapshot, joints, *, fps: float = FPS, mapping="auto", scale: float | None = None
+               ) -> SolvedTake:
     """Keys for `joints` (T, 22, 3), metres, HumanML3D axes, at `fps` on the captured rig.
 
     Pure numpy: safe in a worker thread. Raises TargetError (unmappable rig) or MotionError
     (unusable joints). The motion keeps world axes and starts at the object's origin; its root
-    path is scaled by leg length (target / source).
+    path is scaled by leg length (target / source), or by `scale` when given (a take continuing
+    frames blender_ops.readback read with that scale, so they land where they were).
     """
     joint_to_bone, preset = resolve_bones(snapshot, mapping)
     joints = check_joints(joints)
@@ -158,7 +160,10 @@ def solve_take(snapshot: RigSnapshot, joints, *, fps: float = FPS, mapping="auto
     src_leg = leg_length(src, JOINT_INDEX)
     tgt_leg = leg_length(_world(rest.rest_head, world), index)
     # no scaling when either side has no usable legs (unmapped, or collapsed in the motion)
-    scale = tgt_leg / src_leg if (tgt_leg and src_leg and min(tgt_leg, src_leg) > MIN_LEG) else 1.0
+    if scale is None:
+        scale = tgt_leg / src_leg if (tgt_leg and src_leg and min(tgt_leg, src_leg) > MIN_LEG) else 1.0
+    elif not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive number; got {scale}")
     placed = world[:3, 3] + scale * src
     inv = np.linalg.inv(world)
     local = placed @ inv[:3, :3].T + inv[:3, 3]

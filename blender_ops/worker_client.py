@@ -23,8 +23,8 @@ import numpy as np
 from core.lambda_args import action_lambda
 from core.worker import PROTOCOL, ProtocolError, encode_message, read_message
 
-from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, cancel_check,
-                           resolve_model_dir, used_variants, variant_request)
+from .backend_base import (ROOT, Backend, BackendError, GenerationCancelled, GenerationOutput, UnknownTake,
+                           cancel_check, check_start_motion, resolve_model_dir, used_variants, variant_request)
 
 _EOF = object()
 
@@ -241,6 +241,8 @@ class WorkerBackend(Backend):
                     raise GenerationCancelled("generation cancelled")
                 if reply.get("kind") == "ValueError":
                     raise ValueError(reply.get("message", ""))
+                if reply.get("kind") == "unknown_take":
+                    raise UnknownTake(reply.get("message", ""))
                 raise BackendError(f"the worker failed: {reply.get('kind')}: {reply.get('message')}",
                                    details=reply.get("traceback") or "")
 
@@ -255,7 +257,11 @@ class WorkerBackend(Backend):
 
     def generate(self, text, lambdas=None, seed=0, n_frames=None, steps=(50, 50, 50), local_actions=None,
                  n_variants=None, variants=None, foot_lock=True, placement=None, progress=None,
-                 cancel=None) -> GenerationOutput:
+                 cancel=None, start_motion=None, loop=False, in_place=False) -> GenerationOutput:
+        start = check_start_motion(start_motion, loop)
+        request = dict(text=text, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=tuple(steps),
+                       local_actions=local_actions, n_variants=n_variants, variants=variants, foot_lock=foot_lock,
+                       placement=placement, start_motion=start, loop=bool(loop), in_place=bool(in_place))
         picked, n_variants = variant_request(variants, n_variants)
         arrays = {f"local:{int(k)}": np.asarray(v, dtype=np.float32) for k, v in (local_actions or {}).items()}
         header = {"type": "generate", "text": text, "seed": int(seed), "steps": [int(s) for s in steps],
@@ -268,14 +274,47 @@ class WorkerBackend(Backend):
         if lambdas is not None:
             header["lambdas"] = ({str(k): float(v) for k, v in lambdas.items()} if isinstance(lambdas, dict)
                                  else [float(v) for v in lambdas])
+        if loop:
+            header["loop"] = True
+        if in_place:
+            header["in_place"] = True
+        if start is not None:
+            arrays["start_motion"] = start
         reply, arrays_in = self._request(header, arrays or None, progress, cancel)
+        # a worker from before these fields would ignore them without a word
+        for name, asked in (("loop", bool(loop)), ("in_place", bool(in_place)), ("continued", start is not None)):
+            if asked and not reply.get(name):
+                raise BackendError(f"the worker ignored {name.replace('_', ' ')}: it is older than this add-on; "
+                                   "update the project in the worker's environment")
+        out = self._output(reply, arrays_in, seed)
+        out.request, out.loop, out.in_place = request, bool(loop), bool(in_place)
+        return out
+
+    def _edit(self, take_id, edit, progress=None, cancel=None) -> GenerationOutput:
+        header = {"type": "edit", "take": take_id, "action": int(edit["action"])}
+        if edit.get("seed") is not None:
+            header["seed"] = int(edit["seed"])
+        lambdas = edit.get("lambdas")
+        if lambdas is not None:
+            header["lambdas"] = ({str(k): float(v) for k, v in lambdas.items()} if isinstance(lambdas, dict)
+                                 else [float(v) for v in lambdas] if isinstance(lambdas, list) else float(lambdas))
+        try:
+            reply, arrays_in = self._request(header, None, progress, cancel)
+        except BackendError as exc:
+            if "unknown request type 'edit'" in str(exc):
+                raise BackendError("the worker cannot edit takes (Redo): it is older than this add-on; update the "
+                                   "project in the worker's environment") from None
+            raise
+        return self._output(reply, arrays_in, 0)
+
+    def _output(self, reply, arrays_in, seed) -> GenerationOutput:
         actions = _wire_actions(reply["actions"])
         return GenerationOutput(
             joints=arrays_in["joints"], lambdas=reply["lambdas"], actions=actions, timings=reply.get("timings", {}),
             action_ranges=[(int(s), int(e)) for s, e in reply.get("action_ranges") or []],
             local_actions=[arrays_in.get(f"local:{i}") for i in range(len(actions))],
             variants=used_variants(reply.get("variants")), seed=reply.get("seed", seed), fps=reply.get("fps", 20),
-            placement=reply.get("placement", "whole"))
+            placement=reply.get("placement", "whole"), take_id=str(reply.get("take") or ""))
 
     def render_preview(self, joints, path, label: str = "", fps: float = 20) -> Path:
         reply, _ = self._request({"type": "preview", "path": str(path), "label": label, "fps": fps},

@@ -28,6 +28,7 @@ from core.lambda_args import action_dicts, action_keyed
 PROTOCOL = 2  # 2: generate takes variants / n_variants / local_paths, returns action_ranges
 MAX_HEADER = 16 * 1024 * 1024
 REQUIRED = ("numpy", "torch", "safetensors", "transformers", "spacy")
+MAX_HELD = 8  # results kept for `edit` requests (the oldest goes first)
 _LEN = struct.Struct("<I")
 
 
@@ -123,6 +124,8 @@ class Server:
         self.requests: queue.Queue = queue.Queue()
         self.cancels: dict = {}  # request id -> threading.Event
         self.lock = threading.Lock()
+        self.held: dict = {}  # take id -> MotionResult, for `edit`
+        self._take_ids = 0
 
     # Reads stdin on its own thread, so a cancel reaches a generation that is running.
     def read_loop(self, stream) -> None:
@@ -175,6 +178,8 @@ class Server:
                                "graph": parsed.graph.to_dict(), "frames": parsed.n_frames})
             elif kind == "generate":
                 self._generate(rid, header, arrays, cancel)
+            elif kind == "edit":
+                self._edit(rid, header, cancel)
             elif kind == "preview":  # a PNG strip for Blender Pythons without matplotlib
                 from core.render_preview import render_rows
 
@@ -195,7 +200,7 @@ class Server:
             with self.lock:
                 self.cancels.pop(rid, None)
 
-    def _generate(self, rid, header, arrays, cancel) -> None:
+    def _progress(self, rid):
         last = [0.0]
 
         def progress(level, step, total):
@@ -203,6 +208,45 @@ class Server:
             if step == total or now - last[0] > 0.05:  # at most ~20 messages a second
                 last[0] = now
                 self.out.send({"type": "progress", "id": rid, "level": level, "step": int(step), "total": int(total)})
+        return progress
+
+    def _send_result(self, rid, r, header) -> None:
+        self._take_ids += 1
+        take = f"w{os.getpid()}-{self._take_ids}"
+        self.held[take] = r
+        while len(self.held) > MAX_HELD:
+            self.held.pop(next(iter(self.held)))
+        request = r.request
+        actions = action_dicts(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
+        ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]
+        self.out.send({"type": "result", "id": rid, "lambdas": [float(x) for x in r.lambdas], "actions": actions,
+                       "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps,
+                       "action_ranges": ranges, "variants": list(r.variants), "n_variants": r.n_variants,
+                       "placement": r.placement, "take": take,
+                       "loop": bool(getattr(request, "loop", False)),
+                       "in_place": bool(getattr(request, "in_place", False)),
+                       "continued": getattr(request, "start_motion", None) is not None},
+                      {"joints": r.joints})
+
+    def _edit(self, rid, header, cancel) -> None:
+        held = self.held.get(header.get("take"))
+        if held is None:
+            self.out.send({"type": "error", "id": rid, "kind": "unknown_take",
+                           "message": f"the worker does not hold take {header.get('take')!r} (restarted, or more "
+                                      f"than {MAX_HELD} takes since): generate it again"})
+            return
+        lambdas = header.get("lambdas")
+        if isinstance(lambdas, (dict, list)):
+            lambdas = action_keyed(lambdas, "lambdas")
+        action = header.get("action")
+        if isinstance(action, bool) or not isinstance(action, int):
+            raise ValueError(f"edit: action must be an action's index, got {action!r}")
+        r = self.pipe.edit(held, action, lambdas=lambdas, seed=header.get("seed"),
+                           callback=self._progress(rid), cancel=cancel.is_set)
+        self._send_result(rid, r, header)
+
+    def _generate(self, rid, header, arrays, cancel) -> None:
+        progress = self._progress(rid)
 
         local = {int(k.split(":", 1)[1]): v for k, v in arrays.items() if k.startswith("local:")}
         for key, path in (action_keyed(header.get("local_paths"), "local_paths") or {}).items():
@@ -215,14 +259,10 @@ class Server:
                                n_variants=header.get("n_variants") or 1, variant=header.get("variant"),
                                variants=action_keyed(header.get("variants"), "variants"),
                                ranges=bool(header.get("ranges", True)), foot_lock=bool(header.get("foot_lock", True)),
-                               placement=header.get("placement"), callback=progress, cancel=cancel.is_set)
-        actions = action_dicts(r.graph, r.lambdas, self.pipe.known_verbs(r.graph))
-        ranges = None if r.action_ranges is None else [[int(s), int(e)] for s, e in r.action_ranges]
-        self.out.send({"type": "result", "id": rid, "lambdas": [float(x) for x in r.lambdas], "actions": actions,
-                       "timings": {k: float(v) for k, v in r.timings.items()}, "seed": r.seed, "fps": r.fps,
-                       "action_ranges": ranges, "variants": list(r.variants), "n_variants": r.n_variants,
-                       "placement": r.placement},
-                      {"joints": r.joints})
+                               placement=header.get("placement"), start_motion=arrays.get("start_motion"),
+                               loop=bool(header.get("loop", False)), in_place=bool(header.get("in_place", False)),
+                               callback=progress, cancel=cancel.is_set)
+        self._send_result(rid, r, header)
 
     def serve(self) -> int:
         while True:

@@ -66,7 +66,7 @@ def test_one_action_key_normaliser():
 def test_both_backends_take_the_interfaces_arguments():
     want = list(inspect.signature(Backend.generate).parameters)
     assert want == ["self", "text", "lambdas", "seed", "n_frames", "steps", "local_actions", "n_variants",
-                    "variants", "foot_lock", "placement", "progress", "cancel"]
+                    "variants", "foot_lock", "placement", "progress", "cancel", "start_motion", "loop", "in_place"]
     for impl in (InProcessBackend, WorkerBackend):
         assert list(inspect.signature(impl.generate).parameters) == want, impl.__name__
 

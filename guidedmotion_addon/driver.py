@@ -59,6 +59,8 @@ FINISH_STEPS = {
     "parse": one_slice(generation.finish_parse),
     "generate": generate_steps,
     "regenerate": generate_steps,
+    "continue": generate_steps,
+    "redo": generate_steps,
     "search": one_slice(library.finish_search),
     "check": one_slice(checks.finish_check),
 }

@@ -16,6 +16,7 @@ import time
 import traceback
 
 import bpy
+import numpy as np
 
 from . import character, clips
 from .checks import precheck
@@ -206,12 +207,22 @@ def finish_parse(context, job: Job):
 
 # ---------------------------------------------------------------- generate / regenerate
 
+# Per take (its Action's name): the backend's output, for Redo, and the frames a continued take
+# starts with ({"output": GenerationOutput, "prefix": joints (P-1, 22, 3) or None, "scale": float or None});
+# this Blender session only: after a reload Redo makes the take again from its recorded request
+HELD: dict = {}
+
+
 def start_generate(context, regenerate: bool = False, *, prompt: str | None = None, seed: int | None = None,
-                   seconds: float | None = None, armature: str | None = None) -> Job:
+                   seconds: float | None = None, armature: str | None = None, continue_take: bool = False,
+                   loop: bool | None = None, in_place: bool | None = None) -> Job:
     """Check the inputs and start a generation; the scene is not touched until `finish_generate`.
 
     prompt, seed, seconds, armature (an object's name): this take only, instead of the panel's
-    (None or empty: the panel's), as `guidedmotion.generate_now` gives them; not with `regenerate`."""
+    (None or empty: the panel's), as `guidedmotion.generate_now` gives them; not with `regenerate`.
+    continue_take: the armature's animation from the scene's start to the playhead, read back as
+    the 22 joints, is the take's start motion; the new Action holds those frames and the new ones
+    after them (the armature's own Action is not touched). loop, in_place: None = the panel's."""
     settings = settings_of(context)
     settings.error = ""
     if SLOT.busy:
@@ -233,6 +244,17 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
         n_frames = model_frames(settings, context.scene) if seconds is None else frames_for_seconds(seconds)
         steps = STEP_PRESETS[settings.steps_preset]
         target = named_armature(armature) if armature else resolve_target(context, settings)
+    loop = bool(settings.loop) if loop is None else bool(loop)
+    in_place = bool(settings.in_place) if in_place is None else bool(in_place)
+    if regenerate:
+        take = settings.takes[min(max(settings.active_take, 0), len(settings.takes) - 1)]
+        loop, in_place = take.loop, take.in_place
+        if take.continued:
+            raise UserError("Regenerate does not redo a continued take: use Continue from Playhead again, "
+                            "or Redo on one action")
+    if continue_take and loop:
+        raise UserError("Loop cannot be combined with Continue from Playhead: a loop ends on its own first frame, "
+                        "a continued take starts on the playhead's pose; switch Loop off")
     lambdas = _lambdas(settings, prompt)
     config = backend_config(context)
     references = clips.collect_references(settings) if lambdas is not None else {}
@@ -247,6 +269,9 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
 
         snapshot = capture_rig(target, scene=context.scene)
         rig_line = rig_check(target, mapping, snapshot)[2]
+    prefix = scale = None
+    if continue_take:
+        prefix, scale = _playhead_motion(context, target, mapping)
 
     def work(progress, cancel):
         backend = SESSION.get(config)
@@ -254,24 +279,130 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
         if lambdas is None:  # prompt not parsed yet: parse inside the job, sliders filled at the end
             parsed = parse_prompt(backend, prompt)
         local_actions = clips.load_references(references)
-        output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
-                                  local_actions=local_actions or None, variants=variants,
-                                  foot_lock=foot_lock, placement=placement, progress=progress, cancel=cancel)
-        solved = None
-        if snapshot is not None:  # the pose solve (numpy) here, off the main thread; only the key writes wait
-            from blender_ops.take_solver import solve_take
+        try:
+            output = backend.generate(prompt, lambdas=lambdas, seed=seed, n_frames=n_frames, steps=steps,
+                                      local_actions=local_actions or None, variants=variants,
+                                      foot_lock=foot_lock, placement=placement, progress=progress, cancel=cancel,
+                                      start_motion=prefix, loop=loop, in_place=in_place)
+        except ValueError as exc:  # the core's word on start_motion / loop
+            raise UserError(str(exc)[:1].upper() + str(exc)[1:]) from exc
+        return _solved_result(parsed, output, prefix, scale, snapshot, mapping, progress)
 
-            progress("retarget", 0, 1)
-            solved = solve_take(snapshot, output.joints, fps=output.fps or MODEL_FPS, mapping=mapping)
-        return {"parsed": parsed, "output": output, "solved": solved}
-
-    job = SLOT.start("regenerate" if regenerate else "generate", work, {
+    job = SLOT.start("continue" if continue_take else "regenerate" if regenerate else "generate", work, {
         "prompt": prompt, "seed": seed, "steps": list(steps),
         "target": target.name if target is not None else "", "scene": context.scene.name,
-        "variants": variants or {}, "rig_line": rig_line,
+        "variants": variants or {}, "rig_line": rig_line, "loop": loop, "in_place": in_place,
+        "continued": prefix is not None,
     })
     _show_running(settings, job)
     return job
+
+
+def _playhead_motion(context, target, mapping):
+    """(the armature's motion from the scene's start to the playhead as joints (P, 22, 3), the scale
+    they were read at), or UserError saying what to do."""
+    from blender_ops.errors import TargetError
+    from blender_ops.readback import read_joints
+
+    if target is None or target.animation_data is None or target.animation_data.action is None:
+        name = f"'{target.name}'" if target is not None else "The armature"
+        raise UserError(f"{name} has no animation to continue: generate a take first (or give it an Action), "
+                        "then put the playhead where the new motion should start")
+    scene = context.scene
+    try:
+        return read_joints(target, frame_end=scene.frame_current, frame_start=scene.frame_start, scene=scene,
+                           mapping=mapping)
+    except TargetError as exc:
+        raise UserError(str(exc)[:1].upper() + str(exc)[1:]) from exc
+
+
+def _solved_result(parsed, output, prefix, scale, snapshot, mapping, progress) -> dict:
+    """The job's result: the backend's output as it is (`raw`, for Redo), the take as keyed
+    (`output`: with the frames it continues in front and the action ranges moved after them) and
+    its pose solve (numpy, off the main thread)."""
+    import dataclasses
+
+    shown = output
+    if prefix is not None:
+        head = len(prefix) - 1  # the take's frame 0 is the playhead's pose: kept once
+        joints = np.concatenate([prefix[:head], output.joints]).astype(np.float32)
+        shown = dataclasses.replace(output, joints=joints,
+                                    action_ranges=[(s + head, e + head) for s, e in output.action_ranges])
+    solved = None
+    if snapshot is not None:
+        from blender_ops.take_solver import solve_take
+
+        progress("retarget", 0, 1)
+        solved = solve_take(snapshot, shown.joints, fps=output.fps or MODEL_FPS, mapping=mapping, scale=scale)
+    return {"parsed": parsed, "output": shown, "raw": output, "solved": solved,
+            "prefix": None if prefix is None else prefix[:len(prefix) - 1], "scale": scale}
+
+
+def start_redo(context, index: int) -> Job:
+    """Redo on action `index` of the selected take: that action drawn again at a new seed (the
+    frames away from it kept, core's edit), as a new take; the selected one stays in the History."""
+    settings = settings_of(context)
+    settings.error = ""
+    if SLOT.busy:
+        raise UserError(f"GuidedMotion is still busy ({SLOT.kind or 'writing keys'}): wait for it to finish "
+                        "or press Cancel, then press Redo again")
+    if not len(settings.takes):
+        raise UserError("Nothing to redo yet: press Generate first")
+    take = settings.takes[min(max(settings.active_take, 0), len(settings.takes) - 1)]
+    ranges = json.loads(take.action_ranges or "[]")
+    if not 0 <= index < len(ranges):
+        raise UserError(f"Take {take.number} has {len(ranges)} action(s): no action {index + 1} to redo"
+                        if ranges else f"Take {take.number} does not say where its actions are: regenerate it first")
+    target = take.target
+    if target is None:
+        raise UserError(f"The armature of take {take.number} is gone: pick the take's armature or generate again")
+    held = HELD.get(take.action.name) if take.action is not None else None
+    if held is None and take.continued:
+        raise UserError("Redo of a continued take needs it from this Blender session (it holds the frames it "
+                        "continued): use Continue from Playhead again")
+    output = held["output"] if held else _output_from_record(take)
+    prefix, scale = (held["prefix"], held["scale"]) if held else (None, None)
+    new_seed = int(take.seed) + 1 + len(output.edits) + 1000 * (index + 1)
+    config = backend_config(context)
+    mapping = mapping_key(settings)
+    from blender_ops.retarget import capture_rig
+
+    snapshot = capture_rig(target, scene=context.scene)
+    rig_line = rig_check(target, mapping, snapshot)[2]
+    full_prefix = None if prefix is None else np.concatenate([prefix, output.joints[:1]])
+
+    def work(progress, cancel):
+        edited = SESSION.get(config).edit(output, index, seed=new_seed, progress=progress, cancel=cancel)
+        return _solved_result(None, edited, full_prefix, scale, snapshot, mapping, progress)
+
+    job = SLOT.start("redo", work, {
+        "prompt": take.prompt, "seed": int(take.seed), "steps": json.loads(take.steps or "[]"),
+        "target": target.name, "scene": context.scene.name, "variants": json.loads(take.variants or "{}"),
+        "rig_line": rig_line, "loop": take.loop, "in_place": take.in_place, "continued": take.continued,
+        "redo": (index, new_seed),
+    })
+    _show_running(settings, job)
+    return job
+
+
+def _output_from_record(take):
+    """A GenerationOutput the backend can make again (Backend.edit) from the take's recorded request."""
+    from blender_ops.backend_base import GenerationOutput
+
+    record = json.loads(take.request or "{}")
+    if not record.get("request"):
+        why = ("was made before Redo existed" if "request" not in record else
+               "used clips of your own, which are not kept with the file")
+        raise UserError(f"Take {take.number} {why}, and this Blender session does not hold it: "
+                        "regenerate it, then press Redo")
+    request = dict(record["request"])
+    request["steps"] = tuple(request.get("steps") or (50, 50, 50))
+    if isinstance(request.get("variants"), dict):
+        request["variants"] = {int(k): int(v) for k, v in request["variants"].items()}
+    return GenerationOutput(joints=np.zeros((0, 22, 3), np.float32), lambdas=json.loads(take.lambdas or "[]"),
+                            action_ranges=[tuple(r) for r in json.loads(take.action_ranges or "[]")],
+                            seed=int(take.seed), request=request, edits=list(record.get("edits") or []),
+                            loop=take.loop, in_place=take.in_place)
 
 
 def _variants(settings) -> dict[int, int] | None:
@@ -507,6 +638,16 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
     take.action_ranges = json.dumps([[int(s), int(e)] for s, e in (output.action_ranges or [])])
     take.seconds = time.perf_counter() - job.started  # click to keyframes
     take.label = take_label(ctx["seed"], _verbs(output, parsed, settings), output.lambdas or [])
+    take.loop, take.in_place, take.continued = bool(ctx.get("loop")), bool(ctx.get("in_place")), \
+        bool(ctx.get("continued"))
+    raw = job.result.get("raw", output)
+    if "redo" in ctx:
+        k, new_seed = ctx["redo"]
+        take.label = f"{take.label} · redo {k + 1} (seed {new_seed})"
+    if take.continued:
+        take.label = f"{take.label} · continued"
+    take.request = json.dumps({"request": _plain_request(raw.request), "edits": list(raw.edits)})
+    HELD[action.name] = {"output": raw, "prefix": job.result.get("prefix"), "scale": job.result.get("scale")}
     settings["active_take"] = len(settings.takes) - 1  # raw: the TakeWriter already assigned it
     if plan is not None:
         take.markers = json.dumps(plan)
@@ -522,6 +663,21 @@ def _record_take(context, settings, ctx, job, target, result, number, plan, mark
         notes.append(f"{target.name}: " + mapping_summary(bones, result.mapping, result.preset, result.held_bones))
     settings.info = "\n".join(n for n in notes if n)
     return take
+
+
+def _plain_request(request: dict) -> dict | None:
+    """generate's arguments as JSON (None where a part cannot be kept: user clips, a start motion)."""
+    if not request or request.get("start_motion") is not None or request.get("local_actions"):
+        return None
+    out = {k: v for k, v in request.items() if k not in ("start_motion", "local_actions")}
+    out["steps"] = [int(x) for x in out.get("steps") or (50, 50, 50)]
+    if isinstance(out.get("variants"), dict):
+        out["variants"] = {str(k): int(v) for k, v in out["variants"].items()}
+    try:
+        json.dumps(out)
+    except (TypeError, ValueError):
+        return None
+    return out
 
 
 def _planned_frames(settings, scene) -> int:

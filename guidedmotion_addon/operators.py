@@ -184,6 +184,34 @@ class GUIDEDMOTION_OT_generate_now(_JobOperator, bpy.types.Operator):
         return self.execute(context)
 
 
+class GUIDEDMOTION_OT_continue(_JobOperator, bpy.types.Operator):
+    """Continue the armature's motion from the playhead: a new Action holds its frames up to the playhead and the new take after them (the armature's Action is not changed)"""
+
+    bl_idname = "guidedmotion.continue_take"
+    bl_label = "Continue from Playhead"
+    bl_options = {"UNDO"}
+
+    def start_job(self, context):
+        return generation.start_generate(context, continue_take=True)
+
+    finish_steps = staticmethod(generate_steps)
+
+
+class GUIDEDMOTION_OT_redo(_JobOperator, bpy.types.Operator):
+    """Draw this action of the selected take again at a new seed, the rest of the take kept: a new take (the selected one stays in the History)"""
+
+    bl_idname = "guidedmotion.redo_action"
+    bl_label = "Redo Action"
+    bl_options = {"UNDO"}
+
+    index: IntProperty(default=-1)
+
+    def start_job(self, context):
+        return generation.start_redo(context, self.index)
+
+    finish_steps = staticmethod(generate_steps)
+
+
 class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
     """Rank the library's clips by how close their labels and captions are to the search text (text encoder)"""
 
@@ -256,7 +284,7 @@ class GUIDEDMOTION_OT_resample(_JobOperator, bpy.types.Operator):
 
 
 CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_generate_now,
-           GUIDEDMOTION_OT_search_meaning,
+           GUIDEDMOTION_OT_continue, GUIDEDMOTION_OT_redo, GUIDEDMOTION_OT_search_meaning,
            GUIDEDMOTION_OT_cancel, GUIDEDMOTION_OT_random_seed, GUIDEDMOTION_OT_resample)
 
 

@@ -39,6 +39,9 @@ def draw_generate(layout, context):
     sub.prop(settings, "create_armature")
     draw_rig(col, context, width)
     col.prop(settings, "foot_lock")
+    row = col.row(align=True)
+    row.prop(settings, "loop", toggle=True)
+    row.prop(settings, "in_place", toggle=True)
     row = col.row(align=True)  # what a take may change in the scene besides the armature's Action
     row.prop(settings, "add_markers", toggle=True)
     row.prop(settings, "set_frame_range", toggle=True)
@@ -55,6 +58,9 @@ def draw_generate(layout, context):
     regen = row.row(align=True)
     regen.enabled = len(settings.takes) > 0
     regen.operator("guidedmotion.generate", text="Regenerate", icon="FILE_REFRESH").regenerate = True
+    row = col.row(align=True)
+    row.enabled = not busy
+    row.operator("guidedmotion.continue_take", text="Continue from Playhead", icon="NEXT_KEYFRAME")
     draw_status(col, settings, busy or settings.busy, width)
     if settings.error:
         box = col.box()
@@ -209,6 +215,8 @@ def draw_actions(layout, context):
         return
     if settings.parsed_prompt != " ".join(settings.prompt.split()):
         layout.label(text="The prompt changed: parse again", icon="ERROR")
+    take = settings.takes[settings.active_take] if 0 <= settings.active_take < len(settings.takes) else None
+    can_redo = take is not None and take.prompt == settings.parsed_prompt
     for i, item in enumerate(settings.actions):
         box = layout.box()
         head = box.row(align=True)
@@ -231,6 +239,9 @@ def draw_actions(layout, context):
         else:
             body.prop(item, "clip_action", text="")
             body.prop(item, "clip_armature", text="On")
+        redo = body.row(align=True)
+        redo.enabled = can_redo and not SLOT.busy
+        redo.operator("guidedmotion.redo_action", text="Redo", icon="RECOVER_LAST").index = i
 
 
 def draw_library(layout, context):

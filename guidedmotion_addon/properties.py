@@ -78,6 +78,12 @@ class GUIDEDMOTION_PG_take(bpy.types.PropertyGroup):
     previous_action: PointerProperty(name="Previous Action", type=bpy.types.Action,
                                      description="The Action the armature had before this take")
     previous_slot: StringProperty(name="Previous Slot", description="That Action's slot (Blender 4.4+)")
+    loop: BoolProperty(name="Loop", description="The take ends where it starts")
+    in_place: BoolProperty(name="In Place", description="The pelvis stays where it starts on the floor")
+    continued: BoolProperty(name="Continued", description="The take continues the armature's motion up to "
+                                                          "the playhead (those frames are at its start)")
+    request: StringProperty(name="Request", description="What the take was asked for and the Redos since, as "
+                                                        "JSON: Redo makes the take again from it after a reload")
 
 
 class GUIDEDMOTION_PG_clip(bpy.types.PropertyGroup):
@@ -159,6 +165,11 @@ class GUIDEDMOTION_PG_settings(bpy.types.PropertyGroup):
         name="Bone Mapping", items=_mapping_items,
         description="Which bone of the armature each body joint drives: Auto finds the rig's kind from its bone "
                     "names (else matches names and hierarchy); or pick the kind of rig")
+    loop: BoolProperty(name="Loop", default=False,
+                       description="The take ends in the pose and with the velocity it starts with, so it plays "
+                                   "as a cycle (not with Continue from Playhead)")
+    in_place: BoolProperty(name="In Place", default=False,
+                           description="The pelvis stays where it starts on the floor (walks and runs on the spot)")
     foot_lock: BoolProperty(name="Hold Planted Feet", default=True,
                             description="Bend the legs so that a foot on the floor stays put (less foot sliding; "
                                         "the body's path is kept)")

@@ -8,7 +8,10 @@
 
 Options (after `--` under Blender): --prompt TEXT (repeatable) | --prompts FILE (one per line,
 '#' comments), --lambda VERB=W or INDEX=W (repeatable), --clip VERB=FILE.bvh or INDEX=FILE.bvh
-(a reference clip guiding that action, repeatable), --seed N, --frames N, --steps 50,50,50,
+(a reference clip guiding that action, repeatable), --seed N, --frames N | --seconds S (1 to 60;
+past 9.8 s the take is made window by window), --loop (the take ends in its first pose), --in-place
+(the pelvis stays put), --continue-from ACTION (an Action of the .blend on --armature: each take
+continues it, in a new Action holding its frames and the new ones; not with --loop), --steps 50,50,50,
 --model DIR, --backend auto|inprocess|worker, --python PATH (worker Python), --device auto|cpu|cuda,
 --scene FILE.blend (open it first; or give the .blend to Blender itself), --armature OBJECT (alias
 --target: animate that rig instead of a new SMPL-22 armature per take), --mapping FILE.json | PRESET
@@ -31,6 +34,7 @@ it was and saving nothing for it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import re
@@ -41,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
+MAX_SECONDS = 60.0  # core.pipeline.MAX_TAKE_FRAMES at 20 fps (not imported: it pulls in torch)
 # Run as a script, this folder is sys.path[0]; its module names must not shadow anything.
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "blender_ops"]
 if str(_ROOT) not in sys.path:
@@ -84,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lambda", dest="lambdas", action="append", default=[], metavar="VERB=W")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames", type=int, default=None, help="frames at 20 fps (default: the model's choice)")
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="the take's length in seconds, 1 to 60 (past 9.8 s it is made window by window)")
+    ap.add_argument("--continue-from", dest="continue_from", default=None, metavar="ACTION",
+                    help="an Action of the .blend on --armature: each take continues its motion (a new Action "
+                         "holds its frames and the new ones; ACTION is not changed)")
+    ap.add_argument("--loop", action="store_true", help="the take ends in the pose it starts with (a cycle)")
+    ap.add_argument("--in-place", dest="in_place", action="store_true",
+                    help="the pelvis stays where it starts on the floor")
     ap.add_argument("--steps", default="50,50,50")
     ap.add_argument("--model", default=None, help="model folder (default models/default)")
     ap.add_argument("--backend", default="auto", choices=["auto", "inprocess", "worker"])
@@ -248,6 +261,19 @@ def run(argv: list[str]) -> int:
     steps = parse_steps(args.steps)
     if args.frames is not None and args.frames < 1:
         raise BatchError(f"--frames {args.frames} would make a zero-length motion; give 1 or more frames")
+    if args.seconds is not None:
+        if args.frames is not None:
+            raise BatchError("give --seconds or --frames, not both")
+        if not 1.0 <= args.seconds <= MAX_SECONDS:
+            raise BatchError(f"--seconds {args.seconds:g} is outside 1 to {MAX_SECONDS:g} s: give a length in that range")
+        args.frames = int(round(args.seconds * 20))
+    if args.continue_from is not None:
+        if args.loop:
+            raise BatchError("--loop cannot be combined with --continue-from: a loop ends on its own first frame, a "
+                             "continued take starts on the action's last; drop one of them")
+        if not args.target:
+            raise BatchError(f"--continue-from {args.continue_from!r} needs --armature: the armature the Action "
+                             "plays on")
     clips = parse_clips(args.clip)
     out = check_out_dir(args.out)
     mapping = parse_mapping(args.mapping)
@@ -283,6 +309,11 @@ def run(argv: list[str]) -> int:
         # a mesh or an unmappable rig fails now, not after the generation
         _, rest, joint_to_bone, preset = check_target(target, mapping)
         _log.info(f"rig {target.name!r}: {mapping_summary(rest.names, joint_to_bone, preset)}")
+    start_motion = scale = None
+    frame_start = None
+    if args.continue_from is not None:
+        start_motion, scale, frame_start = _read_action(target, args.continue_from, mapping, scene)
+        _log.info(f"continuing {args.continue_from!r}: {len(start_motion)} model frames from scene frame {frame_start}")
     elif mapping != "auto":
         _log.info("(--mapping applies to --armature; the new SMPL-22 armatures need none)")
     renderer = None
@@ -313,17 +344,24 @@ def run(argv: list[str]) -> int:
             result = backend.generate(prompt, lambdas=_lambdas_for(actions, lambdas), seed=args.seed,
                                       n_frames=args.frames, steps=steps, local_actions=guided or None,
                                       foot_lock=args.foot_lock, placement=args.placement,
-                                      progress=_progress_printer(i, len(prompts)))
+                                      progress=_progress_printer(i, len(prompts)), start_motion=start_motion,
+                                      loop=args.loop, in_place=args.in_place)
             if len(result.joints) == 0:
                 raise MotionError(f"the model returned a zero-length motion for {prompt!r}")
+            if start_motion is not None:  # the Action's frames, then the take from its last pose on
+                head = len(start_motion) - 1
+                result = dataclasses.replace(
+                    result, joints=np.concatenate([start_motion[:head], result.joints]).astype(np.float32),
+                    action_ranges=[(s + head, e + head) for s, e in result.action_ranges])
             rig, created = target, None
             if rig is None:
                 rig = created = create_smpl_armature(f"GM_{slug(prompt, 24)}_{i:02d}", joints=result.joints)
                 rig.location.x = 1.5 * (i - 1)  # takes side by side in takes.blend
             try:
                 solved = solve_take(capture_rig(rig, reference=args.reference), result.joints, fps=result.fps,
-                                    mapping=mapping if created is None else "auto")
-                take = write_take(rig, solved, action_name(prompt, i), set_frame_range=not user_file)
+                                    mapping=mapping if created is None else "auto", scale=scale)
+                take = write_take(rig, solved, action_name(prompt, i), set_frame_range=not user_file,
+                                  frame_start=frame_start)
             except Exception:
                 if created is not None:
                     data = created.data
@@ -336,7 +374,8 @@ def run(argv: list[str]) -> int:
                 _log.warning(f"  warning: {note}")
             _log.info(f"  rig {rig.name!r}: "
                       + mapping_summary([b.name for b in rig.data.bones], take.mapping, take.preset, take.held_bones))
-            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock,
+            entry = {"prompt": prompt, "seed": args.seed, "foot_lock": args.foot_lock, "loop": args.loop,
+                     "in_place": args.in_place, "continue_from": args.continue_from,
                      "placement": result.placement, "action": take.action.name,
                      "object": rig.name, "frames": len(result.joints), "frame_start": take.frame_start, "frame_end": take.frame_end,
                      "lambdas": [float(x) for x in result.lambdas], "actions": result.actions,
@@ -374,6 +413,41 @@ def run(argv: list[str]) -> int:
     (out / "takes.json").write_text(json.dumps({"blender": bpy.app.version_string, "takes": manifest}, indent=1))
     print(f"done: {len(manifest)} take(s) in {out}", flush=True)
     return 0
+
+
+def _read_action(target, name: str, mapping, scene):
+    """(joints (P, 22, 3), scale, first scene frame) of the Action `name` played on `target` over its
+    frame range (blender_ops.readback); the armature's own animation is put back as it was."""
+    import bpy
+
+    from blender_ops import keyframes
+    from blender_ops.errors import TargetError
+    from blender_ops.readback import read_joints
+
+    action = bpy.data.actions.get(name)
+    if action is None:
+        have = sorted(a.name for a in bpy.data.actions)
+        raise BatchError(f"--continue-from {name!r}: no Action of that name in the file (its Actions: "
+                         f"{have[:10] or 'none'})")
+    ad = target.animation_data
+    before = (ad.action, getattr(ad, "action_slot", None)) if ad is not None else None
+    start, end = (float(f) for f in action.frame_range)
+    try:
+        slot = None
+        if keyframes.LAYERED and getattr(action, "is_action_layered", False) and len(action.slots):
+            slot = action.slots[0]
+        keyframes.assign(target, action, slot)
+        joints, scale = read_joints(target, frame_end=end, frame_start=int(start), scene=scene, mapping=mapping)
+    except TargetError as exc:
+        raise BatchError(f"--continue-from {name!r} on {target.name!r}: {exc}") from None
+    finally:
+        if before is None:
+            target.animation_data_clear()
+        else:
+            target.animation_data.action = before[0]
+            if before[1] is not None and keyframes.LAYERED:
+                target.animation_data.action_slot = before[1]
+    return joints, scale, int(start)
 
 
 def prompt_warnings(parsed: dict) -> list[str]:

@@ -86,3 +86,28 @@ def test_batch_in_blender_43_through_the_worker(chroot, random_model, tmp_path):
 
     heads = bone_heads_world(obj, take["bones"], [1, 10, 20, 36])
     assert np.isfinite(heads).all() and np.abs(heads - np.array(take["heads"])).max() < 1e-4
+
+
+def test_long_loop_take_in_blender_43(chroot, random_model, tmp_path):
+    """--seconds 15 --loop in the real binary (300 model frames: window by window, then closed): the
+    take's length, its two action ranges over the whole take, and its first and last poses alike."""
+    model = random_model(tmp_path / "model")
+    out = tmp_path / "out"
+    r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                  "--python", "blender_ops/batch.py", "--", "--prompt", "a person walks forward then jumps",
+                  "--seconds", "15", "--loop", "--fps", "20", "--steps", "2,2,2", "--model", model,
+                  "--backend", "worker", "--out", out, "--blend")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "Blender 4.3" in r.stdout and "[1/1] done" in r.stdout
+    (take,) = json.loads((out / "takes.json").read_text())["takes"]
+    assert take["frames"] == 300 and take["loop"] and take["frame_end"] - take["frame_start"] == 299
+    assert len(take["action_ranges"]) == 2 and take["action_ranges"][-1][1] == 300
+
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.open_mainfile(filepath=str(out / "takes.blend"))
+    obj = bpy.data.objects[take["object"]]
+    from blender_ops.evaluate import bone_heads_world
+
+    first, last = bone_heads_world(obj, [b.name for b in obj.data.bones], [take["frame_start"], take["frame_end"]])
+    dist = lambda p: np.linalg.norm(p[:, None] - p[None], axis=-1)  # noqa: E731  (facing may differ)
+    assert np.abs(dist(first) - dist(last)).max() < 0.03

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -295,6 +296,26 @@ class MotionVAE(nn.Module):
             h = blk(h, m)
         out = self.head(h).transpose(1, 2)
         return out * mask[..., None].to(out.dtype)
+
+    @torch.no_grad()
+    def renormalize(self, old: tuple, new: tuple) -> None:
+        """Make the VAE read and write features normalised with `new` (mean, std) instead of `old`,
+        by folding the change into the first encoder layer and the decoder's head: x_old =
+        x_new * new_std / old_std + (new_mean - old_mean) / old_std. The decoder is exact; the
+        encoder is exact wherever its input window holds valid frames only (the first and last
+        window also see zero padding, where the folded offset does not apply). For joining VAEs
+        fine-tuned with different Mean/Std into one model."""
+        om, os_ = (torch.as_tensor(np.asarray(a, dtype=np.float64)) for a in old)
+        nm, ns = (torch.as_tensor(np.asarray(a, dtype=np.float64)) for a in new)
+        scale_in, shift_in = ns / os_, (nm - om) / os_          # x_old = x_new * scale_in + shift_in
+        first = self.enc_pre if self.enc_pre is not None else self.enc_in
+        w = first.weight.double()                                # (out, nfeats, k)
+        first.bias.copy_((first.bias.double() + (w * shift_in[None, :, None]).sum((1, 2))).float())
+        first.weight.copy_((w * scale_in[None, :, None]).float())
+        # decoder: y_old = head(h); y_new = (y_old - shift_in) / scale_in
+        hw, hb = self.head.weight.double(), self.head.bias.double()
+        self.head.weight.copy_((hw / scale_in[:, None, None]).float())
+        self.head.bias.copy_(((hb - shift_in) / scale_in).float())
 
     def forward(self, features: torch.Tensor, mask: torch.Tensor, sample: bool = True):
         """Reconstruction for training: returns (recon, mu, logvar)."""

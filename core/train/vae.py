@@ -563,7 +563,12 @@ def main(args) -> int:
     if not data.is_dir():
         raise SystemExit(f"data folder not found: {data} (build it with `python -m core.data build-bandai --out {data}`)")
     mean, std = load_normalization(data)
+    # the pair the stage trains with, written when it starts: a stage resumed before its first
+    # final/ (an --init-from stage keeps the init's pair, not the data's) must read it back
+    started = run / f"vae_{args.level}" / NORMALIZATION
     stored = run / f"vae_{args.level}" / "final" / NORMALIZATION
+    if args.resume and not stored.is_file() and started.is_file():
+        stored = started
     if args.resume and stored.is_file():
         # A resumed stage keeps the Mean/Std it was trained with: a data folder rebuilt since has
         # another pair, which would shift every input off what the encoder and decoder learnt.
@@ -574,6 +579,10 @@ def main(args) -> int:
         mean, std = own
     if init is not None:  # the trained VAE's own Mean/Std: its encoder and decoder learnt them
         mean, std = init["norm"]
+    if not (args.resume and stored.is_file()):
+        started.parent.mkdir(parents=True, exist_ok=True)
+        save_weights(started, {"mean": torch.from_numpy(np.asarray(mean, np.float32)),
+                               "std": torch.from_numpy(np.asarray(std, np.float32))})
     train_clips = DatasetClips(data, "train", norm=(mean, std))
     val_clips = DatasetClips(data, "val", norm=(mean, std))
     if len(val_clips) > tcfg.val_clips:

@@ -433,6 +433,27 @@ def test_swing_term_asks_for_the_swing_not_its_phase():
     assert torch.isfinite(p.grad).all()
 
 
+def test_an_init_from_stage_resumed_before_its_final_keeps_the_init_s_normalization(tmp_path, hml3d_ref):
+    """--init-from trains with the trained VAE's Mean/Std; resumed before its first final/ exists,
+    the stage reads that pair back from the stage folder, not the data folder's (which differs)."""
+    data, run, base, env, _ = _cli_run(tmp_path, hml3d_ref, "specific")
+    src = run / "vae_specific" / "final"
+    want = load_file(str(src / "normalization.safetensors"))
+    mean, std = np.load(data / "Mean.npy"), np.load(data / "Std.npy")
+    np.save(data / "Mean.npy", (mean + 0.5 * std).astype(mean.dtype))
+    new = [a if a != str(run) else str(tmp_path / "runs2") for a in base]
+    r = subprocess.run(new + ["--init-from", str(src), "--max-steps", "2"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    stage = tmp_path / "runs2" / "vae_specific"
+    shutil.rmtree(stage / "final")  # as if the first run had stopped before writing final/
+    r = subprocess.run(new + ["--resume", "--max-steps", "4"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = load_file(str(stage / "final" / "normalization.safetensors"))
+    assert torch.equal(got["mean"], want["mean"]) and torch.equal(got["std"], want["std"])
+
+
 def test_init_from_a_trained_vae_fine_tunes_its_decoder_in_a_new_run(tmp_path, hml3d_ref):
     """--init-from FINAL --decoder-only: a new stage folder starts from a trained VAE's weights, keeps
     its encoder, Mean/Std and latent scale (the data folder's Mean/Std changed since), trains the

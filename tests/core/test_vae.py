@@ -151,3 +151,33 @@ def test_bad_inputs_raise_clear_errors():
         m.encode(torch.zeros(1, 20, 263), torch.zeros(1, 20, dtype=torch.bool))
     with pytest.raises(ValueError, match=r"z must be \(B, 2, 16\)"):
         m.decode(torch.zeros(1, 4, 16), torch.ones(1, 20, dtype=torch.bool))
+
+
+def test_renormalize_folds_a_new_mean_std_into_the_vae():
+    """Fed features normalised with the new pair, the renormalised VAE decodes what the original
+    decoded from the old pair (exactly) and encodes nearly the same posterior (the edge windows
+    see zero padding)."""
+    import numpy as np
+
+    from core.models.vae import MotionVAE, vae_preset
+
+    torch.manual_seed(0)
+    vae = MotionVAE(vae_preset("tiny", "specific")).eval()
+    rng = np.random.default_rng(0)
+    f = vae.cfg.nfeats
+    old = (rng.normal(size=f), rng.uniform(0.5, 2.0, size=f))
+    new = (rng.normal(size=f), rng.uniform(0.5, 2.0, size=f))
+    raw = torch.from_numpy(rng.normal(size=(2, 64, f))).float()
+    x_old = (raw - torch.tensor(old[0]).float()) / torch.tensor(old[1]).float()
+    x_new = (raw - torch.tensor(new[0]).float()) / torch.tensor(new[1]).float()
+    mask = torch.ones(2, 64, dtype=torch.bool)
+    with torch.no_grad():
+        mu_old = vae.encode_latent(x_old, mask)
+        y_old = vae.decode(mu_old, mask) * torch.tensor(old[1]).float() + torch.tensor(old[0]).float()
+        twin = MotionVAE(vae.cfg).eval()
+        twin.load_state_dict(vae.state_dict())
+        twin.renormalize(old, new)
+        mu_new = twin.encode_latent(x_new, mask)
+        y_new = twin.decode(mu_old, mask) * torch.tensor(new[1]).float() + torch.tensor(new[0]).float()
+    torch.testing.assert_close(y_new, y_old, rtol=1e-4, atol=1e-4)
+    assert (mu_new - mu_old).abs().max() < 0.1 * mu_old.abs().max()

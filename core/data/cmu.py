@@ -32,7 +32,7 @@ from .normalization import RunningMoments
 from .splits import DEFAULT_RATIOS, SPLITS, split_recordings
 from .tokens import tokenize_many
 
-BUILD_VERSION = 1  # bump when the output of the same settings changes
+BUILD_VERSION = 2  # bump when the output of the same settings changes (2: descriptions with no letter left out)
 # The floor is the 10th percentile of the per-frame lowest joint, not HumanML3D's lowest of all
 # frames: in 743 of the 2,385 trials some frames sink > 5 cm below where the feet stand most of the
 # time (228 by > 10 cm; 122_47's landing by 23 cm), which would leave the rest of the take afloat.
@@ -136,8 +136,10 @@ def swap_sides(text: str) -> str:
 
 
 def clean_text(text: str) -> str:
-    """A description as written, with its whitespace tidied (and '#', the text files' separator, out)."""
-    return " ".join(text.replace("#", " ").split())
+    """A description as written, with its whitespace tidied (and '#', the text files' separator, out);
+    "" for one with no letter (CMU index labels such as "180.0"), which the parser refuses."""
+    text = " ".join(text.replace("#", " ").split())
+    return text if any(ch.isalpha() for ch in text) else ""
 
 
 def recording_of(trial: str) -> str:

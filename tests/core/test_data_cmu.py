@@ -90,6 +90,13 @@ def test_resample_keeps_duration_and_source_frames():
         resample(x, 0)
 
 
+def test_descriptions_without_a_letter_are_left_out():
+    from core.data.cmu import clean_text
+
+    assert clean_text("180.0") == "" and clean_text("  Jump   Sideways ") == "Jump Sideways"
+    assert clean_text("a#b") == "a b"  # '#' separates the text files' fields
+
+
 def test_swap_sides_and_recordings():
     assert swap_sides("Turns left, then raises the right hand clockwise") == \
         "Turns right, then raises the left hand counterclockwise"

@@ -24,7 +24,7 @@ bash scripts/bootstrap.sh  # .venv: the worker's Python (torch + core)
 # three blender_ops files on the model's side of the backends (core.worker and its client, the two
 # backends' parity, blender_ops' import graph), which run from .venv only.
 model_side=(tests/blender_ops/test_worker.py tests/blender_ops/test_backend_interface.py
-            tests/blender_ops/test_backend_imports.py)
+            tests/blender_ops/test_backend_imports.py tests/blender_ops/test_backend_long_takes.py)
 files=()
 for f in tests/*/test_*.py tests/test_*.py; do
   grep -q 'mark\.blender_binary' "$f" && continue

@@ -7,23 +7,15 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
-import addon_utils  # noqa: E402
 
-pytestmark = pytest.mark.bpy
+pytestmark = [pytest.mark.bpy, pytest.mark.inprocess]  # in-process backend: deselected where no torch
 MODULE = "guidedmotion_addon"
 PROMPT = "a person walks forward then jumps"
 
 
 @pytest.fixture(scope="module")
-def addon(tmp_path_factory, random_model, one_torch_thread):
-    model = random_model(tmp_path_factory.mktemp("model"), preset="tiny")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
-    prefs = bpy.context.preferences.addons[MODULE].preferences
-    prefs.backend, prefs.model_dir, prefs.device = "INPROCESS", str(model), "CPU"
-    yield mod
-    addon_utils.disable(MODULE, default_set=True)
+def addon(inprocess_addon):
+    return inprocess_addon
 
 
 def _settings():

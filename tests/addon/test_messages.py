@@ -13,12 +13,11 @@ from types import SimpleNamespace
 import pytest
 
 bpy = pytest.importorskip("bpy")
-pytest.importorskip("torch", reason="the in-process backend needs torch in this Python")
 import addon_utils  # noqa: E402
 
 from tests.addon.test_panel import RecordingLayout, labels, ops  # noqa: E402
 
-pytestmark = pytest.mark.bpy
+pytestmark = [pytest.mark.bpy, pytest.mark.inprocess]  # in-process backend: deselected where no torch
 MODULE = "guidedmotion_addon"
 
 

@@ -1,0 +1,22 @@
+"""Fixtures shared by the add-on tests that drive the real in-process backend."""
+from __future__ import annotations
+
+import pytest
+
+MODULE = "guidedmotion_addon"
+
+
+@pytest.fixture(scope="module")
+def inprocess_addon(tmp_path_factory, random_model, one_torch_thread):
+    """The add-on enabled in a factory-fresh bpy with the in-process backend serving a random-weight
+    tiny model (one module's tests share it); disabled afterwards."""
+    bpy = pytest.importorskip("bpy")
+    import addon_utils
+
+    model = random_model(tmp_path_factory.mktemp("model"), preset="tiny")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mod = addon_utils.enable(MODULE, default_set=True, handle_error=lambda e: (_ for _ in ()).throw(e))
+    prefs = bpy.context.preferences.addons[MODULE].preferences
+    prefs.backend, prefs.model_dir, prefs.device = "INPROCESS", str(model), "CPU"
+    yield mod
+    addon_utils.disable(MODULE, default_set=True)

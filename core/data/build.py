@@ -93,12 +93,26 @@ def select_clips(clips: list[bandai.ClipInfo], limit: int | None, names=None) ->
         if unknown:
             raise ValueError(f"--clips names not in index.csv: {', '.join(unknown[:5])} (use file stems such as {clips[0].name})")
         clips = [c for c in clips if c.name in set(names)]
-    if limit is None or limit >= len(clips):
-        return clips
+    return spread(clips, limit)
+
+
+def spread(items: list, limit: int | None) -> list:
+    """All `items`, or `limit` of them spread evenly over the list (a small build mixes contents)."""
+    if limit is None or limit >= len(items):
+        return items
     if limit < 1:
         raise ValueError(f"--limit must be at least 1, got {limit}")
-    idx = np.linspace(0, len(clips) - 1, limit).round().astype(int)
-    return [clips[i] for i in sorted(set(idx.tolist()))]
+    idx = np.linspace(0, len(items) - 1, limit).round().astype(int)
+    return [items[i] for i in sorted(set(idx.tolist()))]
+
+
+def fresh_output(out: Path, dirs=OUTPUT_DIRS) -> None:
+    """Empty item folders in `out` and no meta.json, so an interrupted build is never taken as finished."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "meta.json").unlink(missing_ok=True)
+    for d in dirs:
+        shutil.rmtree(out / d, ignore_errors=True)
+        (out / d).mkdir()
 
 
 def data_identity(meta: dict) -> dict:
@@ -201,11 +215,7 @@ def _build(settings: BuildSettings, imap, log) -> dict:
     t0 = time.time()
     all_clips = bandai.read_index(src)
     clips = select_clips(all_clips, settings.limit, settings.clips)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "meta.json").unlink(missing_ok=True)  # an interrupted build is never taken as finished
-    for d in OUTPUT_DIRS:
-        shutil.rmtree(out / d, ignore_errors=True)
-        (out / d).mkdir()
+    fresh_output(out)
     log(f"converting {len(clips)} clips from {src} with {settings.workers} workers")
     items, errors, labels, path_notes = convert_all(src, clips, settings, imap, log)
     t_convert = time.time() - t0

@@ -19,13 +19,13 @@ import json
 import logging
 import multiprocessing as mp
 import re
-import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .build import fresh_output, is_up_to_date, spread
 from .compose import mirror_joints
 from .convert import write_sequence
 from .normalization import RunningMoments
@@ -37,7 +37,6 @@ BUILD_VERSION = 2  # bump when the output of the same settings changes (2: descr
 # frames: in 743 of the 2,385 trials some frames sink > 5 cm below where the feet stand most of the
 # time (228 by > 10 cm; 122_47's landing by 23 cm), which would leave the rest of the take afloat.
 FLOOR_QUANTILE = 0.1
-OUTPUT_DIRS = ("new_joints", "new_joint_vecs", "texts", "actions")
 FPS = 20
 SOURCES = ("humanml3d", "kitml", "cmu-index")
 
@@ -296,21 +295,7 @@ def select_trials(all_trials: list[str], limit: int | None, names) -> list[str]:
         if unknown:
             raise ValueError(f"--trials names not in frame_rates.json: {', '.join(unknown[:5])} (e.g. {all_trials[0]})")
         return [t for t in all_trials if t in set(names)]
-    if limit is None or limit >= len(all_trials):
-        return all_trials
-    idx = np.linspace(0, len(all_trials) - 1, limit).round().astype(int)
-    return [all_trials[i] for i in sorted(set(idx.tolist()))]
-
-
-def is_up_to_date(out: Path, settings: CMUSettings) -> bool:
-    meta = out / "meta.json"
-    if not meta.is_file():
-        return False
-    try:
-        m = json.loads(meta.read_text())
-    except json.JSONDecodeError:
-        return False
-    return bool(m.get("complete")) and m.get("settings") == settings.cache_key()
+    return spread(all_trials, limit)
 
 
 def build_cmu(settings: CMUSettings, log=logging.getLogger(__name__).info) -> dict:
@@ -323,11 +308,7 @@ def build_cmu(settings: CMUSettings, log=logging.getLogger(__name__).info) -> di
         return json.loads((out / "meta.json").read_text())["summary"]
     t0 = time.time()
     trials = select_trials(sorted(rates), settings.limit, settings.trials)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "meta.json").unlink(missing_ok=True)  # an interrupted build is never taken as finished
-    for d in OUTPUT_DIRS:
-        shutil.rmtree(out / d, ignore_errors=True)
-        (out / d).mkdir()
+    fresh_output(out)
     job_settings = {"src": str(Path(settings.src).resolve()), "out": str(out), "mirror": settings.mirror,
                     "max_frames": settings.max_frames, "min_frames": settings.min_frames,
                     "kit_max_seconds": settings.kit_max_seconds,

@@ -13,17 +13,13 @@ import hashlib
 import json
 import logging
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from .build import data_identity
+from .build import OUTPUT_DIRS, data_identity, fresh_output
 from .normalization import RunningMoments
 from .splits import SPLITS
-
-ITEM_DIRS = ("new_joints", "new_joint_vecs", "texts", "actions")
-
 
 def interleave(lists: list[list[str]]) -> list[str]:
     """The lists merged so that every prefix holds each list in proportion to its length (each
@@ -55,11 +51,7 @@ def combine(parts: list[str | os.PathLike], out: str | os.PathLike, log=logging.
     out = Path(out)
     if out.resolve() in parts:
         raise ValueError("--out must be a new folder, not one of the parts")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "meta.json").unlink(missing_ok=True)
-    for d in ITEM_DIRS:
-        shutil.rmtree(out / d, ignore_errors=True)
-        (out / d).mkdir()
+    fresh_output(out)
     names: dict[str, list[str]] = {s: [] for s in SPLITS}
     per_part: dict[Path, dict[str, list[str]]] = {p: {} for p in parts}
     owner: dict[str, Path] = {}
@@ -71,7 +63,7 @@ def combine(parts: list[str | os.PathLike], out: str | os.PathLike, log=logging.
                     raise ValueError(f"item {n} is in both {owner[n]} and {p}")
                 owner[n] = p
                 names[s].append(n)
-        for d in ITEM_DIRS:
+        for d in OUTPUT_DIRS:
             for f in (p / d).iterdir():
                 (out / d / f.name).symlink_to(f)
     for s in SPLITS:

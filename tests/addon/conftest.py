@@ -7,9 +7,10 @@ MODULE = "guidedmotion_addon"
 
 
 @pytest.fixture(scope="module")
-def inprocess_addon(tmp_path_factory, random_model, one_torch_thread):
+def addon(tmp_path_factory, random_model, one_torch_thread):
     """The add-on enabled in a factory-fresh bpy with the in-process backend serving a random-weight
-    tiny model (one module's tests share it); disabled afterwards."""
+    tiny model (one module's tests share it; a module with another set-up defines its own `addon`);
+    disabled afterwards."""
     bpy = pytest.importorskip("bpy")
     import addon_utils
 

@@ -13,11 +13,6 @@ MODULE = "guidedmotion_addon"
 PROMPT = "a person walks forward then jumps"
 
 
-@pytest.fixture(scope="module")
-def addon(inprocess_addon):
-    return inprocess_addon
-
-
 def _settings():
     settings = bpy.context.scene.guidedmotion
     settings.prompt, settings.seconds, settings.duration_unit = PROMPT, 2.0, "SECONDS"

@@ -14,11 +14,6 @@ MODULE = "guidedmotion_addon"
 PROMPT = "a person walks forward then jumps"
 
 
-@pytest.fixture(scope="module")
-def addon(inprocess_addon):
-    return inprocess_addon
-
-
 @pytest.fixture()
 def gm(addon):
     bpy.ops.wm.read_homefile(use_empty=True)

@@ -292,7 +292,9 @@ def test_the_log_reaches_the_console_and_the_operator_reports(addon, capsys):
     assert "GuidedMotion: Unexpected KeyError" in err
     addon_utils.disable(MODULE, default_set=True)
     try:  # unregistered: nothing of the add-on's is left on the loggers
-        assert not any(h is addon.log.PANEL or h.name == addon.log.CONSOLE
+        # the add-on's own handlers, by class: a command line run earlier in this process keeps its
+        # console handler (core.log's, of the same name), which the add-on never installs or removes
+        assert not any(h is addon.log.PANEL or isinstance(h, addon.log.ConsoleHandler)
                        for n in addon.log.PACKAGES for h in logging.getLogger(n).handlers)
     finally:
         addon_utils.enable(MODULE, default_set=True)

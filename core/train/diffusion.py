@@ -664,6 +664,9 @@ def parse_args(argv):
     p.add_argument("--train-levels", default=None, metavar="LEVELS",
                    help="with --init-from: train only these denoisers (comma list of motion, action, specific); "
                         "the GAT and the others stay as DIR has them")
+    p.add_argument("--keep-words", action="store_true",
+                   help="with --init-from: keep DIR's word bag as it is (default, when the GAT trains: the "
+                        "training captions' words DIR has not seen are added, their embeddings starting at zero)")
     p.add_argument("--lr", type=float, default=None, help="peak lr (overrides the config's)")
     args = p.parse_args(argv)
     if args.train_levels is not None:
@@ -697,6 +700,25 @@ def vae_mismatch(vaes: dict, cfg: GuidedMotionConfig) -> tuple[list[str], set[st
         if abs(ours.latent_scale - theirs.latent_scale) > LATENT_SCALE_TOL:
             scale.add(lvl)
     return arch, scale
+
+
+WORD_BAG_MAX = 4000   # words a fine-tune's bag may hold (256-d rows: 1 M parameters at most)
+WORD_EMB_KEY = "gat.words.emb.weight"
+
+
+def extend_word_bag(words: list[str], new_words: list[str], state: dict) -> tuple[list[str], dict]:
+    """`words` + the ones of `new_words` it lacks (in their order, up to WORD_BAG_MAX in all), and
+    `state` with zero embedding rows for them (a text with none of them gets the bag it had)."""
+    known = set(words)
+    added = [w for w in new_words if w not in known][: max(0, WORD_BAG_MAX - len(words))]
+    if not added:
+        return list(words), state
+    emb = state[WORD_EMB_KEY]
+    if emb.shape[0] != len(words) + 1:
+        raise ValueError(f"the word bag's embedding has {emb.shape[0]} rows for {len(words)} words (+1 padding)")
+    state = dict(state)
+    state[WORD_EMB_KEY] = torch.cat([emb, emb.new_zeros(len(added), emb.shape[1])])
+    return list(words) + added, state
 
 
 def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig, dict, dict | None]:
@@ -779,6 +801,16 @@ def main(argv=None) -> int:
         from ..models.words import build_vocabulary
         cfg.words = build_vocabulary([g.text for g in train.graphs], tcfg.vocab_min_count)
         log(f"[diffusion] word bag: {len(cfg.words)} words, e.g. {cfg.words[:12]}")
+    elif tcfg.vocab_min_count > 0 and cfg.words and not args.keep_words and args.train_levels is None:
+        # Starting from a model trained on other captions: their new words get rows of their own, or
+        # "jump" and "squat" would reach the model only through the frozen sentence features.
+        from ..models.words import build_vocabulary
+        old = len(cfg.words)
+        cfg.words, init_state = extend_word_bag(
+            cfg.words, build_vocabulary([g.text for g in train.graphs], tcfg.vocab_min_count, max_size=WORD_BAG_MAX),
+            init_state)
+        log(f"[diffusion] word bag: {old} words from {args.init_from} + {len(cfg.words) - old} new, "
+            f"e.g. {cfg.words[old:old + 12]}")
     torch.manual_seed(tcfg.seed)
     model = GuidedMotion(cfg)
     for lvl in LEVELS:

@@ -540,3 +540,39 @@ def test_length_stage_refits_a_folder(run_and_data, tmp_path, capsys):
     shutil.rmtree(r / "vae_motion")   # a run without its VAEs: no usable cache, the captions are parsed
     assert main(["length", "--model", str(second), "--data", str(data), "--run", str(r)]) == 0
     assert "parsing" in capsys.readouterr().out
+
+
+def test_init_from_adds_the_new_captions_words(run_and_data, tmp_path):
+    """--init-from on captions with words DIR never saw: they join the word bag with zero rows that
+    then train; DIR's words keep their rows and order; --keep-words leaves the bag as DIR has it."""
+    import shutil
+
+    from safetensors.torch import load_file
+
+    from core.models.io import load_model
+    from core.train.diffusion import WORD_EMB_KEY, extend_word_bag
+
+    r, data, first = _trained_and_exported(run_and_data, tmp_path)
+    more = tmp_path / "more"
+    shutil.copytree(data, more)
+    for i in range(5):   # every training clip's only caption, so every step reads the new words
+        (more / "texts" / f"clip{i:02d}.txt").write_text("a person cartwheels sideways#x#0.0#0.0\n")
+    (more / "meta.json").write_text('{"captions": "one more"}')   # the data identity the caches key on
+    old_words = json.loads((first / "config.json").read_text())["words"]
+    assert "cartwheel" not in old_words
+    assert _train(r, more, "--stage", "grown", "--init-from", str(first), "--max-steps", "2", "--lr", "1e-2") == 0
+    cfg = json.loads((r / "grown" / "final" / "config.json").read_text())
+    assert cfg["words"][: len(old_words)] == old_words
+    assert set(cfg["words"][len(old_words):]) == {"cartwheel", "sideway"}
+    emb = load_file(str(r / "grown" / "final" / "model.safetensors"))[WORD_EMB_KEY]
+    assert emb.shape[0] == len(cfg["words"]) + 1
+    assert emb[len(old_words) + 1:].abs().sum() > 0          # the new rows learnt
+    assert _train(r, more, "--stage", "kept", "--init-from", str(first), "--keep-words", "--max-steps", "1") == 0
+    assert json.loads((r / "kept" / "final" / "config.json").read_text())["words"] == old_words
+    # the helper itself: zero rows appended, the old ones untouched, nothing added twice
+    state = {WORD_EMB_KEY: load_model(first).model.state_dict()[WORD_EMB_KEY].float()}
+    words, grown = extend_word_bag(old_words, [old_words[0], "cartwheel"], state)
+    assert words == old_words + ["cartwheel"]
+    assert torch.equal(grown[WORD_EMB_KEY][:-1], state[WORD_EMB_KEY]) and not grown[WORD_EMB_KEY][-1].any()
+    with pytest.raises(ValueError, match="rows"):
+        extend_word_bag(old_words[:-1], ["cartwheel"], state)

@@ -6,7 +6,6 @@ package import fails. Nothing here is duplicated from the core.
 """
 from __future__ import annotations
 
-import importlib
 import importlib.util
 import sys
 from pathlib import Path
@@ -16,10 +15,13 @@ import numpy as np
 
 def _load_core_skeleton():
     try:
-        return importlib.import_module("core.motion.skeleton")
+        from core.motion import skeleton  # made relative in the extension zip (scripts/build_extension.py)
+
+        return skeleton
     except ImportError:
         path = Path(__file__).resolve().parents[1] / "core" / "motion" / "skeleton.py"
-        spec = importlib.util.spec_from_file_location("_gm_core_skeleton", path)
+        # Named below this package: a top-level module from the extension's folder is a policy violation.
+        spec = importlib.util.spec_from_file_location(f"{__package__}._core_skeleton", path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[spec.name] = module
         spec.loader.exec_module(module)

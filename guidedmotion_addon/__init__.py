@@ -7,11 +7,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import vendor_path
-
-vendor_path.add()
-
-from . import handlers, history, library, log, operators, panels, preferences, properties  # noqa: E402
+from . import handlers, history, library, log, operators, panels, preferences, properties
 
 _CLASSES = (
     *properties.CLASSES,
@@ -24,7 +20,6 @@ _CLASSES = (
 
 
 def register():
-    vendor_path.add()
     log.install()
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
@@ -38,4 +33,3 @@ def unregister():
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)
     log.remove()
-    vendor_path.remove()

@@ -168,7 +168,7 @@ def fill_actions(settings, prompt: str, actions: list[dict], frames=None, graph:
     """One row (text, λ slider at the GAT weight, toggle, variant) per action of the graph; `frames`:
     the model's length for the prompt (what Auto gives), shown beside the duration; `graph`: the
     parse's graph dict, whose "truncated" and "text" say whether and where the parser cut the prompt."""
-    from core.lambda_args import action_lambda  # standard library only; vendor/ in the extension
+    from core.lambda_args import action_lambda  # standard library only
 
     settings.parsed_frames = int(frames or 0)
     graph = graph or {}

@@ -7,9 +7,15 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import sys
 
-PACKAGES = ("core", "blender_ops", "guidedmotion_addon")
+# In a checkout core and blender_ops are top-level packages beside the add-on; in the extension zip
+# they are its subpackages, so the add-on's own logger (bl_ext.<repo>.guidedmotion) holds all three.
+if os.path.isdir(os.path.join(os.path.dirname(os.path.abspath(__file__)), "core")):
+    PACKAGES = (__package__,)
+else:
+    PACKAGES = tuple(dict.fromkeys(("core", "blender_ops", "guidedmotion_addon", __package__)))
 CONSOLE = "guidedmotion-console"  # core.log.CONSOLE: a command line's console handler has this name too
 
 

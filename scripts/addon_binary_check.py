@@ -6,10 +6,13 @@ through the worker backend, printing one JSON line (GUIDEDMOTION_CHECK {...}).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import os
 import sys
 import time
 
+import addon_utils
 import bpy
 
 ADDON = "bl_ext.user_default.guidedmotion"
@@ -21,6 +24,7 @@ ap.add_argument("--prompt", default="a person walks forward then jumps")
 ap.add_argument("--clips", help="a folder of BVH clips: search it, use a clip as the second action's reference")
 a = ap.parse_args(sys.argv[sys.argv.index("--") + 1:])
 
+PATH_BEFORE = list(sys.path)
 if ADDON not in bpy.context.preferences.addons:
     raise SystemExit(f"{ADDON} is not enabled; installed: {[x.module for x in bpy.context.preferences.addons]}")
 prefs = bpy.context.preferences.addons[ADDON].preferences
@@ -64,4 +68,12 @@ out["takes"] = [x.action.name for x in takes]
 out["armature"] = rig.name
 out["frames"] = [int(v) for v in takes[-1].action.frame_range]
 out["user_actions_untouched"] = all(n in bpy.data.actions for n in users_before)
+# What Blender's add-on list would say now that Parse, Generate and the library imported their modules.
+addon_utils._is_first_reset()
+out["policy_warnings"] = addon_utils._extensions_warnings_get().get(ADDON, [])
+out["top_level_ours"] = sorted(n for n in ("core", "blender_ops", "guidedmotion_addon") if n in sys.modules)
+out["sys_path_added"] = [p for p in sys.path if p not in PATH_BEFORE]
+ext = os.path.dirname(sys.modules[ADDON].__file__)
+out["default_model"] = os.path.relpath(
+    importlib.import_module(ADDON + ".blender_ops.backend_base").resolve_model_dir(None), ext)
 print("GUIDEDMOTION_CHECK " + json.dumps(out))

@@ -42,6 +42,7 @@ def _handlers_ours() -> list[str]:
 
 
 def test_enable_disable_enable_leaves_nothing_behind():
+    path_before = list(sys.path)
     mod = _enable()
     try:
         assert len(_ours_registered(mod)) == len(mod._CLASSES)
@@ -57,7 +58,7 @@ def test_enable_disable_enable_leaves_nothing_behind():
     assert MODULE not in bpy.context.preferences.addons
     assert _handlers_ours() == []
     assert "guidedmotion" not in dir(bpy.ops)
-    assert mod.vendor_path.VENDOR not in sys.path
+    assert sys.path == path_before  # the add-on never changes it (a policy warning in Blender)
 
     mod = _enable()  # and once more: classes, properties and handler come back exactly once
     try:

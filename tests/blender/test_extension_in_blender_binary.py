@@ -1,8 +1,11 @@
 """The built extension in the real Blender binary (Debian trixie's 4.3.2 in scripts/blender_chroot.sh's
-chroot): `blender --command extension install-file`, then a headless Parse + Generate + Regenerate
-through the worker backend (scripts/addon_binary_check.py)."""
+chroot): `blender --command extension install-file`, no "Policy violation" in `blender --command
+extension list` (the warnings the add-on list shows), then a headless Parse + Generate + Regenerate
+through the worker backend (scripts/addon_binary_check.py), after which Blender's policy check still
+finds nothing: no top-level module of ours, sys.path unchanged."""
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -45,7 +48,14 @@ def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path, band
     inst = chroot(*env, "blender", "--command", "extension", "install-file", "-r", "user_default", "-e",
                   str(zip_path), bind=[tmp_path], timeout=300)
     assert inst.returncode == 0 and 'Installed "guidedmotion"' in inst.stdout, inst.stdout[-1500:] + inst.stderr[-1500:]
-    assert (tmp_path / "user" / "extensions" / "user_default" / "guidedmotion" / "vendor" / "core").is_dir()
+    installed = tmp_path / "user" / "extensions" / "user_default" / "guidedmotion"
+    assert (installed / "core" / "worker.py").is_file() and (installed / "models" / "default" / "LICENSE").is_file()
+    listed = chroot(*env, "blender", "--command", "extension", "list", bind=[tmp_path], timeout=300)
+    lines = listed.stdout.splitlines()
+    at = [i for i, x in enumerate(lines) if x.startswith("  guidedmotion [installed]")]
+    assert listed.returncode == 0 and at, listed.stdout[-1500:] + listed.stderr[-1500:]
+    notes = list(itertools.takewhile(lambda x: x.startswith("    "), lines[at[0] + 1:]))  # its warnings
+    assert not [x for x in notes if "Policy violation" in x], notes
 
     run = chroot(*env, "blender", "-b", "--python-exit-code", "1", "--python",
                  str(ROOT / "scripts" / "addon_binary_check.py"), "--", "--model", str(model),
@@ -59,3 +69,5 @@ def test_install_file_and_generate_through_the_worker(blender_ok, tmp_path, band
     assert out["takes"] == [f"GM walks forward then jumps #0{i}" for i in (1, 2, 3)]
     assert out["clips"] == 2 and out["clip"] == f"{clips[0]}.bvh"  # core.motion.bvh in Blender's own Python
     assert out["check"][1].startswith("torch ") and out["user_actions_untouched"]
+    assert out["policy_warnings"] == [] and out["top_level_ours"] == [] and out["sys_path_added"] == []
+    assert out["default_model"] == "models/default"  # the zip's own, with no preference set

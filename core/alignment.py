@@ -12,6 +12,9 @@ is its squared distance to the nearest frame of k's local action (any variant), 
 the frame's mean over the actions, so only the *relative* fit matters. A dynamic programme then picks the cut frames that minimise the summed costs plus a
 length prior: each segment should last about its share of T, in proportion to the local actions'
 lengths. Identical neighbours (walk, then walk) therefore split by length, distinct ones by pose.
+`min_length` makes a floor of it: the pipeline asks every action for at least 1 s
+(`min_action_frames`: MIN_ACTION_FRAMES, or an equal share of a take too short for that), and
+`floor_shares` lays out the guidance's stretches and the long takes' windows by the same floor.
 
 numpy only (no torch): the Blender side and the evaluation import it too.
 """
@@ -19,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pose_features", "frame_costs", "segment", "align_actions", "boundary_errors"]
+__all__ = ["pose_features", "frame_costs", "segment", "align_actions", "boundary_errors", "MIN_ACTION_FRAMES",
+           "min_action_frames", "floor_shares"]
 
 PELVIS, L_HIP, R_HIP, L_SHOULDER, R_SHOULDER = 0, 1, 2, 16, 17
 FPS = 20.0
@@ -32,7 +36,46 @@ VELOCITY_WEIGHT = 0.5    # metres per second count half as much as metres of pos
 YAW_RATE_WEIGHT = 3.0    # radians per second of heading change, against metres of pose
 YAW_RATE_FRAMES = 9      # the yaw rate averaged over this window: a gait sways a few degrees a step
 LENGTH_WEIGHT = 0.15     # strength of the length prior (per frame of expected length)
+# 1 s at 20 fps: the least an action of a multi-action take gets (its range, its guided stretch, its
+# long-take windows) when the take has that much room; shorter, an action does not read as done.
+MIN_ACTION_FRAMES = 20
 _EPS = 1e-6
+
+
+def min_action_frames(n_frames: int, n_actions: int, floor: int = MIN_ACTION_FRAMES) -> int:
+    """The fewest frames each of `n_actions` actions gets in an `n_frames` take: `floor` (1 s), or,
+    in a take of fewer seconds than actions, an equal share (n_frames // n_actions, 0 when the take
+    has fewer frames than actions); 0 with no actions."""
+    if n_actions <= 0 or n_frames <= 0:
+        return 0
+    return max(0, min(int(floor), int(n_frames) // int(n_actions)))
+
+
+def floor_shares(lengths, min_share: float) -> list[float]:
+    """`lengths` (K positive numbers, the actions' shares of a take in any unit) with each raised to
+    at least `min_share` of their sum and the others shrunk in proportion, the sum kept: an action
+    whose proportional share falls below gets exactly `min_share`, the rest share what is left by
+    their lengths (repeated until none falls below). No action below: the lengths as they are, bit
+    for bit. min_share * K >= 1: equal shares."""
+    n = [float(x) for x in lengths]
+    if not n or min_share <= 0:
+        return n
+    if min(n) <= 0 or not np.isfinite(n).all():
+        raise ValueError(f"floor_shares: lengths must be positive and finite, got {n}")
+    total, k = sum(n), len(n)
+    if min_share * k >= 1.0:
+        return [total / k] * k
+    fixed: set[int] = set()
+    while True:
+        free = [i for i in range(k) if i not in fixed]
+        scale = total * (1.0 - min_share * len(fixed)) / sum(n[i] for i in free)
+        low = {i for i in free if n[i] * scale < min_share * total}
+        if not low:
+            break
+        fixed |= low
+    if not fixed:
+        return n
+    return [min_share * total if i in fixed else n[i] * scale for i in range(k)]
 
 
 def _check(joints, what: str) -> np.ndarray:
@@ -101,9 +144,11 @@ def frame_costs(motion: np.ndarray, references: list) -> np.ndarray:
     return cost
 
 
-def segment(costs: np.ndarray, lengths, length_weight: float = LENGTH_WEIGHT) -> list[tuple[int, int]]:
+def segment(costs: np.ndarray, lengths, length_weight: float = LENGTH_WEIGHT,
+            min_length: int = 1) -> list[tuple[int, int]]:
     """Monotone cuts of T frames into K consecutive segments minimising the summed frame costs
-    plus length_weight * e_k * log(n_k / e_k)^2, e_k = T * lengths[k] / sum(lengths)."""
+    plus length_weight * e_k * log(n_k / e_k)^2, e_k = T * lengths[k] / sum(lengths), with every
+    segment at least `min_length` frames (cut to T // K where T has no room for that, at least 1)."""
     costs = np.asarray(costs, dtype=np.float64)
     T, K = costs.shape
     lengths = np.asarray(lengths, dtype=np.float64)
@@ -114,10 +159,11 @@ def segment(costs: np.ndarray, lengths, length_weight: float = LENGTH_WEIGHT) ->
     if T < K:  # fewer frames than actions: one frame each while they last
         return [(min(k, T), min(k + 1, T)) for k in range(K - 1)] + [(min(K - 1, T), T)]
     expected = T * lengths / lengths.sum()
+    shortest = max(1, min(int(min_length), T // K))
     C = np.vstack([np.zeros((1, K)), np.cumsum(costs, 0)])  # C[t] = sum of frames < t
     s_idx, e_idx = np.arange(T + 1)[:, None], np.arange(T + 1)[None]
     n = (e_idx - s_idx).astype(np.float64)
-    valid = n >= 1
+    valid = n >= shortest
     D = np.full(T + 1, np.inf)
     D[0] = 0.0
     back = np.zeros((K, T + 1), dtype=np.int64)
@@ -137,12 +183,14 @@ def segment(costs: np.ndarray, lengths, length_weight: float = LENGTH_WEIGHT) ->
 
 
 def align_actions(joints: np.ndarray, local_actions: list, lengths=None,
-                  length_weight: float = LENGTH_WEIGHT) -> list[tuple[int, int]]:
+                  length_weight: float = LENGTH_WEIGHT, min_length: int = 1) -> list[tuple[int, int]]:
     """(start, end) frames of each action in `joints` (T, 22, 3), in order, covering the take.
 
     local_actions: per action its local action as joints (T_k, 22, 3), a list of variants, or
     None. lengths: per action its expected length in frames (default: the local action's length,
-    the mean over variants; an action without a local action counts as the mean of the others)."""
+    the mean over variants; an action without a local action counts as the mean of the others).
+    min_length: the fewest frames a range may have (`segment`; the pipeline passes
+    `min_action_frames`)."""
     T = len(_check(joints, "align_actions"))
     K = len(local_actions)
     if K == 0:
@@ -157,7 +205,8 @@ def align_actions(joints: np.ndarray, local_actions: list, lengths=None,
         lengths = np.where(np.isfinite(own), own, fill)
     if len(lengths) != K:
         raise ValueError(f"align_actions: {K} local actions but {len(lengths)} lengths")
-    return segment(frame_costs(joints, local_actions), np.maximum(np.asarray(lengths, float), 1.0), length_weight)
+    return segment(frame_costs(joints, local_actions), np.maximum(np.asarray(lengths, float), 1.0), length_weight,
+                   min_length)
 
 
 def boundary_errors(pred: list[tuple[int, int]], true: list[tuple[int, int]]) -> list[int]:

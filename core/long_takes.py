@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from .alignment import floor_shares, min_action_frames
+
 BLEND_FRAMES = 20   # frames over which a join's pose and velocity difference fades (1 s at 20 fps)
 L_HIP, R_HIP, L_SHOULDER, R_SHOULDER = 1, 2, 16, 17
 XZ = np.array([1.0, 0.0, 1.0])
@@ -161,22 +163,27 @@ def splice(old: np.ndarray, seg: np.ndarray, a: int, b: int, blend: int = BLEND_
 
 def layout(lengths, n_frames: int, max_window: int) -> tuple[list[tuple[int, int]], list[tuple[int, int, int]]]:
     """Lay K actions (their own lengths, in order) over `n_frames`: each gets a share ∝ its
-    length (at least 2 frames), and is cut into windows the model can make. Returns the actions'
-    ranges [(start, end)] and the windows [(action, start, end)] in take frames, end exclusive,
-    abutting; a window after the first is generated one frame longer (its frame 0 is the frame
-    before its start, the one it continues from), so each window is at most `max_window - 1`
-    frames of the take."""
+    length, at least 1 s (`core.alignment.min_action_frames`: an equal share where the take has
+    fewer seconds than actions, and never under 2 frames; the others shrunk in proportion,
+    `floor_shares`), and is cut into windows the model can make. Returns the actions' ranges
+    [(start, end)] and the windows [(action, start, end)] in take frames, end exclusive, abutting;
+    a window after the first is generated one frame longer (its frame 0 is the frame before its
+    start, the one it continues from), so each window is at most `max_window - 1` frames of the take."""
     k = len(lengths)
     if k == 0:
         raise ValueError("layout: no actions")
     if n_frames < 2 * k:
         raise ValueError(f"a {n_frames}-frame take cannot hold {k} actions; ask for at least {2 * k} frames")
-    w = np.array([max(1.0, float(x)) for x in lengths])
-    share = w / w.sum() * (n_frames - 2 * k)
-    frames = 2 + np.floor(share).astype(int)
+    least = max(2, min_action_frames(n_frames, k))
+    w = np.array(floor_shares([max(1.0, float(x)) for x in lengths], least / n_frames))
+    share = w / w.sum() * n_frames
+    # the floor's shares are `least` up to rounding: 1e-9 keeps floor() from taking a frame off them
+    frames = np.floor(share + 1e-9).astype(int)
     rest = n_frames - int(frames.sum())
-    for i in np.argsort(-(share - np.floor(share)), kind="stable")[:rest]:  # largest remainders
-        frames[i] += 1
+    if rest >= 0:
+        frames[np.argsort(-(share - frames), kind="stable")[:rest]] += 1  # largest remainders
+    else:  # the 1e-9 rounded one frame too many up: the longest actions give it back
+        frames[np.argsort(-frames, kind="stable")[:-rest]] -= 1
     ranges, windows, start = [], [], 0
     for i, n in enumerate(frames.tolist()):
         pieces = math.ceil(n / (max_window - 1))

@@ -62,14 +62,24 @@ MAX_TAKE_FRAMES = 1200  # 60 s at 20 fps: longer than max_frames is made window 
 # Auto duration goes past one window only for prompts longer than the training sequences (4 actions)
 LONG_AUTO_ACTIONS = 4
 LONG_STREAM = 2000  # seed offset of a long take's windows: (seed, 2000, window)
-EDIT_MARGIN = 10    # frames either side of an edited action's range that the re-drawn motion may use  # local-action samples per action; each one costs a row of the local batch
+EDIT_MARGIN = 10    # frames either side of an edited action's range that the re-drawn motion may use
+# The default λ's floors (explicit λ, 0 included, are kept as given; docs/GUIDANCE.md). An action of
+# a sequence pulls with at least 0.5, where its stretch's pull reaches its floor: with the shares
+# alone (sum 1) a walk before a wave and a bow got 0.17 and the model stood through it (0.01 m of
+# travel, seed 0, shipped model; 1.4-1.9 m at 0.5, seeds 0-7). Kept <= stretch_from, so no default lengthens
+# a stretch. A one-action prompt's GAT weight can be ~0 (waves, raises, turns), which reads as
+# "off": 0.25 pulls over the first quarter of the steps (one_action_window), below every non-zero
+# GAT weight seen (0.28-0.88), so only those prompts change.
+SEQUENCE_MIN_LAMBDA = 0.5
+ONE_ACTION_MIN_LAMBDA = 0.25
 _KEEP = object()  # regenerate: "keep the take's value" (None already means the default)
 
 
 @dataclass
 class ParsedPrompt:
     graph: Any                 # core.graph.SemanticGraph
-    lambdas: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: shares, sequence_shares + share_floor)
+    lambdas: list[float]       # the sliders' defaults: GAT weight e~_k (a sequence's: shares, sequence_shares +
+                               # share_floor), floored at SEQUENCE_MIN_LAMBDA / ONE_ACTION_MIN_LAMBDA
     known: list = field(default_factory=list)  # per action: verb in the model's vocabulary (None: no vocabulary)
     n_frames: int = 0          # the take's length when generate() is given none (the model's length rule)
 
@@ -341,12 +351,14 @@ class GuidedMotionPipeline:
     def _default_lambdas(self, prompt: _Prompt) -> list[float]:
         """Each action's λ when the caller gives none: its GAT weight ẽ_k; a sequence's are
         renormalised over its actions (`GuidanceConfig.sequence_shares`) and mixed with equal
-        shares (`share_floor`)."""
+        shares (`share_floor`). Then floored: an action of a sequence at SEQUENCE_MIN_LAMBDA (at
+        most `stretch_from`), a one-action prompt at ONE_ACTION_MIN_LAMBDA."""
         gat = [float(x) for x in prompt.gat_weights[0, :len(prompt.graph.actions)].cpu()]
         total, g = sum(gat), self.cfg.guidance
         if g.sequence_shares and len(gat) > 1 and total > 0:
             gat = [(1.0 - g.share_floor) * x / total + g.share_floor / len(gat) for x in gat]
-        return gat
+        least = min(SEQUENCE_MIN_LAMBDA, g.stretch_from) if len(gat) > 1 else ONE_ACTION_MIN_LAMBDA
+        return [max(x, least) for x in gat]
 
     def parse(self, text: str) -> ParsedPrompt:
         with torch.inference_mode():
@@ -970,7 +982,7 @@ class GuidedMotionPipeline:
                          if locals_prompt.graph[j].actions[0].verb in turn_verbs]
         return build_guides(local["refs"], local["lengths"], take.lambdas, take.variants, self.cfg.guidance,
                             placement=take.placement, refs_specific=refs_s, turns=turns, clips=list(take.clips),
-                            clip_specific=self.model.parts["vae_specific"] == "full")
+                            clip_specific=self.model.parts["vae_specific"] == "full", n_frames=take.n_frames)
 
     def _level(self, level: str, prompt: _Prompt, prev, seed: int, n_steps: int, guide, callback, cancel):
         """Steps 6 and 7: one level of the prompt, on its own noise stream (seed, level)."""
@@ -1000,13 +1012,19 @@ class GuidedMotionPipeline:
     @staticmethod
     def _place(joints, local, take: _Take, stretch) -> list:
         """Step 9: each action's (start, end) frames, its local action (the variant it followed, or
-        all of them) aligned against the take at its stretch's length ([] for no actions)."""
-        from .alignment import align_actions
+        all of them) aligned against the take at its stretch's length ([] for no actions), each
+        range at least 1 s where the take has room (`min_action_frames`; the same floor as the
+        stretches')."""
+        from .alignment import align_actions, floor_shares, min_action_frames
 
         if local is None:
             return []  # no actions
         refs = [js if v is None or len(js) == 1 else [js[v]] for js, v in zip(local["joints"], take.variants)]
-        return align_actions(joints, refs, lengths=[max(1, n) for n in (stretch or local["lengths"])])
+        least = min_action_frames(len(joints), len(refs))
+        lengths = [max(1, n) for n in (stretch or local["lengths"])]
+        if stretch is None:  # "whole": the prior by the local actions' lengths, floored as a timed stretch is
+            lengths = floor_shares(lengths, least / len(joints))
+        return align_actions(joints, refs, lengths=lengths, min_length=least)
 
     # ------------------------------------------------------------------ single levels
     # generate's own steps, one at a time, for tools that re-run one level under other settings

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..alignment import floor_shares, min_action_frames
 from ..models.config import GuidanceConfig
 from .scheduler import predict_x0
 
@@ -75,6 +76,18 @@ def stretch_lengths(lengths, lambdas, growth: float, start: float = 1.0) -> list
     if not start > 0:
         raise ValueError(f"stretch_lengths: start must be > 0, got {start}")
     return [float(n) * max(1.0, float(x) / start) ** growth for n, x in zip(lengths, lambdas)]
+
+
+def take_stretches(lengths, lambdas, cfg: GuidanceConfig, n_frames: int | None = None) -> list[float]:
+    """Each action's stretch under `timed` guidance, in the local actions' frames: `stretch_lengths`
+    (a λ past `stretch_from` lengthens its action), then, in an `n_frames` take, each of K >= 2
+    actions raised to at least `min_action_frames` of it (1 s; an equal share when the take has
+    fewer seconds than actions), the others shrunk in proportion (`floor_shares`). With every
+    action at 1 s or more already, or `n_frames` None, `stretch_lengths` bit for bit."""
+    stretch = stretch_lengths(lengths, lambdas, cfg.stretch_growth, cfg.stretch_from)
+    if n_frames is None or len(stretch) < 2:
+        return stretch
+    return floor_shares(stretch, min_action_frames(n_frames, len(stretch)) / float(n_frames))
 
 
 REFERENCE_STEPS = 50
@@ -211,15 +224,17 @@ def wants_specific_guide(cfg: GuidanceConfig, placement: str, lambdas) -> bool:
 
 
 def build_guides(refs: torch.Tensor, lengths, lambdas, variants, cfg: GuidanceConfig, *, placement: str = "whole",
-                 refs_specific: torch.Tensor | None = None, turns=(), clips=(), clip_specific: bool = True) -> Guides:
+                 refs_specific: torch.Tensor | None = None, turns=(), clips=(), clip_specific: bool = True,
+                 n_frames: int | None = None) -> Guides:
     """The guidance policy of one take (docs/GUIDANCE.md), from its local actions.
 
     refs (K, V, Q, D): the action-level references (V variants each); lengths: K frame counts
     (each local action's); lambdas: K λ; variants: K entries, the variant each action follows or
     None (the mean of its V); placement "whole" | "timed". Every λ 0: no guides (the take is the
     unguided one bit for bit). A one-action prompt pulls for `one_action_window` when that is set;
-    under "timed" each action pulls on its own stretch (`stretch_lengths`: a λ past
-    `stretch_from` lengthens it). With `wants_specific_guide`, `refs_specific` (K, V, Q', D') pull
+    under "timed" each action pulls on its own stretch (`take_stretches`: a λ past
+    `stretch_from` lengthens it; in an `n_frames` take each stretch lasts at least 1 s where the
+    take has room). With `wants_specific_guide`, `refs_specific` (K, V, Q', D') pull
     the specific level at `specific_rho`, except the actions in `turns` (local actions that are
     turns, unless `specific_turns`: a turn drawn alone is not the end of a walk) and, when
     `clip_specific` is False (no VAE_s encoder), the actions in `clips` (user clips)."""
@@ -232,7 +247,7 @@ def build_guides(refs: torch.Tensor, lengths, lambdas, variants, cfg: GuidanceCo
     if k == 1 and gs.one_action_window > 0:
         gs = dataclasses.replace(gs, lambda_window=gs.one_action_window)
     # one action: its stretch is the whole take, whatever the length
-    stretch = stretch_lengths(lengths, lambdas, gs.stretch_growth, gs.stretch_from) if timed else None
+    stretch = take_stretches(lengths, lambdas, gs, n_frames) if timed else None
     guides = Guides(make_guide(refs, ref_lambdas, gs, stretch, lam), None, stretch)
     if wants_specific_guide(gs, placement, lambdas):
         if refs_specific is None:

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.alignment import align_actions, boundary_errors, frame_costs, pose_features, segment
+from core.alignment import (MIN_ACTION_FRAMES, align_actions, boundary_errors, floor_shares, frame_costs,
+                            min_action_frames, pose_features, segment)
 from core.data.compose import join
 from core.data.trajectory import rotate_y
 
@@ -127,6 +128,48 @@ def test_segment_follows_costs_and_lengths():
     assert segment(np.zeros((5, 0)), []) == []
     with pytest.raises(ValueError, match="positive lengths"):
         segment(np.zeros((T, 2)), [1, 0])
+
+
+def test_segment_gives_every_action_its_floor():
+    """min_length: the poses want action 1 for 3 frames only, but it gets its 1 s; a take with no
+    room for that (6 actions in 100 frames) gives each an equal share, 100 // 6."""
+    T = 196
+    costs = np.full((T, 3), 10.0)
+    costs[:90, 0] = costs[90:93, 1] = costs[93:, 2] = -10.0
+    s1, e1 = segment(costs, [40, 103, 86])[1]
+    assert e1 - s1 <= 5 and s1 <= 90 and e1 >= 93  # without the floor: the few frames it fits
+    cuts = segment(costs, [40, 103, 86], min_length=MIN_ACTION_FRAMES)
+    s1, e1 = cuts[1]
+    assert e1 - s1 == 20 and s1 <= 90 and e1 >= 93, cuts  # as short as allowed, over the frames it fits
+    assert cuts[0][0] == 0 and cuts[-1][1] == T and all(a[1] == b[0] for a, b in zip(cuts, cuts[1:]))
+    rng = np.random.default_rng(0)
+    for k in range(2, 7):
+        noisy = rng.normal(0, 3, (T, k))
+        cuts = segment(noisy, rng.uniform(10, 150, k), min_length=min_action_frames(T, k))
+        assert min(e - s for s, e in cuts) >= 20 and cuts[-1][1] == T, (k, cuts)
+    short = segment(rng.normal(0, 3, (100, 6)), [1] * 6, min_length=min_action_frames(100, 6))
+    assert min(e - s for s, e in short) == 16 and short[-1][1] == 100
+
+
+def test_min_action_frames_and_floor_shares():
+    assert MIN_ACTION_FRAMES == 20
+    assert [min_action_frames(196, k) for k in (1, 2, 6, 9, 10, 20)] == [20, 20, 20, 20, 19, 9]
+    assert min_action_frames(5, 6) == 0 and min_action_frames(196, 0) == 0
+    # nobody under the floor: the lengths themselves, bit for bit
+    assert floor_shares([40, 103, 86], 20 / 196) == [40.0, 103.0, 86.0]
+    # a walk of 40 among long gestures: raised to 20 / 196 of the sum, the rest in proportion
+    lengths = [40, 103, 114, 144, 128, 86]
+    out = floor_shares(lengths, 20 / 196)
+    assert sum(out) == pytest.approx(sum(lengths))
+    assert out[0] == pytest.approx(sum(lengths) * 20 / 196) and min(out) >= out[0] * (1 - 1e-12)
+    free = [i for i in range(1, 6)]
+    assert [out[i] / lengths[i] for i in free] == pytest.approx([out[1] / lengths[1]] * 5)
+    # raising one can push another under: repeated until none is
+    out = floor_shares([1, 30, 1000], 0.2)
+    assert out[0] == pytest.approx(0.2 * 1031) and out[1] == pytest.approx(0.2 * 1031)
+    assert floor_shares([1, 2, 3], 0.5) == [2.0, 2.0, 2.0]  # no room: equal shares
+    with pytest.raises(ValueError, match="positive"):
+        floor_shares([1, 0], 0.1)
 
 
 def test_frame_costs_without_references_are_flat(data):

@@ -1,10 +1,12 @@
 """DDIM scheduler and sampling loop, local-action guidance."""
+import dataclasses
 import threading
 
 import pytest
 import torch
 
-from core.diffusion.guidance import LocalActionGuide, energy, rho_at, stretch_lengths, timed_references, window_end
+from core.diffusion.guidance import (LocalActionGuide, build_guides, energy, rho_at, stretch_lengths, timed_references,
+                                     window_end)
 from core.diffusion.sampler import GenerationCancelled, derive_seed, initial_noise, sample_level
 from core.diffusion.scheduler import add_noise, make_scheduler, predict_x0
 from core.models.config import DenoiserConfig, GuidanceConfig, SchedulerConfig
@@ -103,6 +105,37 @@ def test_stretch_lengths():
         stretch_lengths([100, 50], [1.0, 2.0], 1.5, 0.0)
     with pytest.raises(ValueError, match="2 lengths but 1 weights"):
         stretch_lengths([100, 50], [1.0], 1.5)
+
+
+def test_take_stretches_give_each_action_a_second():
+    """Under timed guidance each of 2-6 actions of a 196-frame take pulls on at least 20 frames
+    (1 s), however short its local action and however long a raised λ makes another's; no action
+    under 1 s: stretch_lengths bit for bit; more actions than seconds: equal shares."""
+    from core.diffusion.guidance import take_stretches
+
+    cfg = GuidanceConfig(stretch_from=0.75, stretch_growth=1.25)
+    # the shipped folder's lengths inside a sequence: walk 40, wave 103, kick 114, punch 144, swing 128, bow 86
+    own = [40, 103, 114, 144, 128, 86]
+    for k in range(2, 7):
+        for lambdas in ([0.5] * k, [0.5] * (k - 1) + [4.0], [0.0] + [2.0] * (k - 1)):
+            plain = stretch_lengths(own[:k], lambdas, 1.25, 0.75)
+            out = take_stretches(own[:k], lambdas, cfg, 196)
+            frames = [196 * x / sum(out) for x in out]
+            assert min(frames) >= 20 - 1e-9 and sum(out) == pytest.approx(sum(plain)), (k, lambdas, frames)
+            if min(196 * x / sum(plain) for x in plain) >= 20:
+                assert out == plain
+    assert take_stretches([40, 103, 86], [0.5, 0.5, 0.67], cfg, 196) == [40.0, 103.0, 86.0]
+    assert take_stretches([40, 103, 86], [0.5, 0.5, 0.67], cfg) == [40.0, 103.0, 86.0]
+    squeezed = take_stretches(own, [0.5] * 6, cfg, 100)        # 6 actions in 5 s: 100 // 6 frames each at least
+    assert min(100 * x / sum(squeezed) for x in squeezed) >= 16 - 1e-9
+    assert take_stretches([10], [0.5], cfg, 196) == [10.0]       # one action: the whole take anyway
+    # build_guides lays the timed guide out by them
+    refs = torch.randn(6, 1, 4, D, generator=torch.Generator().manual_seed(1))
+    g = build_guides(refs, own, [0.5] * 5 + [4.0], [None] * 6, dataclasses.replace(cfg, specific_rho=0.0),
+                     placement="timed", n_frames=196)
+    assert g.stretch == take_stretches(own, [0.5] * 5 + [4.0], cfg, 196) and g.stretch != stretch_lengths(
+        own, [0.5] * 5 + [4.0], 1.25, 0.75)
+    assert torch.equal(g.action.token_weights[0], timed_references(refs, g.stretch)[1])
 
 
 def test_timed_references_place_each_action_on_its_own_tokens():

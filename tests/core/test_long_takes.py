@@ -43,6 +43,20 @@ def test_layout_covers_the_take_in_windows_the_model_can_make():
         lt.layout([1] * 6, 10, 196)
 
 
+def test_layout_gives_each_action_a_second():
+    """Short actions beside long ones get 1 s (20 frames) each where the take has room, the long
+    ones sharing the rest by their lengths; with more actions than seconds, equal shares."""
+    ranges, windows = lt.layout([144] * 3 + [10] * 9, 300, 196)
+    frames = [e - s for s, e in ranges]
+    assert frames == [40] * 3 + [20] * 9 and ranges[-1][1] == 300
+    assert sorted({w[0] for w in windows}) == list(range(12))
+    # nobody short: 600 * l / 589 = 146.7, 140.6, 84.6, 94.7, 49.9, 83.5, rounded by largest remainders
+    ranges, _ = lt.layout([144, 138, 83, 93, 49, 82], 600, 196)
+    assert [e - s for s, e in ranges] == [147, 141, 84, 95, 50, 83]
+    ranges, _ = lt.layout([144, 5, 5, 5], 60, 196)                  # 4 actions in 3 s: 15 frames each
+    assert [e - s for s, e in ranges] == [15] * 4
+
+
 def _walk(n, speed=0.05, turn=0.0, seed=0):
     rng = np.random.default_rng(seed)
     base = rng.normal(0, 0.3, (22, 3))

@@ -11,8 +11,9 @@ from core.models import save_random_model
 from core.models.config import GuidanceConfig
 from core.models.io import ModelFolderError, load_model, save_model, stored_keys
 from core.motion.bvh import Motion, save_bvh
-from core.pipeline import (LAMBDA_RANGE, GenerationCancelled, GenerationRequest, GuidedMotionPipeline, MotionResult,
-                           MotionKey)
+from core import pipeline
+from core.pipeline import (LAMBDA_RANGE, ONE_ACTION_MIN_LAMBDA, SEQUENCE_MIN_LAMBDA, GenerationCancelled,
+                           GenerationRequest, GuidedMotionPipeline, MotionKey, MotionResult)
 
 TEXT = "a person walks forward then sits down slowly"
 FAST = (4, 4, 4)
@@ -54,20 +55,31 @@ def test_random_model_is_seeded(tmp_path, model_dir):
     assert any(not torch.equal(a[k], c[k]) for k in keys)
 
 
-def test_parse_gives_gat_weights(pipe, model_dir):
+def test_parse_gives_gat_weights(pipe, model_dir, monkeypatch):
     """The sliders' defaults: a sequence's GAT weights renormalised over its actions
-    (sequence_shares, the default) and mixed with equal shares (share_floor 0.5), one action's
-    raw; generate() with no λ uses the same."""
+    (sequence_shares, the default) and mixed with equal shares (share_floor 0.5), then floored at
+    SEQUENCE_MIN_LAMBDA; one action's raw, floored at ONE_ACTION_MIN_LAMBDA; generate() with no λ
+    uses the same. The shares themselves are checked with the floors off."""
+    with torch.inference_mode():
+        raw = [float(x) for x in pipe._prompt(TEXT).gat_weights[0, :2]]
+    shares = [0.5 * w / sum(raw) + 0.25 for w in raw]
     p = pipe.parse(TEXT)
     assert [a.verb for a in p.graph.actions] == ["walk", "sit down"]
+    assert p.weights == pytest.approx([max(x, SEQUENCE_MIN_LAMBDA) for x in shares], rel=1e-6)
+    assert all(0.5 <= w <= 0.75 for w in p.weights)
+    kw = dict(seed=5, n_frames=40, steps=FAST, ranges=False)
+    assert np.array_equal(pipe.generate(TEXT, **kw).joints, pipe.generate(TEXT, lambdas=p.weights, **kw).joints)
+    monkeypatch.setattr(pipeline, "SEQUENCE_MIN_LAMBDA", 0.0)
+    monkeypatch.setattr(pipeline, "ONE_ACTION_MIN_LAMBDA", 0.0)
+    p = pipe.parse(TEXT)
     assert len(p.weights) == 2 and all(0.25 <= w <= 0.75 for w in p.weights)
     assert sum(p.weights) == pytest.approx(1.0)
     assert GuidanceConfig().share_floor == 0.5 and pipe.cfg.guidance.share_floor == 0.5
     loaded = load_model(model_dir)
     loaded.config.guidance.sequence_shares = False
     raw_pipe = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
-    raw = raw_pipe.parse(TEXT).weights
-    assert sum(raw) < 1.0 and p.weights == pytest.approx([0.5 * w / sum(raw) + 0.25 for w in raw], rel=1e-6)
+    assert raw_pipe.parse(TEXT).weights == pytest.approx(raw, rel=1e-6)
+    assert sum(raw) < 1.0 and p.weights == pytest.approx(shares, rel=1e-6)
     for floor, want in ((0.0, [w / sum(raw) for w in raw]), (1.0, [0.5, 0.5])):
         m = load_model(model_dir)
         m.config.guidance.share_floor = floor
@@ -78,11 +90,68 @@ def test_parse_gives_gat_weights(pipe, model_dir):
             GuidanceConfig(share_floor=bad)
     one = "a person walks forward"
     assert pipe.parse(one).weights == raw_pipe.parse(one).weights and pipe.parse(one).weights[0] < 1.0
-    kw = dict(seed=5, n_frames=40, steps=FAST, ranges=False)
     assert np.array_equal(pipe.generate(TEXT, **kw).joints, raw_pipe.generate(TEXT, lambdas=p.weights, **kw).joints)
     assert not np.array_equal(pipe.generate(TEXT, **kw).joints, raw_pipe.generate(TEXT, **kw).joints)
     with pytest.raises(ValueError, match="sequence_shares must be true or false"):
         GuidanceConfig(sequence_shares="yes")
+
+
+def test_default_lambdas_have_floors_explicit_ones_are_kept(pipe, model_dir):
+    """Where the GAT gives an action ~0 (the shipped model: waves, raises, turns alone; a walk
+    before a wave and a bow), its default λ is the floor: 0.25 alone, 0.5 in a sequence (at most
+    stretch_from). An explicit λ, 0 included, is used as given."""
+    def zero_gat(**guidance):
+        loaded = load_model(model_dir)
+        for key, value in guidance.items():
+            setattr(loaded.config.guidance, key, value)
+        zp = GuidedMotionPipeline(loaded, pipe.text_encoder, pipe.device)
+        real = zp.model.guiding_weights
+        zp.model.guiding_weights = lambda batch: torch.zeros_like(real(batch))
+        return zp
+
+    zp = zero_gat()
+    one, kw = "a person walks forward", dict(seed=1, n_frames=40, steps=FAST)
+    with torch.inference_mode():
+        assert float(zp._prompt(one).gat_weights[0, 0]) == 0.0
+    assert ONE_ACTION_MIN_LAMBDA == 0.25 and zp.parse(one).weights == [ONE_ACTION_MIN_LAMBDA]
+    default = zp.generate(one, **kw)
+    off = zp.generate(one, lambdas=[0.0], **kw)
+    assert default.lambdas == [0.25] and off.lambdas == [0.0]
+    assert not np.array_equal(default.joints, off.joints)  # the floor pulls
+    assert np.array_equal(off.joints, pipe.generate(one, lambdas=[0.0], **kw).joints)  # 0 stays unguided
+    assert np.array_equal(zp.generate(one, **kw).joints, default.joints)  # deterministic
+    assert SEQUENCE_MIN_LAMBDA == 0.5 and zp.parse(TEXT).weights == [0.5, 0.5]
+    assert zp.generate(TEXT, lambdas={"walk": 0.0}, **kw).lambdas == [0.0, 0.5]
+    assert zp.generate(TEXT, lambdas=[0.1, 0.2], **kw).lambdas == [0.1, 0.2]
+    # a folder whose stretches grow from 0.3: the floor stays below, so no default lengthens one
+    assert zero_gat(stretch_from=0.3).parse(TEXT).weights == [0.3, 0.3]
+
+
+LAYOUT_PROMPTS = {2: TEXT, 3: "a man walks forward, then waves with his right hand, and then bows",
+                  4: "a person walks forward, raises both arms, waves and then bows",
+                  5: "a man walks, waves, kicks, punches and bows",
+                  6: "a man walks, waves, kicks, punches, bows and turns left"}
+
+
+@pytest.mark.parametrize("k", sorted(LAYOUT_PROMPTS))
+def test_every_action_gets_a_second(pipe, k):
+    """2-6 actions in a 196-frame take: each action's range is at least 20 frames (1 s), at the
+    default λ, with one action off, and under "whole"; random weights, so the poses give the
+    aligner no reason to (they would leave some action a few frames)."""
+    text = LAYOUT_PROMPTS[k]
+    for kw in ({}, {"lambdas": {0: 0.0}}, {"placement": "whole"}):
+        r = pipe.generate(text, seed=0, n_frames=196, steps=FAST, **kw)
+        assert len(r.graph.actions) == k
+        ranges = r.action_ranges
+        assert ranges[0][0] == 0 and ranges[-1][1] == 196 and all(a[1] == b[0] for a, b in zip(ranges, ranges[1:]))
+        assert min(e - s for s, e in ranges) >= 20, (kw, ranges)
+
+
+def test_more_actions_than_seconds_share_the_take_evenly(pipe):
+    """6 actions in 5 s cannot each get 1 s: each gets at least 100 // 6 frames (the batch and the
+    add-on say that some action got under 1 s)."""
+    r = pipe.generate(LAYOUT_PROMPTS[6], seed=0, n_frames=100, steps=FAST)
+    assert r.action_ranges[-1][1] == 100 and min(e - s for s, e in r.action_ranges) >= 100 // 6
 
 
 def test_generate_result(pipe):

@@ -5,6 +5,9 @@ Without --model a random-weight model of the preset is written to a temp folder 
 code path as a trained one). "full" clears the pipeline's caches (prompt graph/GAT, motion level,
 local actions) before each run; the frozen text encoder keeps its own per-text cache, the
 text column shows what parsing + encoding cost when the prompt is new. Median of --repeats runs.
+The long-take section (off with --no-long) times a 30-s take of a six-action prompt, made window by
+window (core.long_takes), and `edit` of one action of it and of a 196-frame take, beside the
+196-frame full generation of the same run (the targets: 30 s <= 5 s, an edit <= the full figure).
 Both wall-clock and process CPU seconds are printed: on a shared machine (other jobs on the same
 cores) the CPU time of a single-threaded run is what an idle machine's wall clock would show.
 """
@@ -35,6 +38,8 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the pipeline's choice)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--long-seconds", type=float, default=30.0, help="length of the long take (default 30)")
+    p.add_argument("--no-long", action="store_true", help="skip the long-take and edit timings")
     p.add_argument("--placement", default=None, choices=["whole", "timed"],
                    help="where the λ pulls (generate(placement=); default: the model's setting)")
     args = p.parse_args()
@@ -84,9 +89,43 @@ def main() -> int:
             print(f"{text[:55]:55s} {k:2d} {f:7.3f} {g:7.3f} {g / f:10.2f} {u:8.3f} {f / u:15.2f}")
         f, g, u = (statistics.mean(r[2][n][j] for r in rows) for n in ("full", "regen", "unguided"))
         print(f"{'mean':55s} {'':2s} {f:7.3f} {g:7.3f} {g / f:10.2f} {u:8.3f} {f / u:15.2f}")
+    if not args.no_long:
+        bench_long(pipe, args, statistics.median(r[2]["full"][0] for r in rows))
     if tmp is not None:
         tmp.cleanup()
     return 0
+
+
+LONG_PROMPT = ("a person walks forward, then turns around, then runs, then waves with the right hand, "
+               "then bows, and then raises both arms")
+
+
+def bench_long(pipe, args, full_196: float) -> None:
+    """Median wall / CPU seconds of a long take, of `edit` on it and on a 196-frame take."""
+    n = int(round(args.long_seconds * 20))
+    steps = tuple(args.steps)
+    runs = {f"long take {n} frames": [], "edit of the long take": [], "edit of a 196-frame take": []}
+
+    def timed(name, fn):
+        w, c = time.perf_counter(), time.process_time()
+        res = fn()
+        runs[name].append((time.perf_counter() - w, time.process_time() - c))
+        return res
+
+    pipe.generate(LONG_PROMPT, seed=0, n_frames=n, steps=(2, 2, 2))   # warm-up of the window path
+    for r in range(args.repeats):
+        pipe.clear_cache()
+        take = timed(f"long take {n} frames", lambda: pipe.generate(LONG_PROMPT, seed=r, n_frames=n, steps=steps))
+        k = len(take.action_ranges) // 2
+        timed("edit of the long take", lambda: pipe.edit(take, k))
+        short = pipe.generate(LONG_PROMPT, seed=r, n_frames=args.frames, steps=steps)
+        timed("edit of a 196-frame take", lambda: pipe.edit(short, k))
+    print(f"--- long takes: {LONG_PROMPT!r}, median of {args.repeats}; full {args.frames}-frame generation "
+          f"above: {full_196:.3f} s wall")
+    print(f"{'':32s} {'wall':>7s} {'cpu':>7s} {'wall/full':>9s}")
+    for name, v in runs.items():
+        w, c = statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)
+        print(f"{name:32s} {w:7.3f} {c:7.3f} {w / full_196:9.2f}")
 
 
 if __name__ == "__main__":

@@ -228,7 +228,7 @@ def draw_actions(layout, context):
             draw_unseen(box, settings, i, item)
         body = box.column(align=True)
         body.active = item.enabled
-        body.prop(item, "lam", text=f"λ (GAT {item.gat_weight:.2f})", slider=True)
+        body.prop(item, "lam", text=f"λ (default {item.gat_weight:.2f})", slider=True)
         row = body.row(align=True)
         row.prop(item, "clip_source", text="")
         if item.clip_source == "SAMPLED":

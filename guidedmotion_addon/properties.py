@@ -27,7 +27,7 @@ class GUIDEDMOTION_PG_action(bpy.types.PropertyGroup):
     verb: StringProperty(name="Verb")
     text: StringProperty(name="Text", description="The words of the prompt this action came from")
     local_description: StringProperty(name="Local Description")
-    gat_weight: FloatProperty(name="GAT Weight", description="The guiding weight the graph network gave this action (a sequence's actions share 1, half of it evenly)")
+    gat_weight: FloatProperty(name="Default λ", description="The λ Parse gave this action: the graph network's weight, at least 0.5 in a sequence and 0.25 alone (docs/GUIDANCE.md)")
     lam: FloatProperty(
         name="λ", description="Guidance strength of this local action (starts at its GAT weight; 0 = no guidance; past 0.75 (the shipped model), under Own Stretch, the action also gets more of the take)",
         default=1.0, min=LAMBDA_RANGE[0], max=LAMBDA_RANGE[1], soft_max=2.0, precision=3,

@@ -158,7 +158,7 @@ def test_actions_panel_one_slider_per_action(addon):
     log = draw("GUIDEDMOTION_PT_actions")
     sliders = [e for e in log if e[0] == "prop" and e[3] == "lam"]
     assert [round(e[2].lam, 4) for e in sliders] == [0.62, 0.38]
-    assert [e[4]["text"] for e in sliders] == ["λ (GAT 0.62)", "λ (GAT 0.38)"]
+    assert [e[4]["text"] for e in sliders] == ["λ (default 0.62)", "λ (default 0.38)"]
     assert all(e[4].get("slider") for e in sliders)
     assert [e[3] for e in log if e[0] == "prop" and e[3] == "enabled"] == ["enabled", "enabled"]
     assert [e[4].values["index"] for e in ops(log, "guidedmotion.resample_action")] == [0, 1]

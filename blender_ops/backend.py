@@ -55,6 +55,15 @@ class InProcessBackend(Backend):
         return key
 
     @property
+    def warm(self) -> bool:
+        """Whether the model is loaded (a request now does not wait for it)."""
+        return self._pipe is not None
+
+    def load(self) -> None:
+        """Load the model now (what the first request would wait for)."""
+        self.pipeline
+
+    @property
     def pipeline(self):
         if self._pipe is None:
             from core.pipeline import GuidedMotionPipeline
@@ -124,12 +133,13 @@ class InProcessBackend(Backend):
         self._held.clear()
 
 
-def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "auto") -> Backend:
-    """A backend of `kind` ("auto", "inprocess", "worker"); the worker starts on first use."""
+def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "auto", runtime=None) -> Backend:
+    """A backend of `kind` ("auto", "inprocess", "worker"); the worker starts on first use. runtime: the
+    packages folder of the add-on's Set up runtime, for a worker on this Python when `python` is None."""
     if kind not in ("auto", "inprocess", "worker"):
         raise BackendError(f"unknown backend {kind!r}: use 'auto', 'inprocess' or 'worker'")
     if kind == "auto":
         kind = "inprocess" if python is None and not missing_in_process() else "worker"
     if kind == "inprocess":
         return InProcessBackend(model_dir=model_dir, device=device)
-    return WorkerBackend(python=python, model_dir=model_dir, device=device)
+    return WorkerBackend(python=python, model_dir=model_dir, device=device, runtime=runtime)

@@ -13,6 +13,7 @@ import itertools
 import os
 import queue
 import subprocess
+import sys
 import threading
 import time
 import weakref
@@ -35,9 +36,26 @@ def _wire_actions(actions) -> list[dict]:
     return [{**a, "lambda": action_lambda(a)} for a in actions]
 
 
+PREFERENCES = "Edit › Preferences › Add-ons › GuidedMotion"
+
+
 def default_python() -> Path:
+    """The checkout's .venv Python (scripts/bootstrap.sh): the worker's Python when no runtime is set up."""
     sub = ("Scripts", "python.exe") if os.name == "nt" else ("bin", "python")
     return ROOT / ".venv" / sub[0] / sub[1]
+
+
+def choose_python(python=None, runtime=None) -> tuple[Path, tuple[Path, ...], str]:
+    """(interpreter, folders for its PYTHONPATH after ROOT, where it came from) for the worker.
+
+    python: a Worker Python the user set ("manual"); else runtime, the packages folder of the add-on's
+    Set up runtime (guidedmotion_addon/runtime.py): the Python running this code, Blender's own, which
+    installed it ("runtime"); else the checkout's .venv ("venv")."""
+    if python:
+        return Path(python).expanduser(), (), "manual"
+    if runtime:
+        return Path(sys.executable), (Path(runtime),), "runtime"
+    return default_python(), (), "venv"
 
 
 def _kill(proc: subprocess.Popen | None) -> None:
@@ -52,10 +70,12 @@ def _kill(proc: subprocess.Popen | None) -> None:
 class WorkerBackend(Backend):
     kind = "worker"
 
-    def __init__(self, python=None, model_dir=None, device: str = "auto", *, start_timeout: float = 300.0,
+    def __init__(self, python=None, model_dir=None, device: str = "auto", *, runtime=None, start_timeout: float = 300.0,
                  hello_timeout: float = 60.0, stall_timeout: float = 300.0, cancel_grace: float = 15.0):
-        """stall_timeout: longest silence (no progress, no reply) before the worker counts as stuck."""
-        self.python = Path(python).expanduser() if python else default_python()
+        """python: the worker's interpreter (None: automatic, choose_python); runtime: the add-on's runtime
+        packages folder, used with this Python when `python` is None. stall_timeout: longest silence (no
+        progress, no reply) before the worker counts as stuck."""
+        self.python, self.paths, self.source = choose_python(python, runtime)
         self.model_dir = resolve_model_dir(model_dir)
         self.device = device
         self.start_timeout, self.hello_timeout = start_timeout, hello_timeout
@@ -78,6 +98,16 @@ class WorkerBackend(Backend):
     def pid(self) -> int | None:
         return self._proc.pid if self._proc is not None else None
 
+    @property
+    def warm(self) -> bool:
+        """Whether the model is loaded (a request now does not wait for the worker to start)."""
+        return self.running and bool(self.info)
+
+    def load(self) -> None:
+        """Start the worker and wait until its model is loaded (what the first request would wait for)."""
+        with self._lock:
+            self._ensure()
+
     def _stderr_tail(self, n: int = 12) -> str:
         lines = [ln for ln in list(self._stderr)[-n:] if ln.strip()]
         return ("\n" + "\n".join(lines)) if lines else ""
@@ -93,15 +123,27 @@ class WorkerBackend(Backend):
         return BackendError(f"the worker ({self.python}) {how} {what}; it restarts on the next request."
                             f"{self._stderr_tail()}")
 
-    def _start(self) -> None:
-        if not self.python.is_file() or not os.access(self.python, os.X_OK):
-            raise BackendError(f"worker Python {self.python} not found: run scripts/bootstrap.sh to make the "
-                               "project's .venv, or set the worker Python to one with GuidedMotion installed")
+    def environment(self) -> dict:
+        """The worker's environment: ROOT (core's folder) and the runtime's packages on PYTHONPATH."""
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        ours = [str(ROOT)] + [str(p) for p in self.paths]
+        env["PYTHONPATH"] = os.pathsep.join(ours + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         env["PYTHONUNBUFFERED"] = "1"
         for var in ("PYTHONHOME", "PYTHONSTARTUP"):  # Blender's own would break another interpreter
             env.pop(var, None)
+        return env
+
+    def _start(self) -> None:
+        if self.source == "runtime" and not all(p.is_dir() for p in self.paths):
+            raise BackendError(f"the runtime folder {self.paths[0]} is gone: press Set up runtime in {PREFERENCES}")
+        if not self.python.is_file() or not os.access(self.python, os.X_OK):
+            if self.source == "venv":  # automatic, and neither a runtime nor a checkout's .venv
+                raise BackendError(f"No runtime for the model yet: press Set up runtime in {PREFERENCES} (it "
+                                   "installs torch and the model's other packages for Blender's Python), or set "
+                                   "Worker Python there to a Python that has them")
+            raise BackendError(f"worker Python {self.python} not found: run scripts/bootstrap.sh to make the "
+                               "project's .venv, or set the worker Python to one with GuidedMotion installed")
+        env = self.environment()
         cmd = [str(self.python), "-m", "core.worker", "--model", str(self.model_dir), "--device", self.device]
         try:
             proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -127,6 +169,9 @@ class WorkerBackend(Backend):
         ready = self._next(self.start_timeout, "to load the model")
         if ready.get("type") == "fatal":
             self._died("")
+            if self.source == "runtime" and ready.get("kind") == "missing_package":
+                raise BackendError(f"the runtime in {self.paths[0]} lacks {', '.join(ready.get('missing') or [])}: "
+                                   f"press Set up runtime in {PREFERENCES} again")
             raise BackendError(ready.get("message", "the worker could not start"))
         if ready.get("type") != "ready":
             raise self._fail(f"sent {ready.get('type')!r} instead of ready")

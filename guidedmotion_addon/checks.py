@@ -18,12 +18,34 @@ def precheck(config: BackendConfig) -> list[str]:
         elif os.path.isdir(config.python) or not os.access(config.python, os.X_OK):
             problems.append(f"Worker Python is not an executable file: {config.python}; pick e.g. "
                             "<venv>/bin/python (Windows: <venv>\\Scripts\\python.exe)")
+    if config.python is None and config.runtime is None and _automatic_worker(config) and not _venv_present():
+        problems.append(NO_RUNTIME)
     if config.model_dir is not None and not os.path.isdir(config.model_dir):
         problems.append(f"Model folder not found: {config.model_dir}; pick the folder that holds "
                         f"config.json and the .safetensors files in {PREFERENCES}")
     elif config.model_dir is None and config.kind != "worker" and not _default_model_present():
         problems.append(NO_MODEL)
     return problems
+
+
+NO_RUNTIME = (f"No runtime for the model yet: press Set up runtime in {PREFERENCES} (it installs torch and "
+              "the model's other packages for Blender's own Python), or set Worker Python there")
+
+
+def _automatic_worker(config: BackendConfig) -> bool:
+    """Whether the backend will be the worker on an automatic Python (not Blender's own torch)."""
+    from .runtime import torch_here
+
+    return config.kind == "worker" or (config.kind == "auto" and not torch_here())
+
+
+def _venv_present() -> bool:
+    """Whether the checkout's .venv is there for an automatic worker without a runtime."""
+    try:
+        from blender_ops.worker_client import default_python
+    except Exception:  # the core is not importable here: the backend's own check says what is missing
+        return True
+    return default_python().is_file()
 
 
 def _default_model_present() -> bool:
@@ -63,10 +85,13 @@ def format_check(info: dict) -> tuple[bool, list[str]]:
             good, text = bool(model), model or "missing"
         ok = ok and good
         lines.append(f"Model: {text}")
+    runtime = info.pop("runtime", None)
     for key in ("protocol", "pid", "load_seconds"):
         info.pop(key, None)
     for key, value in info.items():  # anything else the backend reports
         lines.append(f"{key}: {value}")
+    if runtime:  # the add-on's Set up runtime (guidedmotion_addon/runtime.py)
+        lines.append(f"Runtime: {runtime}")
     return ok, lines
 
 
@@ -89,9 +114,12 @@ def start_check(context):
         _show(context, False, problems)
         raise UserError("; ".join(problems))
     _show(context, False, [])
+    from .setup_runtime import describe
+
+    runtime = describe(config)
 
     def work(progress, cancel):
-        return SESSION.get(config).check()
+        return {**SESSION.get(config).check(), "runtime": runtime}
 
     return SLOT.start("check", work, {"config": config})
 

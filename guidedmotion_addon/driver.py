@@ -1,7 +1,7 @@
 """Driving a job to its end on the main thread: the modal operator's tick, reusable without a window."""
 from __future__ import annotations
 
-from . import checks, generation, library
+from . import checks, generation, library, setup_runtime
 from .jobs import RUNNING, SLOT
 
 
@@ -63,6 +63,7 @@ FINISH_STEPS = {
     "redo": generate_steps,
     "search": one_slice(library.finish_search),
     "check": one_slice(checks.finish_check),
+    "runtime": one_slice(setup_runtime.finish_setup),
 }
 
 

@@ -149,6 +149,19 @@ def _fail(context, exc: BaseException, traceback_text: str = "") -> str:
 
 # ---------------------------------------------------------------- parse
 
+LOADING = "loading the model"
+
+
+def _loaded_backend(config, progress):
+    """The session's backend; says "loading the model" first when the request will wait for that (the
+    first Parse or Generate starts the worker and loads the model, seconds)."""
+    backend = SESSION.get(config)
+    if not getattr(backend, "warm", True):
+        progress(LOADING, 0, 0)
+        backend.load()
+    return backend
+
+
 def start_parse(context) -> Job:
     settings = settings_of(context)
     settings.error = ""
@@ -156,8 +169,9 @@ def start_parse(context) -> Job:
     config = backend_config(context)
 
     def work(progress, cancel):
+        backend = _loaded_backend(config, progress)
         progress("parse", 0, 1)
-        return parse_prompt(SESSION.get(config), prompt)
+        return parse_prompt(backend, prompt)
 
     job = SLOT.start("parse", work, {"prompt": prompt, "scene": context.scene.name})
     _show_running(settings, job)
@@ -274,7 +288,7 @@ def start_generate(context, regenerate: bool = False, *, prompt: str | None = No
         prefix, scale = _playhead_motion(context, target, mapping)
 
     def work(progress, cancel):
-        backend = SESSION.get(config)
+        backend = _loaded_backend(config, progress)
         parsed = None
         if lambdas is None:  # prompt not parsed yet: parse inside the job, sliders filled at the end
             parsed = parse_prompt(backend, prompt)
@@ -721,7 +735,10 @@ def poll_job(context) -> str:
     p = job.progress
     settings.progress = p.fraction
     verb = "Cancelling" if job.cancel_event.is_set() else SLOT.kind.capitalize()
-    step = f" level {p.level} {p.step}/{p.total}" if p.total and p.level else ""
+    if " " in p.level:  # a phrase ("loading the model", the runtime's "downloading torch ..."): as it is
+        step = f" {p.level}"
+    else:
+        step = f" level {p.level} {p.step}/{p.total}" if p.total and p.level else ""
     settings.status = f"{verb}:{step} ({job.elapsed:.1f} s)"
     return job.state
 

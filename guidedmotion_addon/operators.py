@@ -10,7 +10,7 @@ import traceback
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 
-from . import generation, library, log
+from . import generation, library, log, setup_runtime
 from .driver import JobDriver, generate_steps, one_slice
 from .errors import report_failure
 from .jobs import DONE, SLOT
@@ -224,6 +224,32 @@ class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
     finish_steps = staticmethod(one_slice(library.finish_search))
 
 
+class GUIDEDMOTION_OT_install_runtime(_JobOperator, bpy.types.Operator):
+    """Install torch and the model's other packages for Blender's own Python into GuidedMotion's user folder (the download size is shown first; Esc or Cancel stops it, leaving nothing half-installed)"""
+
+    bl_idname = "guidedmotion.install_runtime"
+    bl_label = "Set up runtime"
+
+    confirm: BoolProperty(name="Install", default=False, options={"SKIP_SAVE"},
+                          description="Download and install now (the panel's Install, after the size was shown)")
+
+    _install = True  # execute (scripts, background mode): measure, log the size, install
+
+    @classmethod
+    def poll(cls, _context):
+        return not SLOT.busy
+
+    def start_job(self, context):
+        return setup_runtime.start_setup(context, go=self._install)
+
+    finish_steps = staticmethod(one_slice(setup_runtime.finish_setup))
+
+    def invoke(self, context, event):
+        # The button's first press measures the download and shows it; its Install then downloads.
+        self._install = self.confirm or bpy.app.background or context.window is None
+        return super().invoke(context, event)
+
+
 class GUIDEDMOTION_OT_cancel(bpy.types.Operator):
     """Stop the running generation (nothing is added to the scene)"""
 
@@ -285,7 +311,8 @@ class GUIDEDMOTION_OT_resample(_JobOperator, bpy.types.Operator):
 
 CLASSES = (GUIDEDMOTION_OT_parse, GUIDEDMOTION_OT_generate, GUIDEDMOTION_OT_generate_now,
            GUIDEDMOTION_OT_continue, GUIDEDMOTION_OT_redo, GUIDEDMOTION_OT_search_meaning,
-           GUIDEDMOTION_OT_cancel, GUIDEDMOTION_OT_random_seed, GUIDEDMOTION_OT_resample)
+           GUIDEDMOTION_OT_install_runtime, GUIDEDMOTION_OT_cancel, GUIDEDMOTION_OT_random_seed,
+           GUIDEDMOTION_OT_resample)
 
 
 class GUIDEDMOTION_OT_select_action(bpy.types.Operator):

@@ -5,6 +5,7 @@ Each panel's draw is a plain function of (layout, context) so it can be drawn on
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import bpy
 
@@ -14,10 +15,56 @@ from .properties import MAX_TAKE_FRAMES, MIN_TAKE_FRAMES, MODEL_FPS, duration_pr
 from .wording import action_label, fit, line_width, unseen_text, wrap
 
 
+def draw_runtime(layout, context, prefs=None):
+    """Set up runtime: in the preferences always (`prefs` given: with its settings and what is installed),
+    in the panel only while the model has no runtime to run on, a measured download waits for Install,
+    or an install runs (its progress is the status box's)."""
+    from . import runtime, setup_runtime
+    from .session import addon_prefs
+
+    busy = SLOT.busy and SLOT.kind == "runtime"
+    est = setup_runtime.SETUP.estimate
+    # the preferences are Blender's, not the region's: bpy.context's
+    if prefs is None and not (busy or est is not None or setup_runtime.needs_setup(addon_prefs(bpy.context))):
+        return
+    width = line_width(context, fallback=60 if prefs is not None else 40)
+    col = layout.box().column(align=True)
+    if prefs is not None:
+        packages = runtime.ready_packages()
+        stamp = runtime.Runtime(Path(packages).parent).stamp() if packages else None
+        draw_message(col, f"Runtime: {runtime.summary(stamp)}" if stamp else
+                     "Runtime: not set up (torch and the model's other packages for Blender's Python)",
+                     width, icon="CHECKMARK" if stamp else "INFO")
+        col.prop(prefs, "torch_build")
+        col.prop(prefs, "index_url")
+        col.prop(prefs, "use_torch_index")
+    else:
+        draw_message(col, "The model needs its runtime: torch and the text models for Blender's own Python, "
+                          "installed into GuidedMotion's user folder; the download size is shown first", width)
+    if busy:
+        if prefs is not None:  # in the panel the status box below shows it
+            text = fit(context.scene.guidedmotion.status or "Working...", width - 2, 1)[0]
+            if hasattr(col, "progress"):
+                col.progress(factor=context.scene.guidedmotion.progress, type="BAR", text=text)
+            else:
+                col.label(text=text, icon="TIME")
+            col.operator("guidedmotion.cancel", icon="CANCEL")
+    elif est is not None:
+        draw_message(col, f"To download: {est.text()}", width, icon="IMPORT")
+        col.operator("guidedmotion.install_runtime", text="Install", icon="IMPORT").confirm = True
+    else:
+        row = col.row()
+        row.enabled = not SLOT.busy
+        row.operator("guidedmotion.install_runtime", icon="IMPORT")
+    if prefs is not None and setup_runtime.SETUP.error and not busy:
+        draw_message(col, setup_runtime.SETUP.error, width, icon="ERROR", alert=True, copy=True)
+
+
 def draw_generate(layout, context):
     settings = context.scene.guidedmotion
     width = line_width(context)
     col = layout.column()
+    draw_runtime(col, context)
     col.prop(settings, "prompt", text="")
     row = col.row(align=True)
     row.prop(settings, "duration_unit", text="")

@@ -4,10 +4,11 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from . import checks
+from . import checks, setup_runtime
 from .driver import one_slice
 from .jobs import SLOT
 from .operators import _JobOperator
+from .panels import draw_runtime
 from .session import ADDON_ID, SESSION
 
 
@@ -15,6 +16,10 @@ def _reset_backend(self, _context):
     # A changed setting means a different backend: drop the live one (and its worker process).
     SESSION.close()
     self.check_report = ""
+
+
+def _forget_estimate(_self, _context):
+    setup_runtime.SETUP.estimate = None  # measured for other settings
 
 
 class GUIDEDMOTION_AP_preferences(bpy.types.AddonPreferences):
@@ -32,9 +37,34 @@ class GUIDEDMOTION_AP_preferences(bpy.types.AddonPreferences):
     )
     worker_python: StringProperty(
         name="Worker Python",
-        description="Python executable of a virtual environment with torch and GuidedMotion's requirements",
+        description="Python executable with torch and GuidedMotion's requirements for the worker (empty: "
+                    "Automatic, Blender's own Python with the runtime of Set up runtime)",
         subtype="FILE_PATH",
         update=_reset_backend,
+    )
+    torch_build: EnumProperty(
+        name="Torch Build",
+        description="Which torch Set up runtime installs",
+        items=[
+            ("AUTO", "Auto", "The CUDA build where an NVIDIA GPU is found, else the CPU build"),
+            ("CPU", "CPU", "The CPU build (the smaller download; the model runs on the processor)"),
+            ("CUDA", "CUDA", "The CUDA build, for an NVIDIA GPU (a larger download)"),
+        ],
+        default="AUTO",
+        update=_forget_estimate,
+    )
+    index_url: StringProperty(
+        name="Package Index",
+        description="URL of a PyPI-style index (a mirror) for Set up runtime instead of pip's own setting "
+                    "(empty: pip's settings: pip.conf, PIP_INDEX_URL, PIP_FIND_LINKS)",
+        update=_forget_estimate,
+    )
+    use_torch_index: BoolProperty(
+        name="Use PyTorch Index",
+        description="Also look on download.pytorch.org, where torch's CPU build for Linux and Windows (and its "
+                    "CUDA build for Windows) is; off: torch only from pip's own index and find-links",
+        default=True,
+        update=_forget_estimate,
     )
     device: EnumProperty(
         name="Device",
@@ -52,15 +82,20 @@ class GUIDEDMOTION_AP_preferences(bpy.types.AddonPreferences):
     check_ok: BoolProperty(name="Check Passed", options={"SKIP_SAVE"})
 
     def draw(self, context):
-        draw_preferences(self, self.layout)
+        draw_preferences(self, self.layout, context)
 
 
-def draw_preferences(prefs, layout):
+def draw_preferences(prefs, layout, context=None):
     col = layout.column()
+    draw_runtime(col, context or bpy.context, prefs=prefs)
     col.prop(prefs, "backend")
     row = col.row()
     row.active = prefs.backend != "INPROCESS"
     row.prop(prefs, "worker_python")
+    if not prefs.worker_python.strip() and prefs.backend != "INPROCESS":
+        row = col.row()
+        row.active = False
+        row.label(text=setup_runtime.automatic_label(prefs), icon="BLANK1")
     col.prop(prefs, "device")
     col.prop(prefs, "model_dir")
     row = col.row()

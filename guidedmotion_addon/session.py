@@ -9,6 +9,8 @@ import os
 import threading
 from dataclasses import dataclass
 
+from .runtime import ready_packages
+
 ADDON_ID = __package__
 
 _KINDS = {"AUTO": "auto", "INPROCESS": "inprocess", "WORKER": "worker"}
@@ -21,6 +23,7 @@ class BackendConfig:
     python: str | None = None
     model_dir: str | None = None
     device: str = "auto"
+    runtime: str | None = None  # the Set up runtime's packages folder, for an automatic worker Python
 
 
 def addon_prefs(context):
@@ -33,19 +36,23 @@ def config_from_context(context) -> BackendConfig:
     """Read on the main thread; the config (plain data) then travels to the job thread."""
     prefs = addon_prefs(context)
     if prefs is None:  # registered by a script: the same environment variables the batch CLI reads
+        python = os.environ.get("GUIDEDMOTION_PYTHON") or None
         return BackendConfig(
             kind=os.environ.get("GUIDEDMOTION_BACKEND", "auto"),
-            python=os.environ.get("GUIDEDMOTION_PYTHON") or None,
+            python=python,
             model_dir=os.environ.get("GUIDEDMOTION_MODEL") or None,
             device=os.environ.get("GUIDEDMOTION_DEVICE", "auto"),
+            runtime=None if python else ready_packages(),
         )
     import bpy
 
+    python = bpy.path.abspath(prefs.worker_python) if prefs.worker_python.strip() else None
     return BackendConfig(
         kind=_KINDS[prefs.backend],
-        python=bpy.path.abspath(prefs.worker_python) if prefs.worker_python.strip() else None,
+        python=python,
         model_dir=bpy.path.abspath(prefs.model_dir) if prefs.model_dir.strip() else None,
         device=_DEVICES[prefs.device],
+        runtime=None if python else ready_packages(),  # Worker Python empty: Automatic
     )
 
 
@@ -65,7 +72,8 @@ class BackendSession:
             from blender_ops.backend import get_backend  # heavy: torch for in-process, a process for worker
 
             self._backend = get_backend(
-                kind=config.kind, python=config.python, model_dir=config.model_dir, device=config.device
+                kind=config.kind, python=config.python, model_dir=config.model_dir, device=config.device,
+                runtime=config.runtime,
             )
             self._config = config
             return self._backend

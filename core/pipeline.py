@@ -993,17 +993,19 @@ class GuidedMotionPipeline:
     def _decode_take(self, z_s: torch.Tensor, take: _Take, foot_lock, in_place: bool = False
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step 8: (the decoder's features, the features after foot locking, joints). `in_place`:
-        the root's floor velocity is zeroed before the foot lock (the pelvis stays at the origin;
-        the turning stays), so the lock holds the feet against the still body."""
+        the root's floor velocity is zeroed after the foot lock (the pelvis stays at the origin, the
+        turning stays): the travelling take with its root motion taken out, as a game engine reads an
+        in-place cycle, so the feet slide back under the body only as the floor would move them."""
         from .motion.features import features_to_joints
         from .motion.foot_lock import lock_feet
 
         decoded = self._decode("specific", z_s, [take.n_frames])[0]
-        feats = decoded
+        feats = lock_feet(decoded) if foot_lock else decoded  # NaN passes through: checked below
         if in_place:
-            feats = decoded.copy()
+            # Locking the feet of a body held still instead makes the walk shuffle: its stance foot
+            # is pinned while the leg swings through (foot skating 0.59 against 0.37 travelling).
+            feats = feats.copy()
             feats[:, 1:3] = 0.0  # ROOT: angular velocity, x and z velocity, height
-        feats = lock_feet(feats) if foot_lock else feats  # NaN passes through: checked below
         joints = features_to_joints(feats)
         if not (np.isfinite(feats).all() and np.isfinite(joints).all()):
             raise RuntimeError(_diverged("decoded motion", take.lambdas))

@@ -148,6 +148,10 @@ def test_in_place_keeps_the_pelvis(pipe):
     assert np.linalg.norm(pelvis - pelvis[0], axis=-1).max() <= 0.05
     free = pipe.generate("a person walks forward", n_frames=100, steps=FAST)
     assert np.array_equal(free.decoded_features, r.decoded_features)  # the same take, held in place
+    # its root motion taken out: the pose about the pelvis is the travelling take's, foot lock included
+    assert np.abs(_rr(r.joints) - _rr(free.joints)).max() <= 1e-4
+    travel = np.linalg.norm(free.joints[-1, 0, [0, 2]] - free.joints[0, 0, [0, 2]])
+    assert travel > 0.05   # the free take does travel, so the comparison above means something
     long = pipe.generate(TEXT, n_frames=400, steps=FAST, in_place=True)
     pelvis = long.joints[:, 0, [0, 2]]
     assert np.linalg.norm(pelvis - pelvis[0], axis=-1).max() <= 0.05

@@ -108,6 +108,9 @@ class GenerationRequest:
     start_motion: Any = field(default=None, compare=False)  # joints (T, 22, 3) the take continues
     loop: bool = False
     in_place: bool = False
+    # The action and specific levels' noise stream (None: `seed`'s). edit re-draws an action on a
+    # new one while the motion level and the local actions stay the take's (from the cache).
+    draw_seed: int | None = None
 
 
 @dataclass
@@ -764,8 +767,9 @@ class GuidedMotionPipeline:
     def edit(self, result: MotionResult, action, *, lambdas=None, seed: int | None = None,
              callback: Callable | None = None, cancel=None) -> MotionResult:
         """`result` with action `action` (index or verb) drawn again: at a new seed (`seed`; None:
-        the take's seed + 1 when no λ is given, else the take's) and/or a new λ (`lambdas`: that
-        action's λ as a number, or as generate takes them). Every frame more than EDIT_MARGIN
+        the take's seed + 1 when no λ is given, else the take's; the action and specific levels
+        are drawn on it, the take's motion level and local actions kept) and/or a new λ
+        (`lambdas`: that action's λ as a number, or as generate takes them). Every frame more than EDIT_MARGIN
         frames outside the action's range is kept as it was; the new stretch joins the kept frames
         in pose and velocity (core.long_takes.splice)."""
         from .long_takes import splice
@@ -789,7 +793,10 @@ class GuidedMotionPipeline:
         start, end = result.action_ranges[k]
         if result.windows is None:
             full = self._resolve_lambdas(graph, result.lambdas, lambdas) if lambdas is not None else result.lambdas
-            again = self._generate(dataclasses.replace(req, lambdas=full, seed=new_seed, start_motion=None,
+            # The take's motion level and local actions stay (cached): only the action and specific
+            # levels are drawn again, on the new seed's noise, so an edit costs a λ regeneration.
+            draw = None if new_seed == int(result.seed) else new_seed
+            again = self._generate(dataclasses.replace(req, lambdas=full, draw_seed=draw, start_motion=None,
                                                        loop=False), callback, cancel)
             a, b = max(0, start - EDIT_MARGIN), min(T, end + EDIT_MARGIN)
             seg = again.joints[a:b]
@@ -800,7 +807,7 @@ class GuidedMotionPipeline:
             lam = None if lambdas is None else [self._resolve_lambdas(graph, result.lambdas, lambdas)[k]]
             seg = None
             for w, (_, lo, hi, sub) in mine:
-                sub = dataclasses.replace(sub, seed=self._window_seed(new_seed, w),
+                sub = dataclasses.replace(sub, draw_seed=self._window_seed(new_seed, w),
                                           lambdas=lam if lam is not None else sub.lambdas)
                 r = self._generate_one(sub, callback, cancel)
                 seg = r.joints if seg is None else np.concatenate([seg, _continue(seg, r.joints)[1:]])
@@ -901,6 +908,7 @@ class GuidedMotionPipeline:
         timings: dict[str, float] = {}
         # 1. check inputs (those that need no prompt)
         steps, n_variants, seed = self._steps(req.steps), self._n_variants(req.n_variants), int(req.seed)
+        draw = seed if req.draw_seed is None else int(req.draw_seed)
         with torch.inference_mode(), self._threads():
             # 2. parse and encode (cached per text); the per-action arguments read against its actions
             prompt = self._prompt(req.text)
@@ -929,13 +937,13 @@ class GuidedMotionPipeline:
 
             # 6. action level, guided by the local actions
             t = time.perf_counter()
-            z_a = self._level("action", prompt, z_m, seed, steps[1], guides.action, callback, cancel)
+            z_a = self._level("action", prompt, z_m, draw, steps[1], guides.action, callback, cancel)
             _check_finite(z_a, "action level", take.lambdas)
             timings["action"] = time.perf_counter() - t
 
             # 7. specific level (guided too under timed placement, GuidanceConfig.specific_rho)
             t = time.perf_counter()
-            z_s = self._level("specific", prompt, z_a, seed, steps[2], guides.specific, callback, cancel)
+            z_s = self._level("specific", prompt, z_a, draw, steps[2], guides.specific, callback, cancel)
             _check_finite(z_s, "specific level", take.lambdas)
             timings["specific"] = time.perf_counter() - t
 

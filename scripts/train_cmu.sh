@@ -3,6 +3,8 @@
 # re-running it skips finished stages and continues an unfinished one from its checkpoint.
 #   bash scripts/train_cmu.sh
 #   GM_FROM=models/candidates/2026-12-24-cmu GM_RUN=runs/cmu2 bash scripts/train_cmu.sh   # go on from a candidate
+#   GM_RUN=runs/cmu2 GM_STAGES=diffusion GM_DIFF_RESTART_LR=5e-4 GM_DIFF_STEPS=15500 bash scripts/train_cmu.sh
+#                                             # a finished diffusion stage further, with a warm restart
 # Stages: data (both builds, joined), VAE_s / VAE_a / VAE_m fine-tuned on the joined data from FROM's
 # VAEs (encoder too: the shipped VAEs reconstruct CMU clips at 12-17 cm), the diffusion from FROM's
 # GAT and denoisers on the new latents, export (fp16, --full so a later run can start from it).
@@ -54,6 +56,8 @@ if has diffusion; then
     [[ -e "$RUN/diff/vae_$lvl" ]] || cp -r "$src" "$RUN/diff/vae_$lvl"
   done
   resume=(); [[ -d "$RUN/diff/diffusion/checkpoint" ]] && resume=(--resume)
+  # GM_DIFF_RESTART_LR: going on past the end of a finished cosine, a new warm-up + cosine to GM_DIFF_STEPS.
+  [[ -n "${GM_DIFF_RESTART_LR:-}" && ${#resume[@]} -gt 0 ]] && resume+=(--restart-lr "$GM_DIFF_RESTART_LR")
   $PY -m core.train diffusion --config configs/diffusion_small.json --data "$DATA" --run "$RUN/diff" --init-from "$FROM" \
     --lr "${GM_DIFF_LR:-4e-4}" --max-steps "${GM_DIFF_STEPS:-2600}" --max-minutes "${GM_DIFF_MINUTES:-28}" --threads "$THREADS" "${resume[@]}"
 fi

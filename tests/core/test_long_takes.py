@@ -171,6 +171,20 @@ def test_edit_keeps_frames_outside_the_action(pipe, n):
     assert by_lambda.lambdas[1] == 2.5 and by_lambda.lambdas[0] == r.lambdas[0]
 
 
+@pytest.mark.parametrize("n", [150, 500])
+def test_edit_draws_only_the_lower_levels_again(pipe, n):
+    """An edit at a new seed keeps the take's motion level and local actions (cached): it runs the
+    action and specific levels alone, as a λ regeneration does, so it costs less than the take."""
+    r = pipe.generate(TEXT, n_frames=n, steps=FAST, seed=4)
+    levels = []
+    e = pipe.edit(r, 0, seed=11, callback=lambda level, i, total: levels.append(level))
+    assert set(levels) == {"action", "specific"}
+    assert not np.allclose(e.joints, r.joints)
+    again = []
+    pipe.generate(TEXT, n_frames=n, steps=FAST, seed=11, callback=lambda level, i, total: again.append(level))
+    assert "motion" in again  # a take at that seed draws its own motion level
+
+
 def test_bad_input_says_what_to_do(pipe, long_take):
     with pytest.raises(ValueError, match=f"1 to {MAX_TAKE_FRAMES}"):
         pipe.generate(TEXT, n_frames=MAX_TAKE_FRAMES + 1, steps=FAST)

@@ -133,13 +133,16 @@ class InProcessBackend(Backend):
         self._held.clear()
 
 
-def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "auto", runtime=None) -> Backend:
+def get_backend(kind: str = "auto", python=None, model_dir=None, device: str = "auto", runtime=None,
+                runtime_python=None) -> Backend:
     """A backend of `kind` ("auto", "inprocess", "worker"); the worker starts on first use. runtime: the
-    packages folder of the add-on's Set up runtime, for a worker on this Python when `python` is None."""
+    packages folder of the add-on's Set up runtime, for a worker on runtime_python (None: this Python) when
+    `python` is None."""
     if kind not in ("auto", "inprocess", "worker"):
         raise BackendError(f"unknown backend {kind!r}: use 'auto', 'inprocess' or 'worker'")
     if kind == "auto":
         kind = "inprocess" if python is None and not missing_in_process() else "worker"
     if kind == "inprocess":
         return InProcessBackend(model_dir=model_dir, device=device)
-    return WorkerBackend(python=python, model_dir=model_dir, device=device, runtime=runtime)
+    return WorkerBackend(python=python, model_dir=model_dir, device=device, runtime=runtime,
+                         runtime_python=runtime_python)

@@ -45,16 +45,17 @@ def default_python() -> Path:
     return ROOT / ".venv" / sub[0] / sub[1]
 
 
-def choose_python(python=None, runtime=None) -> tuple[Path, tuple[Path, ...], str]:
+def choose_python(python=None, runtime=None, runtime_python=None) -> tuple[Path, tuple[Path, ...], str]:
     """(interpreter, folders for its PYTHONPATH after ROOT, where it came from) for the worker.
 
     python: a Worker Python the user set ("manual"); else runtime, the packages folder of the add-on's
-    Set up runtime (guidedmotion_addon/runtime.py): the Python running this code, Blender's own, which
-    installed it ("runtime"); else the checkout's .venv ("venv")."""
+    Set up runtime (guidedmotion_addon/runtime.py), on the Python that installed it ("runtime"):
+    runtime_python (the Runtime Python preference: its compiled modules are for that interpreter only),
+    or when None the Python running this code, Blender's own; else the checkout's .venv ("venv")."""
     if python:
         return Path(python).expanduser(), (), "manual"
     if runtime:
-        return Path(sys.executable), (Path(runtime),), "runtime"
+        return Path(runtime_python or sys.executable), (Path(runtime),), "runtime"
     return default_python(), (), "venv"
 
 
@@ -70,12 +71,13 @@ def _kill(proc: subprocess.Popen | None) -> None:
 class WorkerBackend(Backend):
     kind = "worker"
 
-    def __init__(self, python=None, model_dir=None, device: str = "auto", *, runtime=None, start_timeout: float = 300.0,
-                 hello_timeout: float = 60.0, stall_timeout: float = 300.0, cancel_grace: float = 15.0):
+    def __init__(self, python=None, model_dir=None, device: str = "auto", *, runtime=None, runtime_python=None,
+                 start_timeout: float = 300.0, hello_timeout: float = 60.0, stall_timeout: float = 300.0,
+                 cancel_grace: float = 15.0):
         """python: the worker's interpreter (None: automatic, choose_python); runtime: the add-on's runtime
-        packages folder, used with this Python when `python` is None. stall_timeout: longest silence (no
-        progress, no reply) before the worker counts as stuck."""
-        self.python, self.paths, self.source = choose_python(python, runtime)
+        packages folder, used with runtime_python (None: this Python) when `python` is None. stall_timeout:
+        longest silence (no progress, no reply) before the worker counts as stuck."""
+        self.python, self.paths, self.source = choose_python(python, runtime, runtime_python)
         self.model_dir = resolve_model_dir(model_dir)
         self.device = device
         self.start_timeout, self.hello_timeout = start_timeout, hello_timeout
@@ -137,6 +139,9 @@ class WorkerBackend(Backend):
         if self.source == "runtime" and not all(p.is_dir() for p in self.paths):
             raise BackendError(f"the runtime folder {self.paths[0]} is gone: press Set up runtime in {PREFERENCES}")
         if not self.python.is_file() or not os.access(self.python, os.X_OK):
+            if self.source == "runtime":  # the Runtime Python it was set up with was removed since
+                raise BackendError(f"the runtime's Python {self.python} is gone: set Runtime Python in {PREFERENCES} "
+                                   "to a Python with pip and press Set up runtime again")
             if self.source == "venv":  # automatic, and neither a runtime nor a checkout's .venv
                 raise BackendError(f"No runtime for the model yet: press Set up runtime in {PREFERENCES} (it "
                                    "installs torch and the model's other packages for Blender's Python), or set "

@@ -5,7 +5,7 @@ import os
 
 from .errors import NO_MODEL, PREFERENCES, UserError, report_failure, user_message
 from .jobs import DONE, SLOT
-from .session import ADDON_ID, SESSION, BackendConfig, config_from_context
+from .session import ADDON_ID, SESSION, BackendConfig, addon_prefs, config_from_context, runtime_python
 
 
 def precheck(config: BackendConfig) -> list[str]:
@@ -116,7 +116,7 @@ def start_check(context):
     _show(context, False, [])
     from .setup_runtime import describe
 
-    runtime = describe(config)
+    runtime = describe(config, runtime_python(addon_prefs(context)))
 
     def work(progress, cancel):
         return {**SESSION.get(config).check(), "runtime": runtime}

@@ -225,7 +225,7 @@ class GUIDEDMOTION_OT_search_meaning(_JobOperator, bpy.types.Operator):
 
 
 class GUIDEDMOTION_OT_install_runtime(_JobOperator, bpy.types.Operator):
-    """Install torch and the model's other packages for Blender's own Python into GuidedMotion's user folder (the download size is shown first; Esc or Cancel stops it, leaving nothing half-installed)"""
+    """Install torch and the model's other packages for Blender's own Python (or the Runtime Python of the preferences) into GuidedMotion's user folder (the download size is shown first; Esc or Cancel stops it, leaving nothing half-installed)"""
 
     bl_idname = "guidedmotion.install_runtime"
     bl_label = "Set up runtime"

@@ -5,7 +5,6 @@ Each panel's draw is a plain function of (layout, context) so it can be drawn on
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import bpy
 
@@ -19,8 +18,8 @@ def draw_runtime(layout, context, prefs=None):
     """Set up runtime: in the preferences always (`prefs` given: with its settings and what is installed),
     in the panel only while the model has no runtime to run on, a measured download waits for Install,
     or an install runs (its progress is the status box's)."""
-    from . import runtime, setup_runtime
-    from .session import addon_prefs
+    from . import setup_runtime
+    from .session import addon_prefs, runtime_python
 
     busy = SLOT.busy and SLOT.kind == "runtime"
     est = setup_runtime.SETUP.estimate
@@ -30,17 +29,16 @@ def draw_runtime(layout, context, prefs=None):
     width = line_width(context, fallback=60 if prefs is not None else 40)
     col = layout.box().column(align=True)
     if prefs is not None:
-        packages = runtime.ready_packages()
-        stamp = runtime.Runtime(Path(packages).parent).stamp() if packages else None
-        draw_message(col, f"Runtime: {runtime.summary(stamp)}" if stamp else
-                     "Runtime: not set up (torch and the model's other packages for Blender's Python)",
-                     width, icon="CHECKMARK" if stamp else "INFO")
+        text, ready = setup_runtime.runtime_line(prefs)
+        draw_message(col, text, width, icon="CHECKMARK" if ready else "INFO")
+        col.prop(prefs, "runtime_python")
         col.prop(prefs, "torch_build")
         col.prop(prefs, "index_url")
         col.prop(prefs, "use_torch_index")
     else:
-        draw_message(col, "The model needs its runtime: torch and the text models for Blender's own Python, "
-                          "installed into GuidedMotion's user folder; the download size is shown first", width)
+        who = "the Runtime Python" if runtime_python(addon_prefs(bpy.context)) else "Blender's own Python"
+        draw_message(col, f"The model needs its runtime: torch and the text models for {who}, installed into "
+                          "GuidedMotion's user folder; the download size is shown first", width)
     if busy:
         if prefs is not None:  # in the panel the status box below shows it
             text = fit(context.scene.guidedmotion.status or "Working...", width - 2, 1)[0]

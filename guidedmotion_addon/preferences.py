@@ -22,6 +22,12 @@ def _forget_estimate(_self, _context):
     setup_runtime.SETUP.estimate = None  # measured for other settings
 
 
+def _runtime_python_changed(self, context):
+    # Another interpreter: another runtime (its own compiled modules) and another worker.
+    _forget_estimate(self, context)
+    _reset_backend(self, context)
+
+
 class GUIDEDMOTION_AP_preferences(bpy.types.AddonPreferences):
     bl_idname = ADDON_ID
 
@@ -41,6 +47,14 @@ class GUIDEDMOTION_AP_preferences(bpy.types.AddonPreferences):
                     "Automatic, Blender's own Python with the runtime of Set up runtime)",
         subtype="FILE_PATH",
         update=_reset_backend,
+    )
+    runtime_python: StringProperty(
+        name="Runtime Python",
+        description="A Python 3.10–3.13 with pip to install the runtime with and run the worker on, for Blender "
+                    "builds whose Python has no pip (Linux distribution packages), e.g. /usr/bin/python3.11 "
+                    "(empty: Blender's own Python)",
+        subtype="FILE_PATH",
+        update=_runtime_python_changed,
     )
     torch_build: EnumProperty(
         name="Torch Build",

@@ -1,6 +1,8 @@
 """Set up runtime: the worker's Python packages (torch, numpy, spaCy and its model, transformers and the
 text model, safetensors, diffusers) installed by the Python Blender ships into the extension's own user
-folder, for a worker that then runs on Blender's Python (blender_ops.worker_client).
+folder, for a worker that then runs on Blender's Python (blender_ops.worker_client). A Linux distribution's
+Blender runs on the system's Python, which may have no pip: the Runtime Python preference names another
+interpreter (3.10-3.13, with pip) to install with, and the worker then runs on that one.
 
 The runtime folder (`bpy.utils.extension_path_user(__package__, path="runtime")`) holds `packages/`, the
 folder the worker puts on its PYTHONPATH, with a stamp (`guidedmotion-runtime.json`) naming what is in it.
@@ -60,13 +62,16 @@ MIN_PIP = (22, 2)  # --dry-run and --report
 DISK_PER_DOWNLOAD = 5.0
 DISK_SPARE = 32 << 20
 PREFERENCES = "Edit › Preferences › Add-ons › GuidedMotion"
+RUNTIME_PYTHON = f"{PREFERENCES} › Runtime Python"
+PYTHONS = ((3, 10), (3, 13))  # the versions the lock's pins (torch, numpy) have wheels for
 HTTP_TIMEOUT = 20.0
 
 
 class SetupError(Exception):
     """An install that cannot go on; the message says what to do. `kind`: "offline" (Blender's online
     access is off), "network" (an index cannot be reached), "package" (not on the index), "disk", "pip"
-    (Blender's Python has none), "broken" (installed but does not import), "failed" (anything else)."""
+    (Blender's Python has none), "python" (the Runtime Python is no usable Python), "broken" (installed but
+    does not import), "failed" (anything else)."""
 
     def __init__(self, kind: str, message: str, details: str = ""):
         super().__init__(message)
@@ -85,9 +90,66 @@ def _requirement_name(req: str) -> str:
     return canonical(re.split(r"[\s<>=!~;\[@(]", req.strip(), maxsplit=1)[0])
 
 
-def python_tag() -> str:
-    """"3.11": the version the runtime is made for (the worker runs on the same interpreter)."""
-    return f"{sys.version_info.major}.{sys.version_info.minor}"
+def _norm(path: str) -> str:
+    # compared as given, not resolved: a venv's python links to another interpreter but is not that one
+    return os.path.normcase(os.path.abspath(path))
+
+
+def own_python(python: str | None) -> bool:
+    """Whether `python` is the interpreter running this code, Blender's own (None or empty: yes)."""
+    return not python or _norm(python) == _norm(sys.executable)
+
+
+_PROBE = ("import json, sys, sysconfig; print(json.dumps({'python': '%d.%d' % sys.version_info[:2], "
+          "'platform': sysconfig.get_platform(), 'executable': sys.executable}))")
+_INTERPRETERS: dict[tuple, dict | str] = {}  # (path, mtime) -> what it said, or why it is no Python
+
+
+def interpreter(python: str | None = None) -> dict:
+    """{"python": "3.11", "platform": sysconfig.get_platform(), "executable": its sys.executable} of `python`
+    (None: this one). Another interpreter is asked once, in a subprocess, and remembered by path (the
+    panel asks on every redraw). SetupError "python" when it is not a Python 3.10-3.13 that runs."""
+    if own_python(python):
+        return {"python": f"{sys.version_info.major}.{sys.version_info.minor}", "platform": sysconfig.get_platform(),
+                "executable": sys.executable}
+    path = os.path.abspath(os.path.expanduser(python))
+    fix = (f"set {RUNTIME_PYTHON} to a Python {PYTHONS[0][0]}.{PYTHONS[0][1]} to {PYTHONS[1][0]}.{PYTHONS[1][1]} "
+           "with pip (e.g. /usr/bin/python3.11), or empty it for Blender's own Python")
+    try:
+        key = (path, os.stat(path).st_mtime_ns)
+    except OSError:
+        raise SetupError("python", f"Runtime Python {path} not found: {fix}") from None
+    if key not in _INTERPRETERS:
+        _INTERPRETERS[key] = _ask(path, fix)
+    found = _INTERPRETERS[key]
+    if isinstance(found, str):
+        raise SetupError("python", found)
+    return found
+
+
+def _ask(path: str, fix: str) -> dict | str:
+    if os.path.isdir(path) or not os.access(path, os.X_OK):
+        return f"Runtime Python {path} is not an executable file: {fix}"
+    try:
+        out = subprocess.run([path, "-s", "-c", _PROBE], stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                             timeout=30, env=clean_env())
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"Runtime Python {path} does not run ({exc}): {fix}"
+    try:
+        info = json.loads(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else None
+    except (ValueError, IndexError):
+        info = None
+    if not isinstance(info, dict) or not re.fullmatch(r"\d+\.\d+", str(info.get("python"))):
+        last = (out.stderr.strip() or out.stdout.strip() or f"exit {out.returncode}").splitlines()[-1]
+        return f"Runtime Python {path} is not a Python ({last[:200]}): {fix}"
+    version = _version_tuple(info["python"])
+    if not PYTHONS[0] <= version <= PYTHONS[1]:
+        return f"Runtime Python {path} is Python {info['python']}, which the runtime has no packages for: {fix}"
+    return {"python": info["python"], "platform": info["platform"], "executable": info.get("executable") or path}
+
+
+def _who(python: str | None) -> str:
+    return "Blender's Python" if own_python(python) else f"the Runtime Python {python}"
 
 
 # ------------------------------------------------------------------------------------------------ plan
@@ -110,8 +172,9 @@ class Plan:
     def key(self) -> str:
         text = Path(self.constraints).read_text(encoding="utf-8") if self.constraints else ""
         pins = sorted(filter(None, (ln.split("#", 1)[0].strip() for ln in text.splitlines())))  # not the comments
+        info = interpreter(self.python)
         blob = json.dumps([list(self.requirements), list(self.imports), pins, self.torch_build,
-                           python_tag(), sysconfig.get_platform()])
+                           info["python"], info["platform"]])
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     @property
@@ -123,9 +186,9 @@ class Plan:
         return f"{self.torch} ({build})" if build and self.torch else ", ".join(self.requirements)
 
 
-def locked_versions(path: Path = LOCK_FILE) -> dict[str, str]:
-    """{canonical name: version} of the pins that apply to this Python (markers evaluated for the
-    python_version marker only, the one the lock uses)."""
+def locked_versions(path: Path = LOCK_FILE, python_version: tuple[int, ...] | None = None) -> dict[str, str]:
+    """{canonical name: version} of the pins that apply to Python `python_version` (None: this one; markers
+    evaluated for the python_version marker only, the one the lock uses)."""
     pins = {}
     for line in path.read_text(encoding="utf-8").splitlines():
         line = line.split("#", 1)[0].strip()
@@ -136,7 +199,7 @@ def locked_versions(path: Path = LOCK_FILE) -> dict[str, str]:
         if marker and m is None:
             raise ValueError(f"{path}: cannot read the marker of {line!r}")
         if m:
-            here, at = sys.version_info[:2], (int(m.group(2)), int(m.group(3)))
+            here, at = tuple(python_version or sys.version_info[:2]), (int(m.group(2)), int(m.group(3)))
             if (here < at) != (m.group(1) == "<"):
                 continue
         name, _, version = spec.partition("==")
@@ -178,8 +241,10 @@ def make_plan(torch_build: str = "AUTO", index_url: str = "", use_torch_index: b
     """The plan for this machine. torch_build: "AUTO" (CUDA where an NVIDIA GPU is found), "CPU" or "CUDA".
     requirements_file (else $GUIDEDMOTION_RUNTIME_REQUIREMENTS): a requirements file to install instead of
     the worker's packages (one requirement a line; each name's module must import), for a runtime of other
-    packages. gpu: the GPU found (None: look for one when AUTO needs it)."""
+    packages. python: the interpreter to install with and run the worker on (None: this one, Blender's; else
+    the Runtime Python preference). gpu: the GPU found (None: look for one when AUTO needs it)."""
     python = python or sys.executable
+    info = interpreter(python)  # a Runtime Python that is no Python is said before anything else
     index_url = (index_url or "").strip()
     requirements_file = requirements_file or os.environ.get("GUIDEDMOTION_RUNTIME_REQUIREMENTS") or None
     if requirements_file:
@@ -197,7 +262,7 @@ def make_plan(torch_build: str = "AUTO", index_url: str = "", use_torch_index: b
         build = "CUDA" if gpu else "CPU"
     if platform.system() == "Darwin":
         build = "CPU"
-    pins = locked_versions()
+    pins = locked_versions(python_version=_version_tuple(info["python"]))
     torch, torch_index = torch_requirement(build.lower(), pins["torch"])
     reqs = tuple(torch if name == "torch" else name for name in PACKAGES)
     return Plan(requirements=reqs, imports=tuple(p.replace("-", "_") for p in PACKAGES), constraints=str(LOCK_FILE),
@@ -247,7 +312,7 @@ def pip_command(python: str | None = None, env=None) -> list[str]:
         out = subprocess.run([python, "-s", "-c", probe], capture_output=True, text=True, timeout=120,
                              env=clean_env(env))
     except (OSError, subprocess.TimeoutExpired) as exc:
-        raise SetupError("pip", f"cannot run Blender's Python {python}: {exc}") from None
+        raise SetupError("pip", f"cannot run {_who(python)} ({python}): {exc}") from None
     version, dirs = "", []
     for line in out.stdout.splitlines():
         what, _, value = line.partition(" ")
@@ -262,12 +327,17 @@ def pip_command(python: str | None = None, env=None) -> list[str]:
     if wheels and _version_tuple(wheels[-1].name[4:]) >= MIN_PIP:
         return [python, "-s", str(wheels[-1] / "pip")]
     found = f"pip {version} is too old (22.2 or newer is needed)" if version else "it has no pip"
-    distro = " or install pip for it (a Linux distribution's Blender: e.g. apt install python3-pip)," \
-        if python.startswith("/usr/") else ""
+    if not own_python(python):
+        raise SetupError("pip", f"The Runtime Python ({python}) cannot install packages: {found}, and no pip wheel "
+                                "came with it (ensurepip). Install pip for it (e.g. apt install python3-pip) or set "
+                                f"{RUNTIME_PYTHON} to a Python that has pip, then press Set up runtime again")
+    distro = " or install pip for it (e.g. apt install python3-pip)," if python.startswith("/usr/") else ""
     raise SetupError("pip", f"Blender's Python ({python}) cannot install packages: {found}, and no pip wheel "
-                            "came with it (ensurepip). Reinstall Blender from blender.org (its Python has pip),"
-                            f"{distro} or set Worker Python in {PREFERENCES} to a Python that has GuidedMotion's "
-                            "packages")
+                            f"came with it (ensurepip). Set {RUNTIME_PYTHON} to a Python 3.10 to 3.13 that has "
+                            "pip (a Linux distribution's Blender: e.g. /usr/bin/python3.11 with python3-pip) and "
+                            "press Set up runtime again; or reinstall Blender from blender.org (its Python has "
+                            f"pip),{distro} or set Worker Python in {PREFERENCES} to a Python that has "
+                            "GuidedMotion's packages")
 
 
 def pip_settings(pip: list[str], env=None) -> dict[str, str]:
@@ -406,8 +476,9 @@ def classify(rc: int, lines: list[str], plan: Plan, settings: dict, root: Path, 
             hint = (f"; torch's CPU build is on {TORCH_INDEX['cpu']}: turn on Use PyTorch Index, or give pip a "
                     "folder that has it (PIP_FIND_LINKS)")
         where = ", ".join(index_urls(plan, settings) + settings.get("find-links", "").split()) or "no index"
-        return SetupError("package", f"{req} is not available for Python {python_tag()} on "
-                                     f"{sysconfig.get_platform()} from {where}{hint} ({nothing})", tail)
+        info = interpreter(plan.python)
+        return SetupError("package", f"{req} is not available for Python {info['python']} on "
+                                     f"{info['platform']} from {where}{hint} ({nothing})", tail)
     errors = [ln.strip() for ln in lines if ln.strip().startswith("ERROR:")]
     last = errors[-1][len("ERROR:"):].strip() if errors else (lines[-1].strip() if lines else "no output")
     return SetupError("failed", f"pip failed while {doing} the runtime (exit {rc}): {last} ({nothing}; pip's "
@@ -602,11 +673,13 @@ def estimate(plan: Plan, root: str | os.PathLike, env=None, progress=None, cance
 # ---------------------------------------------------------------------------------------------- folder
 
 class Runtime:
-    """The runtime folder: `packages/` (what the worker uses) and its stamp."""
+    """The runtime folder: `packages/` (what the worker uses) and its stamp. python: the Runtime Python it is
+    wanted for (None or empty: this Python, Blender's)."""
 
-    def __init__(self, root: str | os.PathLike):
+    def __init__(self, root: str | os.PathLike, python: str | None = None):
         self.root = Path(root)
         self.packages = self.root / LIVE
+        self.python = python or None
 
     def stamp(self) -> dict | None:
         try:
@@ -616,16 +689,16 @@ class Runtime:
         return data if isinstance(data, dict) else None
 
     def ready(self) -> bool:
-        """Installed for this Python (another Blender's Python cannot load its compiled modules)."""
+        """Installed with the wanted Python (another version cannot load its compiled modules, and a runtime
+        made with a Runtime Python is not for Blender's, nor for another Runtime Python)."""
         stamp = self.stamp()
-        return stamp is not None and stamp.get("python") == python_tag() and \
-            stamp.get("platform") == sysconfig.get_platform()
+        return stamp is not None and _made_for(stamp, self.python)
 
     def current(self, plan: Plan) -> dict | None:
-        """The stamp when this plan is installed here and its modules are still there (a folder someone
-        emptied by hand is installed again)."""
+        """The stamp when this plan is installed here with its Python and its modules are still there (a
+        folder someone emptied by hand is installed again)."""
         stamp = self.stamp()
-        if not self.ready() or stamp.get("key") != plan.key:
+        if stamp is None or not _made_for(stamp, plan.python) or stamp.get("key") != plan.key:
             return None
         for name in plan.imports:
             if not ((self.packages / name).is_dir() or any(self.packages.glob(f"{name}.*"))):
@@ -636,10 +709,32 @@ class Runtime:
         stamp = self.stamp()
         if stamp is None:
             return "not set up"
+        try:
+            want = interpreter(self.python)
+        except SetupError as exc:
+            return str(exc)
         if not self.ready():
-            return (f"made for Python {stamp.get('python')} on {stamp.get('platform')}, not this Blender's "
-                    f"{python_tag()}: press Set up runtime")
-        return f"{summary(stamp)} in {self.packages}"
+            made = "Blender's Python" if stamp.get("blender_python", True) else \
+                f"the Runtime Python {stamp.get('python_path')}"
+            wanted = f"this Blender's Python {want['python']}" if own_python(self.python) else \
+                f"the Runtime Python {want['executable']} ({want['python']})"
+            return (f"made for {made} (Python {stamp.get('python')} on {stamp.get('platform')}), not {wanted}: "
+                    "press Set up runtime")
+        on = "" if own_python(self.python) else f", on {stamp['python_path']}"
+        return f"{summary(stamp)} in {self.packages}{on}"
+
+
+def _made_for(stamp: dict, python: str | None) -> bool:
+    """Whether a stamp's runtime runs on `python` (None: this one, Blender's)."""
+    try:
+        want = interpreter(python)
+    except SetupError:
+        return False
+    if stamp.get("python") != want["python"] or stamp.get("platform") != want["platform"]:
+        return False
+    if own_python(python):  # a stamp from before Runtime Python has no "blender_python": Blender's made it
+        return bool(stamp.get("blender_python", True))
+    return not stamp.get("blender_python", True) and _norm(str(stamp.get("python_path"))) == _norm(want["executable"])
 
 
 def summary(stamp: dict) -> str:
@@ -695,7 +790,7 @@ def _check_imports(plan: Plan, folder: Path, tmp: Path, env, cancel) -> None:
         tried = [ln.split(" ", 1)[1] for ln in lines if ln.startswith("importing ")]
         last = next((ln for ln in reversed(lines) if ln.strip()), f"exit {rc}")
         raise SetupError("broken", f"The packages installed, but {tried[-1] if tried else 'the check'} does not "
-                                   f"import in Blender's Python ({last.strip()}); the runtime was not changed. "
+                                   f"import in {_who(plan.python)} ({last.strip()}); the runtime was not changed. "
                                    "Press Set up runtime again; if it fails the same way, set Worker Python in "
                                    f"{PREFERENCES} to a Python with GuidedMotion's packages",
                          "\n".join(lines[-25:]))
@@ -769,7 +864,9 @@ def install(plan: Plan, root: str | os.PathLike, progress=None, cancel=None, env
             raise classify(rc, lines, plan, settings, root, "installing")
         report("checking that the packages import", 950, 1000)
         _check_imports(plan, staging, tmp, env, cancel)
-        stamp = {"format": 1, "key": plan.key, "python": python_tag(), "platform": sysconfig.get_platform(),
+        info = interpreter(plan.python)
+        stamp = {"format": 1, "key": plan.key, "python": info["python"], "platform": info["platform"],
+                 "python_path": info["executable"], "blender_python": own_python(plan.python),
                  "torch_build": plan.torch_build, "gpu": plan.gpu, "requirements": list(plan.requirements),
                  "packages": _installed(staging), "download_bytes": est.total_bytes,
                  "installed_at": time.strftime("%Y-%m-%dT%H:%M:%S"), "seconds": round(time.monotonic() - t0, 1)}
@@ -823,13 +920,22 @@ def runtime_root(create: bool = False) -> Path:
     return Path(path)
 
 
-def ready_packages() -> str | None:
-    """The packages folder of a runtime set up for this Python, or None."""
+def ready_runtime(python: str | None = None) -> tuple[str, str | None] | None:
+    """(packages folder, the interpreter the worker runs it on: None for this one) of a runtime set up with
+    `python` (the Runtime Python preference; None: this Python, Blender's), or None."""
     try:
-        rt = Runtime(runtime_root())
+        rt = Runtime(runtime_root(), python)
     except (SetupError, OSError):
         return None
-    return str(rt.packages) if rt.ready() else None
+    if not rt.ready():
+        return None
+    return str(rt.packages), None if own_python(python) else rt.stamp()["python_path"]
+
+
+def ready_packages(python: str | None = None) -> str | None:
+    """The packages folder of a runtime set up with `python` (None: this Python), or None."""
+    found = ready_runtime(python)
+    return found[0] if found else None
 
 
 _TORCH_FOUND: list[bool] = []

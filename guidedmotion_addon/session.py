@@ -9,7 +9,7 @@ import os
 import threading
 from dataclasses import dataclass
 
-from .runtime import ready_packages
+from .runtime import ready_runtime
 
 ADDON_ID = __package__
 
@@ -24,12 +24,27 @@ class BackendConfig:
     model_dir: str | None = None
     device: str = "auto"
     runtime: str | None = None  # the Set up runtime's packages folder, for an automatic worker Python
+    runtime_python: str | None = None  # the interpreter that runtime was set up with (None: Blender's own)
 
 
 def addon_prefs(context):
     """The add-on's preferences, or None when it was registered without the add-on system."""
     addon = context.preferences.addons.get(ADDON_ID)
     return addon.preferences if addon is not None else None
+
+
+def runtime_python(prefs) -> str | None:
+    """The Runtime Python preference as an absolute path; None when empty (Blender's own Python)."""
+    if prefs is None or not prefs.runtime_python.strip():
+        return None
+    import bpy
+
+    return bpy.path.abspath(prefs.runtime_python.strip())
+
+
+def _runtime(prefs) -> dict:
+    found = ready_runtime(runtime_python(prefs))
+    return {"runtime": found[0], "runtime_python": found[1]} if found else {}
 
 
 def config_from_context(context) -> BackendConfig:
@@ -42,7 +57,7 @@ def config_from_context(context) -> BackendConfig:
             python=python,
             model_dir=os.environ.get("GUIDEDMOTION_MODEL") or None,
             device=os.environ.get("GUIDEDMOTION_DEVICE", "auto"),
-            runtime=None if python else ready_packages(),
+            **({} if python else _runtime(None)),
         )
     import bpy
 
@@ -52,7 +67,7 @@ def config_from_context(context) -> BackendConfig:
         python=python,
         model_dir=bpy.path.abspath(prefs.model_dir) if prefs.model_dir.strip() else None,
         device=_DEVICES[prefs.device],
-        runtime=None if python else ready_packages(),  # Worker Python empty: Automatic
+        **({} if python else _runtime(prefs)),  # Worker Python empty: Automatic
     )
 
 
@@ -73,7 +88,7 @@ class BackendSession:
 
             self._backend = get_backend(
                 kind=config.kind, python=config.python, model_dir=config.model_dir, device=config.device,
-                runtime=config.runtime,
+                runtime=config.runtime, runtime_python=config.runtime_python,
             )
             self._config = config
             return self._backend

@@ -10,8 +10,8 @@ from pathlib import Path
 from .errors import UserError, report_failure
 from .jobs import CANCELLED, DONE, SLOT
 from .runtime import (Estimate, Runtime, SetupError, estimate, install, make_plan, needs_network, pip_command,
-                      pip_settings, ready_packages, runtime_root, summary, torch_here)
-from .session import SESSION, addon_prefs
+                      pip_settings, ready_packages, ready_runtime, runtime_root, summary, torch_here)
+from .session import SESSION, addon_prefs, runtime_python
 
 _log = logging.getLogger(__name__)
 
@@ -29,23 +29,51 @@ SETUP = _SetupState()
 
 def needs_setup(prefs) -> bool:
     """Whether the panel offers Set up runtime: Worker Python on Automatic (empty), no runtime for this
-    Python, and no in-process backend (torch in Blender's own Python) to take its place."""
+    Python (the Runtime Python preference, else Blender's), and no in-process backend (torch in Blender's
+    own Python) to take its place."""
     if prefs is not None:
         if prefs.worker_python.strip() or prefs.backend == "INPROCESS":
             return False
         if prefs.backend == "AUTO" and torch_here():
             return False
-    return ready_packages() is None
+    return ready_packages(runtime_python(prefs)) is None
 
 
-def describe(config) -> str:
-    """The Check's runtime line for a session.BackendConfig."""
+def _stamped(python: str | None) -> Runtime | None:
+    """The runtime folder wanted for `python` when something is installed there (ready or not)."""
+    try:
+        rt = Runtime(runtime_root(), python)
+    except (SetupError, OSError):
+        return None
+    return rt if rt.stamp() is not None else None
+
+
+def runtime_line(prefs) -> tuple[str, bool]:
+    """The preferences' Runtime line, and whether the runtime is ready for the Runtime Python (else Blender's)."""
+    python = runtime_python(prefs)
+    found = ready_runtime(python)
+    if found is not None:
+        stamp = Runtime(Path(found[0]).parent).stamp() or {}
+        return f"Runtime: {summary(stamp)}" + (f" on {found[1]}" if found[1] else ""), True
+    rt = _stamped(python)
+    if rt is not None:  # made for another Python: describe says which
+        return f"Runtime: {rt.describe()}", False
+    who = "Blender's Python" if python is None else f"the Runtime Python {python}"
+    return f"Runtime: not set up (torch and the model's other packages for {who})", False
+
+
+def describe(config, python: str | None = None) -> str:
+    """The Check's runtime line for a session.BackendConfig; python: the Runtime Python preference (what
+    a runtime not in use was wanted for)."""
     if config.python:
         return "not used (Worker Python is set)"
     if config.kind == "inprocess":
         return "not used (in-process backend)"
     if config.runtime:
-        return Runtime(Path(config.runtime).parent).describe()
+        return Runtime(Path(config.runtime).parent, config.runtime_python).describe()
+    rt = _stamped(python)
+    if rt is not None:  # there, but for another Python: says which
+        return rt.describe()
     from blender_ops.worker_client import default_python
 
     venv = default_python()
@@ -54,8 +82,10 @@ def describe(config) -> str:
 
 def automatic_label(prefs) -> str:
     """What Worker Python's Automatic (empty field) stands for now."""
-    if ready_packages() is not None:
-        return "Automatic: Blender's Python with the runtime"
+    found = ready_runtime(runtime_python(prefs))
+    if found is not None:
+        who = found[1] or "Blender's Python"  # a Runtime Python: that interpreter runs the worker
+        return f"Automatic: {who} with the runtime"
     from blender_ops.worker_client import default_python
 
     venv = default_python()
@@ -94,7 +124,7 @@ def start_setup(context, go: bool):
                         "then press Set up runtime again")
     prefs = addon_prefs(context)
     options = {} if prefs is None else {"torch_build": prefs.torch_build, "index_url": prefs.index_url,
-                                        "use_torch_index": prefs.use_torch_index}
+                                        "use_torch_index": prefs.use_torch_index, "python": runtime_python(prefs)}
     online = bool(getattr(bpy.app, "online_access", True))
     try:
         root = runtime_root(create=True)

@@ -3,10 +3,11 @@
 # debootstrap chroot, built once and cached outside the repo (default /var/cache/guidedmotion/trixie).
 #
 #   scripts/blender_chroot.sh build                 build the chroot unless a finished one is cached
-#   scripts/blender_chroot.sh run [--bind DIR]... -- CMD [ARGS...]
+#   scripts/blender_chroot.sh run [--bind DIR]... [--bind-ro DIR]... -- CMD [ARGS...]
 #                                                   run CMD inside it (e.g. `blender -b ...`), with the repo,
 #                                                   its .venv, the Python the venv links to, ../shared and
-#                                                   every --bind DIR mounted at their own paths
+#                                                   every --bind DIR (--bind-ro: read-only) mounted at their
+#                                                   own paths
 #   scripts/blender_chroot.sh path                  print the chroot folder
 #   scripts/blender_chroot.sh unmount               remove any mount left below the chroot (after a kill -9)
 #   scripts/blender_chroot.sh remove                unmount, then delete the cached chroot
@@ -103,11 +104,12 @@ bind_same_path() {  # bind_same_path SRC [ro]
 run() {
   need_root
   [[ -f "$READY" ]] || die "no chroot at $CHROOT: run scripts/blender_chroot.sh build first"
-  local binds=()
+  local binds=() binds_ro=()
   while [[ $# -gt 0 && "$1" != "--" ]]; do
     case "$1" in
       --bind) binds+=("$(realpath "$2")"); shift 2 ;;
-      *) die "unknown option $1 (expected --bind DIR or --)" ;;
+      --bind-ro) binds_ro+=("$(realpath "$2")"); shift 2 ;;
+      *) die "unknown option $1 (expected --bind DIR, --bind-ro DIR or --)" ;;
     esac
   done
   [[ "${1:-}" == "--" ]] && shift
@@ -130,6 +132,7 @@ run() {
   [[ -d "$ROOT/../shared" ]] && bind_same_path "$(realpath "$ROOT/../shared")" ro
   local b
   for b in "${binds[@]}"; do bind_same_path "$b"; done
+  for b in "${binds_ro[@]}"; do bind_same_path "$b" ro; done
   local rc=0
   chroot "$CHROOT" /usr/bin/env -i PATH=/usr/local/bin:/usr/bin:/bin HOME=/tmp LANG=C.UTF-8 \
     PYTHONHASHSEED=0 HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 \
@@ -146,5 +149,5 @@ case "${1:-}" in
     need_root; unmount_all
     [[ -z "$(mounts_below)" ]] || die "mounts remain below $CHROOT; not deleting it"
     rm -rf "$CHROOT" ;;
-  *) sed -n '2,15p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 2 ;;
+  *) sed -n '2,17p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 2 ;;
 esac

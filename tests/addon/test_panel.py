@@ -217,8 +217,9 @@ def test_preferences_draw(addon):
     prefs.check_report, prefs.check_ok = "python: 3.11.9\ntorch: missing", False
     log: list = []
     addon.preferences.draw_preferences(prefs, RecordingLayout(log))
-    assert [e[3] for e in log if e[0] == "prop"] == ["torch_build", "index_url", "use_torch_index",  # Set up runtime
-                                                     "backend", "worker_python", "device", "model_dir"]
+    assert [e[3] for e in log if e[0] == "prop"] == ["runtime_python", "torch_build", "index_url",  # Set up runtime
+                                                     "use_torch_index", "backend", "worker_python", "device",
+                                                     "model_dir"]
     assert len(ops(log, "guidedmotion.check_backend")) == 1 and len(ops(log, "guidedmotion.install_runtime")) == 1
     assert labels(log)[-2:] == ["python: 3.11.9", "torch: missing"]
 

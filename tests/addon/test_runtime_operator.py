@@ -2,13 +2,16 @@
 preferences offer Set up runtime while there is none, the first press measures and shows the download,
 Install installs (real pip, tiny wheels from a folder pip's own settings name), a second run does
 nothing, Cancel leaves nothing behind, Blender's online access is respected, the worker then runs on
-Blender's Python with the runtime (Worker Python: Automatic), and Check and the first Parse say so."""
+Blender's Python with the runtime (Worker Python: Automatic), and Check and the first Parse say so; with
+the Runtime Python preference set, the runtime is installed with that interpreter and the worker runs on
+it, and a changed Runtime Python asks for Set up runtime again."""
 from __future__ import annotations
 
 import os
 import shutil
 import sys
 import time
+import venv
 from pathlib import Path
 
 import pytest
@@ -89,6 +92,47 @@ def test_set_up_runtime_installs_and_the_worker_uses_it(gm):
     prefs.worker_python = sys.executable  # the manual path stays: no runtime for a Worker Python that is set
     config = mod.session.config_from_context(bpy.context)
     assert config.python == sys.executable and config.runtime is None
+
+
+def test_a_runtime_python_runs_the_worker_and_a_change_of_it_asks_for_set_up_again(gm):
+    mod, prefs, settings, tmp = gm
+    venv.EnvBuilder(with_pip=False).create(tmp / "py")  # another interpreter (pip: the wheel ensurepip carries)
+    python = str(tmp / "py" / ("Scripts/python.exe" if os.name == "nt" else "bin/python"))
+    prefs.runtime_python = python
+    assert len(ops(draw("GUIDEDMOTION_PT_generate"), "guidedmotion.install_runtime")) == 1
+    assert bpy.ops.guidedmotion.install_runtime() == {"FINISHED"}, settings.error
+    packages = tmp / "runtime" / "packages"
+    stamp = mod.runtime.Runtime(packages.parent).stamp()
+    assert stamp["python_path"] == python and stamp["blender_python"] is False
+
+    config = mod.session.config_from_context(bpy.context)
+    assert config.python is None and config.runtime == str(packages) and config.runtime_python == python
+    backend = mod.session.SESSION.get(config)  # built, not started
+    assert backend.python == Path(python) and backend.paths == (packages,)
+    assert ops(draw("GUIDEDMOTION_PT_generate"), "guidedmotion.install_runtime") == []
+    log = _prefs_log(mod, prefs)
+    assert f"Automatic: {python} with the runtime" in labels(log)
+    assert mod.setup_runtime.runtime_line(prefs) == (f"Runtime: 2 packages on {python}", True)
+    assert mod.setup_runtime.describe(config, python) == f"2 packages in {packages}, on {python}"
+
+    prefs.runtime_python = ""  # back to Blender's own Python: that runtime's modules are not for it
+    assert not mod.session.SESSION.live
+    config = mod.session.config_from_context(bpy.context)
+    assert config.runtime is None and config.runtime_python is None
+    assert len(ops(draw("GUIDEDMOTION_PT_generate"), "guidedmotion.install_runtime")) == 1
+    line, ready = mod.setup_runtime.runtime_line(prefs)
+    assert not ready and line.startswith(f"Runtime: made for the Runtime Python {python} (Python ")
+    here = f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert line.endswith(f"not this Blender's Python {here}: press Set up runtime")
+    assert line.replace(" ", "") in "".join(labels(_prefs_log(mod, prefs))).replace(" ", "")  # wrapped
+    assert mod.setup_runtime.describe(config) == line[len("Runtime: "):]
+
+    prefs.runtime_python = str(tmp / "nowhere" / "python3")
+    with pytest.raises(RuntimeError, match=r"Runtime Python .*nowhere.python3 not found: set Edit › Preferences › "
+                                           r"Add-ons › GuidedMotion › Runtime Python to a Python 3\.10 to 3\.13"):
+        bpy.ops.guidedmotion.install_runtime()
+    assert settings.error.startswith("Runtime Python ") and not settings.busy
+    assert mod.runtime.Runtime(packages.parent).stamp() == stamp  # nothing was changed
 
 
 def test_the_first_press_shows_the_size_then_install_downloads(gm):

@@ -1,5 +1,6 @@
-"""Which Python the worker runs on: a Worker Python the user set, else the Python running this code
-(Blender's own) with the add-on's runtime packages on its PYTHONPATH, else the checkout's .venv."""
+"""Which Python the worker runs on: a Worker Python the user set, else the Python the add-on's runtime
+was set up with (the Runtime Python, else the one running this code, Blender's own) with the runtime's
+packages on its PYTHONPATH, else the checkout's .venv."""
 from __future__ import annotations
 
 import os
@@ -27,6 +28,10 @@ def test_the_interpreter_choice(tmp_path):
     assert choose_python() == (default_python(), (), "venv")
     assert choose_python(None, packages) == (Path(sys.executable), (packages,), "runtime")
     assert choose_python("~/py/bin/python", packages) == (Path("~/py/bin/python").expanduser(), (), "manual")
+    runtime_python = "/usr/bin/python3.11"  # the Runtime Python the runtime was set up with
+    assert choose_python(None, packages, runtime_python) == (Path(runtime_python), (packages,), "runtime")
+    assert choose_python(None, None, runtime_python) == (default_python(), (), "venv")  # no runtime: no use for it
+    assert choose_python("/opt/py/bin/python", packages, runtime_python)[2] == "manual"
 
 
 def test_the_runtime_goes_on_the_workers_path_after_core(tmp_path, fake_model, monkeypatch):
@@ -39,6 +44,8 @@ def test_the_runtime_goes_on_the_workers_path_after_core(tmp_path, fake_model, m
     env = w.environment()
     assert env["PYTHONPATH"].split(os.pathsep) == [str(ROOT), str(packages), "/somewhere/else"]
     assert "PYTHONHOME" not in env
+    other = get_backend("worker", model_dir=fake_model, runtime=packages, runtime_python="/usr/bin/python3.11")
+    assert other.python == Path("/usr/bin/python3.11") and other.environment()["PYTHONPATH"] == env["PYTHONPATH"]
     manual = WorkerBackend(python=sys.executable, model_dir=fake_model, runtime=packages)
     assert manual.environment()["PYTHONPATH"].split(os.pathsep)[:2] == [str(ROOT), "/somewhere/else"]
 
@@ -49,6 +56,11 @@ def test_a_runtime_folder_that_is_gone_says_set_up_runtime(tmp_path, fake_model)
                                            r"Edit › Preferences › Add-ons › GuidedMotion"):
         w.check()
     assert not w.running
+    packages = tmp_path / "packages"
+    packages.mkdir()
+    w = WorkerBackend(model_dir=fake_model, runtime=packages, runtime_python=tmp_path / "removed" / "python3.11")
+    with pytest.raises(BackendError, match=r"the runtime's Python .*removed.python3\.11 is gone: set Runtime Python"):
+        w.check()
 
 
 @pytest.mark.slow

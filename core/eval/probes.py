@@ -512,6 +512,38 @@ def probe_recon(vae, mean, std, clips: list[RealClip], *, families=None, calibra
     return out
 
 
+def probe_recon_cmu(vae, mean, std, root, clips: list[CMUClip], *, families, calibration,
+                    log=None) -> list[FamilyResult]:
+    """The CMU families' pass rates on encode -> decode of the CMU clips that name them (their
+    first max_frames), beside the same clips decoded from their real features. A VAE that loses
+    the action caps what any diffusion on its latents can draw."""
+    from types import SimpleNamespace
+
+    from core.eval.benchmark import reconstruct
+    from core.motion.features import features_to_joints
+
+    own = [c for c in clips if any(f in families for f in c.families)]
+    if not own:
+        raise ValueError("no CMU clips of these families in the --cmu-splits")
+    t = time.perf_counter()
+    feats = [SimpleNamespace(features=np.load(Path(root) / "new_joint_vecs" / f"{c.name}.npy",
+                                              allow_pickle=False)[: vae.cfg.max_frames]) for c in own]
+    rec = reconstruct(vae, mean, std, feats)
+    if log:
+        log(f"[probes] reconstructed {len(own)} CMU clips in {time.perf_counter() - t:.0f} s")
+    out = []
+    for fam in families:
+        idx = [i for i, c in enumerate(own) if fam in c.families]
+        real = [check(fam, features_to_joints(feats[i].features)).passed for i in idx]
+        recon = [check(fam, features_to_joints(rec[i])).passed for i in idx]
+        c = calibration[fam]
+        res = FamilyResult(fam, Calibration(fam, len(idx), float(np.mean(real)) if idx else float("nan"),
+                                            c.fp_n, c.false_positive, c.frames))
+        res.recon_pass = float(np.mean(recon)) if idx else float("nan")
+        out.append(res)
+    return out
+
+
 # --------------------------------------------------------------------------- output
 
 def _f(x, d: int = 2) -> str:
@@ -660,8 +692,9 @@ def main(argv=None) -> int:
                          "or a comma-separated list of families")
     ap.add_argument("--cmu-data", default=str(root / ".cache" / "datasets" / "cmu"),
                     help="built CMU folder whose clips calibrate the CMU families")
-    ap.add_argument("--cmu-splits", default="test,val,train",
-                    help="CMU splits to calibrate on (the test split alone lacks some families)")
+    ap.add_argument("--cmu-splits", default=None,
+                    help="CMU splits to calibrate on (default test,val,train: the test split alone lacks some "
+                         "families; with --recon, the clips to reconstruct: default test,val)")
     ap.add_argument("--model-length", action="store_true",
                     help="let the model choose each take's length (default: the median length of the family's real clips)")
     ap.add_argument("--device", default="auto")
@@ -696,9 +729,9 @@ def main(argv=None) -> int:
         try:
             fams = args.families or FAMILIES
             cmu_fams = [f for f in fams if f in CMU_FAMILIES]
-            if cmu_fams and args.recon is not None:
-                raise ValueError("--recon runs the Bandai families only (pass --families bandai or some of them)")
-            if len(cmu_fams) < len(fams):
+            bandai_fams = [f for f in fams if f not in CMU_FAMILIES]
+            splits = args.cmu_splits or ("test,val" if args.recon is not None else "test,val,train")
+            if bandai_fams:
                 clips = load_real(args.data, args.split, features=args.recon is not None)
                 matrix = pass_matrix(clips)
                 cal = calibrate(clips, matrix)
@@ -706,7 +739,7 @@ def main(argv=None) -> int:
                 matrix, cal = {}, {}
             cmu_matrix = {}
             if cmu_fams:
-                cmu_clips = load_cmu(args.cmu_data, [s.strip() for s in args.cmu_splits.split(",") if s.strip()])
+                cmu_clips = load_cmu(args.cmu_data, [s.strip() for s in splits.split(",") if s.strip()])
                 cmu_matrix = cmu_pass_matrix(cmu_clips)
                 for f, c in calibrate_cmu(cmu_clips, cmu_matrix).items():
                     cal[f] = c if c.frames else Calibration(f, c.real_n, c.real_pass, c.fp_n, c.false_positive,
@@ -716,7 +749,11 @@ def main(argv=None) -> int:
                 dev = "cuda" if args.device == "auto" and torch.cuda.is_available() else \
                     ("cpu" if args.device == "auto" else args.device)
                 vae, mean, std = load_vae(args.recon, args.level, data=args.data, device=dev)
-                results = probe_recon(vae, mean, std, clips, families=fams, calibration=cal, log=log)
+                results = probe_recon(vae, mean, std, clips, families=bandai_fams, calibration=cal, log=log) \
+                    if bandai_fams else []
+                if cmu_fams:
+                    results += probe_recon_cmu(vae, mean, std, args.cmu_data, cmu_clips, families=cmu_fams,
+                                               calibration=cal, log=log)
                 report = ProbeReport(results, "recon", {"vae": args.recon, "level": args.level})
             elif args.real_only:
                 report = ProbeReport([FamilyResult(f, cal[f]) for f in fams], "real")
@@ -740,7 +777,7 @@ def main(argv=None) -> int:
                            real_pass_matrix={f: {lab: list(pn) for lab, pn in sorted(matrix[f].items())}
                                              for f in fams if f in matrix})
         if cmu_matrix:
-            report.info.update(cmu_data=args.cmu_data, cmu_splits=args.cmu_splits, cmu_real_pass_matrix={
+            report.info.update(cmu_data=args.cmu_data, cmu_splits=splits, cmu_real_pass_matrix={
                 f: {"own": list(cmu_matrix[f]["own"]), "other": list(cmu_matrix[f]["other"]),
                     "by_family": {g: list(pn) for g, pn in sorted(cmu_matrix[f]["by_family"].items())}}
                 for f in fams if f in cmu_matrix})

@@ -176,3 +176,24 @@ def test_generated_report_for_cmu_families(cmu_root, tmp_path):
     assert "CMU families:" in md and "Overall:" not in md and "| jump | a man springs up off the ground |" in md
     js = P.to_json(rep)
     assert "cmu" in js and "met" not in js and js["cmu"]["targets"]["families"] == 10
+
+
+def test_recon_mode_for_cmu_families(cmu_root, tmp_path, capsys):
+    """--recon runs the CMU families on encode -> decode of their clips: the real rate from the
+    clips' own features, a random decoder failing the jump."""
+    from core.eval.__main__ import main
+    from tests.core.test_probes import _random_vae_run
+
+    run = _random_vae_run(tmp_path / "run", "specific", cmu_root)
+    vae, mean, std = P.load_vae(run, "specific")
+    clips = C.load_cmu(cmu_root, ("train", "val", "test"))
+    cal = P.calibrate_cmu(clips)
+    res = P.probe_recon_cmu(vae, mean, std, cmu_root, clips, families=["jump", "kick"], calibration=cal)
+    assert [r.family for r in res] == ["jump", "kick"]
+    assert res[0].calibration.real_n >= 2 and res[0].calibration.real_pass >= 0.5
+    assert res[0].recon_pass == 0.0
+    out = tmp_path / "r.json"
+    assert main(["probes", "--recon", str(run), "--families", "jump", "--cmu-data", str(cmu_root),
+                 "--cmu-splits", "train,val,test", "--json", str(out)]) == 0
+    assert "| jump |" in capsys.readouterr().out
+    assert json.loads(out.read_text())["families"][0]["recon_pass"] == 0.0

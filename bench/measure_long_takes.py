@@ -30,7 +30,10 @@ for six in ("a person walks forward, then waves with his right hand, then jumps,
         print(f"{six[:40]!r} seed {seed} ({time.time()-t:.1f}s): max joint step {step.max():.3f} m, body (joint mean) step {body.max():.3f} m; "
               f"fastest joint {step.max()*FPS:.2f} m/s = {step.max()*FPS/run_ref:.2f}x run; at the joins {step[near].max()*FPS/run_ref:.2f}x run, "
               f"body step {body[near].max():.3f} m", flush=True)
-for text in ("a person walks forward", "a person runs forward"):
+# Locomotion in place is a treadmill's (the feet slide back with the belt); the other actions should
+# skate no more in place than travelling.
+for text in ("a person walks forward", "a person runs forward", "a person waves with the right hand",
+             "a person bows", "a person raises both arms", "a person turns left"):
     ip = pipe.generate(text, seed=0, in_place=True)
     tr = pipe.generate(text, seed=0)
     pel = np.linalg.norm(ip.joints[:, 0, [0, 2]] - ip.joints[0, 0, [0, 2]], axis=-1).max()

@@ -499,12 +499,19 @@ def probe_recon(vae, mean, std, clips: list[RealClip], *, families=None, calibra
     real_j = [features_to_joints(c.features[: len(r)]) for c, r in zip(own, rec)]
     rec_j = [features_to_joints(r) for r in rec]
     cal = calibration if calibration is not None else calibrate(clips)
+    return _recon_results(fams, lambda fam: [i for i, c in enumerate(own) if LABEL_FAMILY[c.label] == fam],
+                          real_j, rec_j, cal)
+
+
+def _recon_results(families, members, real_j, rec_j, calibration) -> list[FamilyResult]:
+    """Each family's pass rates on its clips' real and reconstructed joints (`members(family)`: the
+    indices of its clips), with the calibration's false-positive rate and frames."""
     out = []
-    for fam in fams:
-        idx = [i for i, c in enumerate(own) if LABEL_FAMILY[c.label] == fam]
+    for fam in families:
+        idx = members(fam)
         real = [check(fam, real_j[i]).passed for i in idx]
         recon = [check(fam, rec_j[i]).passed for i in idx]
-        c = cal[fam]
+        c = calibration[fam]
         res = FamilyResult(fam, Calibration(fam, len(idx), float(np.mean(real)) if idx else float("nan"),
                                             c.fp_n, c.false_positive, c.frames))
         res.recon_pass = float(np.mean(recon)) if idx else float("nan")
@@ -531,17 +538,10 @@ def probe_recon_cmu(vae, mean, std, root, clips: list[CMUClip], *, families, cal
     rec = reconstruct(vae, mean, std, feats)
     if log:
         log(f"[probes] reconstructed {len(own)} CMU clips in {time.perf_counter() - t:.0f} s")
-    out = []
-    for fam in families:
-        idx = [i for i, c in enumerate(own) if fam in c.families]
-        real = [check(fam, features_to_joints(feats[i].features)).passed for i in idx]
-        recon = [check(fam, features_to_joints(rec[i])).passed for i in idx]
-        c = calibration[fam]
-        res = FamilyResult(fam, Calibration(fam, len(idx), float(np.mean(real)) if idx else float("nan"),
-                                            c.fp_n, c.false_positive, c.frames))
-        res.recon_pass = float(np.mean(recon)) if idx else float("nan")
-        out.append(res)
-    return out
+    real_j = [features_to_joints(f.features) for f in feats]
+    rec_j = [features_to_joints(r) for r in rec]
+    return _recon_results(families, lambda fam: [i for i, c in enumerate(own) if fam in c.families],
+                          real_j, rec_j, calibration)
 
 
 # --------------------------------------------------------------------------- output
@@ -560,10 +560,12 @@ def markdown(report: ProbeReport) -> str:
             c = f.calibration
             ratio = f.recon_pass / c.real_pass if c.real_pass else float("nan")
             lines.append(f"| {f.family} | {c.real_n} | {_f(c.real_pass)} | {_f(f.recon_pass)} | {_f(ratio)} |")
-        ok = sum(1 for f in fams if f.calibration.real_pass and
+        seen = [f for f in fams if f.calibration.real_n]  # a family with no clips here is not counted
+        ok = sum(1 for f in seen if f.calibration.real_pass and
                  f.recon_pass >= TARGET_RECON_RATIO * f.calibration.real_pass)
-        lines += ["", f"VAE `{report.info.get('vae')}` level {report.info.get('level')}: {ok} of {len(fams)} "
-                      f"families at ≥ {TARGET_RECON_RATIO} × the real rate."]
+        lines += ["", f"VAE `{report.info.get('vae')}` level {report.info.get('level')}: {ok} of {len(seen)} "
+                      f"families at ≥ {TARGET_RECON_RATIO} × the real rate"
+                      + (f" ({len(fams) - len(seen)} with no clips here)." if len(seen) < len(fams) else ".")]
         return "\n".join(lines)
     head = "| Family | real clips | real pass | false pos. | frames |"
     sep = "|---|---|---|---|---|"

@@ -21,3 +21,15 @@ def addon(tmp_path_factory, random_model, one_torch_thread):
     prefs.backend, prefs.model_dir, prefs.device = "INPROCESS", str(model), "CPU"
     yield mod
     addon_utils.disable(MODULE, default_set=True)
+
+
+@pytest.fixture()
+def wheels(tmp_path):
+    """A folder of two tiny wheels, gmtiny_a 1.0 needing gmtiny_b >= 1 (tests/addon/tiny_wheels.py), for
+    real pip installs in the runtime tests."""
+    from tests.addon.tiny_wheels import make_wheel
+
+    folder = tmp_path / "wheels"
+    make_wheel(folder, "gmtiny_a", "1.0", requires=["gmtiny-b>=1"])
+    make_wheel(folder, "gmtiny_b", "1.2")
+    return folder

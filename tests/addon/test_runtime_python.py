@@ -19,20 +19,12 @@ from pathlib import Path
 import pytest
 
 from blender_ops.worker_client import WorkerBackend, choose_python
-from tests.addon.tiny_wheels import ROOT, load_runtime, make_wheel, pip_env
+from tests.addon.tiny_wheels import ROOT, load_runtime, pip_env
 
 rt = load_runtime()
 HERE = f"{sys.version_info.major}.{sys.version_info.minor}"
 WHERE = "Edit › Preferences › Add-ons › GuidedMotion › Runtime Python"
 posix_only = pytest.mark.skipif(os.name == "nt", reason="stands in for a Python with a shell script")
-
-
-@pytest.fixture()
-def wheels(tmp_path):
-    folder = tmp_path / "wheels"
-    make_wheel(folder, "gmtiny_a", "1.0", requires=["gmtiny-b>=1"])
-    make_wheel(folder, "gmtiny_b", "1.2")
-    return folder
 
 
 @pytest.fixture(scope="module")

@@ -23,14 +23,6 @@ from tests.addon.tiny_wheels import ROOT, Index, closed_port, load_runtime, make
 rt = load_runtime()
 
 
-@pytest.fixture()
-def wheels(tmp_path):
-    folder = tmp_path / "wheels"
-    make_wheel(folder, "gmtiny_a", "1.0", requires=["gmtiny-b>=1"])
-    make_wheel(folder, "gmtiny_b", "1.2")
-    return folder
-
-
 def plan_for(tmp_path, *requirements: str, **kw):
     req = tmp_path / f"req-{abs(hash(requirements))}.txt"
     req.write_text("\n".join(requirements) + "\n")

@@ -111,3 +111,47 @@ def test_long_loop_take_in_blender_43(chroot, random_model, tmp_path):
     first, last = bone_heads_world(obj, [b.name for b in obj.data.bones], [take["frame_start"], take["frame_end"]])
     dist = lambda p: np.linalg.norm(p[:, None] - p[None], axis=-1)  # noqa: E731  (facing may differ)
     assert np.abs(dist(first) - dist(last)).max() < 0.03
+
+
+CONTINUED = r'''
+import bpy, json, sys
+a = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.open_mainfile(filepath=a[0])
+obj = bpy.data.objects[a[1]]
+def keys(act):
+    return sorted((fc.data_path, fc.array_index, [tuple(k.co) for k in fc.keyframe_points]) for fc in act.fcurves)
+json.dump({"actions": sorted(x.name for x in bpy.data.actions), "current": obj.animation_data.action.name,
+           "keys": {x.name: keys(x) for x in bpy.data.actions}}, open(a[2], "w"))
+'''
+
+
+def test_continue_from_an_action_in_place_in_blender_43(chroot, random_model, tmp_path):
+    """--continue-from ACTION --in-place in the real binary (legacy Actions): a new Action holding the
+    Action's frames and the new ones; the Action continued from is left as it was."""
+    model = random_model(tmp_path / "model")
+    first, second = tmp_path / "first", tmp_path / "second"
+    r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                  "--python", "blender_ops/batch.py", "--", "--prompt", "a person walks forward", "--seconds", "3",
+                  "--fps", "20", "--steps", "2,2,2", "--model", model, "--backend", "worker", "--out", first, "--blend")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    (take,) = json.loads((first / "takes.json").read_text())["takes"]
+    r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                  "--python", "blender_ops/batch.py", "--", "--scene", first / "takes.blend", "--armature",
+                  take["object"], "--continue-from", take["action"], "--prompt", "a person jumps", "--seconds", "2",
+                  "--in-place", "--fps", "20", "--steps", "2,2,2", "--model", model, "--backend", "worker",
+                  "--out", second, "--blend")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "Blender 4.3" in r.stdout and "[1/1] done" in r.stdout
+    (cont,) = json.loads((second / "takes.json").read_text())["takes"]
+    assert cont["continue_from"] == take["action"] and cont["in_place"]
+    assert cont["frames"] == take["frames"] - 1 + 40 and cont["action_ranges"][0][0] == take["frames"] - 1
+
+    (tmp_path / "continued.py").write_text(CONTINUED)
+    seen = []
+    for blend in (first / "takes.blend", second / "takes.blend"):
+        r = in_chroot(chroot, [tmp_path], "blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                      "--python", tmp_path / "continued.py", "--", blend, take["object"], tmp_path / "seen.json")
+        assert r.returncode == 0, r.stderr[-3000:]
+        seen.append(json.loads((tmp_path / "seen.json").read_text()))
+    assert seen[1]["current"] == cont["action"] != take["action"]
+    assert seen[1]["keys"][take["action"]] == seen[0]["keys"][take["action"]]  # the user's Action untouched

@@ -387,7 +387,15 @@ class VAETrainer:
         instead of re-measuring it (the frozen encoder's latent space is the one downstream stages know)."""
         from core.models.weights import load_weights
 
-        load_weights(Path(init["folder"]) / "model.safetensors", self.model)
+        path = Path(init["folder"]) / "model.safetensors"
+        if init.get("num_tokens", self.mcfg.num_tokens) != self.mcfg.num_tokens:
+            from safetensors.torch import load_file
+
+            state = resize_tokens(load_file(str(path)), init["num_tokens"], self.mcfg.num_tokens)
+            self.model.load_state_dict({k: v.to(self.model.state_dict()[k].dtype) for k, v in state.items()})
+            self.log(f"[vae/{self.level}] {init['num_tokens']} latent tokens resampled to {self.mcfg.num_tokens}")
+        else:
+            load_weights(path, self.model)
         self.state["init_from"] = str(init["folder"])
         if keep_latent_scale:
             self.state["latent_scale"] = init["latent_scale"]
@@ -512,14 +520,29 @@ def read_init(folder: Path, level: str, mcfg: VAEConfig) -> dict:
         raise SystemExit(f"--init-from {folder}: {', '.join(missing)} missing; give a VAE's final/ folder "
                          f"(e.g. runs/default/vae_{level}/final, or one made by `python -m core.train vaes-from-model`)")
     cfg = json.loads(need[0].read_text())
-    own = {k: v for k, v in cfg.items() if k != "latent_scale"}
-    want = {k: v for k, v in mcfg.to_dict().items() if k != "latent_scale"}
+    # num_tokens may differ: the token queries and positions are resampled (`resize_tokens`)
+    own = {k: v for k, v in cfg.items() if k not in ("latent_scale", "num_tokens")}
+    want = {k: v for k, v in mcfg.to_dict().items() if k not in ("latent_scale", "num_tokens")}
     if own != want:
         diff = sorted(k for k in set(own) | set(want) if own.get(k) != want.get(k))
         raise SystemExit(f"--init-from {folder}: its model config differs from the recipe's in {diff}; "
                          "use the recipe it was trained with")
     return {"folder": folder, "norm": read_normalization(need[2]),
-            "latent_scale": float(cfg["latent_scale"])}
+            "latent_scale": float(cfg["latent_scale"]), "num_tokens": int(cfg.get("num_tokens", mcfg.num_tokens))}
+
+
+def resize_tokens(state: dict, old: int, new: int) -> dict:
+    """A VAE's weights for `new` latent tokens from a VAE with `old`: the per-token parameters
+    (the posterior's mean and log-variance queries, the decoder's token positions) resampled
+    linearly along the tokens, so a token starts as its time's neighbours did."""
+    def along(x: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(x.T[None].float(), size=new, mode="linear", align_corners=True)[0].T.to(x.dtype)
+
+    out = dict(state)
+    q = state["dist_queries"]
+    out["dist_queries"] = torch.cat([along(q[:old]), along(q[old:])])
+    out["latent_pos"] = along(state["latent_pos"])
+    return out
 
 
 # --------------------------------------------------------------------------- CLI
@@ -552,6 +575,9 @@ def main(args) -> int:
         raise SystemExit("--decoder-only fine-tunes a trained VAE's decoder: give --resume or --init-from too")
     mcfg, tcfg = load_recipe(args.config, args.level)
     init = read_init(Path(args.init_from), args.level, mcfg) if args.init_from is not None else None
+    if init is not None and args.decoder_only and init["num_tokens"] != mcfg.num_tokens:
+        raise SystemExit(f"--decoder-only keeps the encoder's latent space, but the recipe has {mcfg.num_tokens} "
+                         f"latent tokens and --init-from {init['num_tokens']}: train the encoder too")
     if args.threads is not None:
         tcfg.threads = args.threads
     if args.seed is not None:

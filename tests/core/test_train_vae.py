@@ -532,3 +532,28 @@ def test_boost_in_a_recipe_is_checked():
     with pytest.raises(ValueError, match="boost must map"):
         VAETrainConfig.from_dict({"boost": ["wave-both-hands"]})
     assert VAETrainConfig.from_dict({"boost": {"walk": 2}}).boost == {"walk": 2}
+
+
+def test_resize_tokens_resamples_the_per_token_parameters():
+    """--init-from a VAE with another token count: the posterior queries (mean half and log-variance
+    half apart) and the decoder's token positions are resampled along the tokens, the rest kept."""
+    import dataclasses
+
+    from core.train.vae import resize_tokens
+
+    torch.manual_seed(0)
+    small = MotionVAE(vae_preset("tiny", "specific"))
+    q = small.cfg.num_tokens
+    big = MotionVAE(dataclasses.replace(small.cfg, num_tokens=2 * q))
+    state = resize_tokens(small.state_dict(), q, 2 * q)
+    big.load_state_dict(state)  # every shape fits
+    old = small.state_dict()
+    for name, half in (("dist_queries", slice(0, q)), ("dist_queries", slice(q, 2 * q)), ("latent_pos", slice(0, q))):
+        src = old[name][half]
+        dst = state[name][slice(2 * half.start, 2 * half.stop)] if name == "dist_queries" else state[name]
+        assert torch.allclose(dst[0], src[0]) and torch.allclose(dst[-1], src[-1])  # the ends stay
+        assert torch.allclose(dst.mean(0), src.mean(0), atol=0.2 * src.abs().max())
+    assert all(torch.equal(state[k], v) for k, v in old.items() if k not in ("dist_queries", "latent_pos"))
+    x, mask = torch.randn(2, 40, small.cfg.nfeats), torch.ones(2, 40, dtype=torch.bool)
+    mu, _ = big.encode(x, mask)
+    assert mu.shape == (2, 2 * q, small.cfg.latent_dim) and big.decode(mu, mask).shape == x.shape

@@ -795,8 +795,7 @@ class GuidedMotionPipeline:
             full = self._resolve_lambdas(graph, result.lambdas, lambdas) if lambdas is not None else result.lambdas
             # The take's motion level and local actions stay (cached): only the action and specific
             # levels are drawn again, on the new seed's noise, so an edit costs a λ regeneration.
-            draw = None if new_seed == int(result.seed) else new_seed
-            again = self._generate(dataclasses.replace(req, lambdas=full, draw_seed=draw, start_motion=None,
+            again = self._generate(dataclasses.replace(req, lambdas=full, draw_seed=new_seed, start_motion=None,
                                                        loop=False), callback, cancel)
             a, b = max(0, start - EDIT_MARGIN), min(T, end + EDIT_MARGIN)
             seg = again.joints[a:b]

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from .errors import UserError, report_failure
 from .jobs import CANCELLED, DONE, SLOT
-from .runtime import (Estimate, Runtime, SetupError, estimate, install, make_plan, needs_network, pip_command,
-                      pip_settings, ready_packages, ready_runtime, runtime_root, summary, torch_here)
+from .runtime import (Estimate, Runtime, SetupError, estimate, install, make_plan, needs_network, own_python,
+                      pip_command, pip_settings, ready_packages, ready_runtime, runtime_root, summary, torch_here)
 from .session import SESSION, addon_prefs, runtime_python
 
 _log = logging.getLogger(__name__)
@@ -51,15 +51,14 @@ def _stamped(python: str | None) -> Runtime | None:
 def runtime_line(prefs) -> tuple[str, bool]:
     """The preferences' Runtime line, and whether the runtime is ready for the Runtime Python (else Blender's)."""
     python = runtime_python(prefs)
-    found = ready_runtime(python)
-    if found is not None:
-        stamp = Runtime(Path(found[0]).parent).stamp() or {}
-        return f"Runtime: {summary(stamp)}" + (f" on {found[1]}" if found[1] else ""), True
     rt = _stamped(python)
-    if rt is not None:  # made for another Python: describe says which
+    if rt is None:
+        who = "Blender's Python" if python is None else f"the Runtime Python {python}"
+        return f"Runtime: not set up (torch and the model's other packages for {who})", False
+    if not rt.ready():  # made for another Python: describe says which
         return f"Runtime: {rt.describe()}", False
-    who = "Blender's Python" if python is None else f"the Runtime Python {python}"
-    return f"Runtime: not set up (torch and the model's other packages for {who})", False
+    stamp = rt.stamp()
+    return f"Runtime: {summary(stamp)}" + ("" if own_python(python) else f" on {stamp['python_path']}"), True
 
 
 def describe(config, python: str | None = None) -> str:

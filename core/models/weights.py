@@ -81,10 +81,12 @@ def save_weights(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor] | 
 
 
 def load_weights(path: str | os.PathLike, module: torch.nn.Module, *, prefix: str = "",
-                 strict: bool = True) -> torch.nn.Module:
+                 strict: bool = True, adapt=None) -> torch.nn.Module:
     """Load a safetensors file into ``module`` after checking names and shapes.
 
     ``prefix`` selects (and strips) keys such as ``"model."`` in a file holding several parts.
+    ``adapt``: a function {name: tensor} -> {name: tensor} applied before the checks (e.g. a VAE's
+    per-token parameters resampled to another token count).
     Raises WeightsError listing missing keys, unexpected keys and shape mismatches by name.
     Floating tensors are cast to the module's dtype (fp16 files load into fp32 modules)."""
     path = Path(path)
@@ -95,6 +97,8 @@ def load_weights(path: str | os.PathLike, module: torch.nn.Module, *, prefix: st
     except Exception as e:  # corrupt / not safetensors
         raise WeightsError(f"cannot read {path} as safetensors: {e}") from e
     tensors = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
+    if adapt is not None:
+        tensors = adapt(tensors)
     expected = module.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))

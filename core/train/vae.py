@@ -387,15 +387,11 @@ class VAETrainer:
         instead of re-measuring it (the frozen encoder's latent space is the one downstream stages know)."""
         from core.models.weights import load_weights
 
-        path = Path(init["folder"]) / "model.safetensors"
-        if init.get("num_tokens", self.mcfg.num_tokens) != self.mcfg.num_tokens:
-            from safetensors.torch import load_file
-
-            state = resize_tokens(load_file(str(path)), init["num_tokens"], self.mcfg.num_tokens)
-            self.model.load_state_dict({k: v.to(self.model.state_dict()[k].dtype) for k, v in state.items()})
-            self.log(f"[vae/{self.level}] {init['num_tokens']} latent tokens resampled to {self.mcfg.num_tokens}")
-        else:
-            load_weights(path, self.model)
+        old, new = init.get("num_tokens", self.mcfg.num_tokens), self.mcfg.num_tokens
+        load_weights(Path(init["folder"]) / "model.safetensors", self.model,
+                     adapt=None if old == new else (lambda state: resize_tokens(state, old, new)))
+        if old != new:
+            self.log(f"[vae/{self.level}] {old} latent tokens resampled to {new}")
         self.state["init_from"] = str(init["folder"])
         if keep_latent_scale:
             self.state["latent_scale"] = init["latent_scale"]

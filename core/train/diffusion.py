@@ -687,15 +687,17 @@ def parse_args(argv):
 LATENT_SCALE_TOL = 1e-7
 
 
-def vae_mismatch(vaes: dict, cfg: GuidedMotionConfig) -> tuple[list[str], set[str]]:
+def vae_mismatch(vaes: dict, cfg: GuidedMotionConfig, any_tokens: bool = False) -> tuple[list[str], set[str]]:
     """Levels whose VAE in `vaes` is not the one `cfg`'s denoisers were trained on: (another
-    architecture, another latent scale, i.e. an encoder that trained)."""
+    architecture, another latent scale, i.e. an encoder that trained). `any_tokens`: another
+    token count is not another architecture (an --init-from resamples the denoiser's tokens)."""
     import dataclasses
 
     arch, scale = [], set()
     for lvl in LEVELS:
         ours, theirs = vaes[lvl].cfg, cfg.vae(lvl)
-        if dataclasses.replace(ours, latent_scale=theirs.latent_scale) != theirs:
+        keep = {"num_tokens": theirs.num_tokens} if any_tokens else {}
+        if dataclasses.replace(ours, latent_scale=theirs.latent_scale, **keep) != theirs:
             arch.append(lvl)
         if abs(ours.latent_scale - theirs.latent_scale) > LATENT_SCALE_TOL:
             scale.add(lvl)
@@ -744,7 +746,7 @@ def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig,
         raise SystemExit(f"--init-from {path}: neither a model folder (manifest.json + gat.safetensors) nor a "
                          "diffusion stage's final/ (config.json + model.safetensors)")
     trained = set(LEVELS if train_levels is None else train_levels)
-    arch, changed = vae_mismatch(vaes, cfg)
+    arch, changed = vae_mismatch(vaes, cfg, any_tokens=True)
     if arch:
         raise SystemExit(f"--init-from {path}: RUN's vae_{arch[0]} has another architecture than the one its "
                          "denoisers were trained on")
@@ -757,7 +759,34 @@ def load_init(path: Path, vaes: dict, train_levels) -> tuple[GuidedMotionConfig,
     for lvl in LEVELS:
         d[f"vae_{lvl}"] = vaes[lvl].cfg.to_dict()
     state = {k: v.detach().clone() for k, v in Trainable(model).state_dict().items()}
+    d, state = retoken_denoisers(path, d, state, {l: vaes[l].cfg.num_tokens for l in LEVELS}, trained)
     return GuidedMotionConfig.from_dict(d), state, init_stage
+
+
+def retoken_denoisers(path, d: dict, state: dict, tokens: dict, trained: set) -> tuple[dict, dict]:
+    """A config dict and weights for VAEs with other token counts than PATH's denoisers had (a
+    16-token VAE_s under a model trained on 8): the level's own token positions and the next
+    level's positions of it resampled along the tokens (core.train.vae.resample_tokens). Both
+    denoisers must train: they start from neighbouring tokens' positions, not trained ones."""
+    from ..models.config import PREVIOUS_LEVEL
+    from .vae import resample_tokens
+
+    d, state = dict(d), dict(state)
+    for lvl in LEVELS:
+        old, new = d[f"denoiser_{lvl}"]["num_tokens"], tokens[lvl]
+        if old == new:
+            continue
+        nxt = [l for l in LEVELS if PREVIOUS_LEVEL[l] == lvl]
+        untrained = [l for l in [lvl, *nxt] if l not in trained]
+        if untrained:
+            raise SystemExit(f"--init-from {path}: RUN's vae_{lvl} has {new} latent tokens, its denoiser {old}, so the "
+                             f"{', '.join(untrained)} denoiser(s) must train too (leave out --train-levels, or name them)")
+        d[f"denoiser_{lvl}"] = {**d[f"denoiser_{lvl}"], "num_tokens": new}
+        state[f"denoisers.{lvl}.latent_pos"] = resample_tokens(state[f"denoisers.{lvl}.latent_pos"], new)
+        for l in nxt:
+            d[f"denoiser_{l}"] = {**d[f"denoiser_{l}"], "prev_tokens": new}
+            state[f"denoisers.{l}.prev_pos"] = resample_tokens(state[f"denoisers.{l}.prev_pos"], new)
+    return d, state
 
 
 def main(argv=None) -> int:

@@ -1,6 +1,6 @@
 """Which training items a stage draws how often: content classes of the Bandai build's item names,
-class-balanced weights (the diffusion stage) and boosted classes (a VAE stage that must learn a
-rare detail, e.g. the waves' swing)."""
+class-balanced weights (the diffusion stage) and boosted classes or action families (a VAE stage
+that must learn a rare detail, e.g. the waves' swing or the CMU kicks)."""
 from __future__ import annotations
 
 from typing import Mapping, Sequence
@@ -65,12 +65,14 @@ def content_style(name: str) -> str | None:
     return parts[2] if len(parts) >= 4 else None
 
 
-def boosted_weights(names: Sequence[str], boost: Mapping[str, float]) -> np.ndarray:
+def boosted_weights(names: Sequence[str], boost: Mapping[str, float],
+                    item_factors: Sequence[float] | None = None) -> np.ndarray:
     """Per-item probabilities where an item of content class c weighs boost[c] (others 1), e.g.
     {"wave-both-hands": 3}: each wave clip drawn three times as often as another clip. A key
     "c/style" weighs the clips of class c in that style, on top of c's own factor (the two
     multiply): {"wave-left-hand": 3, "wave-left-hand/feminine": 4} draws the feminine left waves
-    12 times as often. A key that no item has is a typo, not a no-op."""
+    12 times as often. A key that no item has is a typo, not a no-op. `item_factors` (one per
+    item, e.g. `action_factors`) multiply in."""
     classes = [content_class(n) for n in names]
     styled = [f"{c}/{s}" for c, s in zip(classes, (content_style(n) for n in names))]
     present = set(classes) | set(styled)
@@ -84,7 +86,28 @@ def boosted_weights(names: Sequence[str], boost: Mapping[str, float]) -> np.ndar
         raise ValueError(f"boost factors must be positive numbers, got {bad}")
     w = np.array([float(boost.get(c, 1.0)) * float(boost.get(cs, 1.0)) for c, cs in zip(classes, styled)],
                  dtype=np.float64)
+    if item_factors is not None:
+        f = np.asarray(item_factors, dtype=np.float64)
+        if f.shape != w.shape:
+            raise ValueError(f"item_factors has {f.size} values for {w.size} items")
+        w = w * f
     return w / w.sum()
+
+
+def action_factors(item_families: Sequence[Sequence[str]], boost_actions: Mapping[str, float]) -> np.ndarray:
+    """Per-item factors for a {family: factor} boost (e.g. {"kick": 6}): an item whose descriptions
+    name families F weighs max(boost_actions[f] for f in F), others 1. The largest, not the product:
+    a "jumps and kicks" item is not drawn 36 times as often. A family no item names is a typo."""
+    bad = {k: v for k, v in boost_actions.items() if not (float(v) > 0 and np.isfinite(float(v)))}
+    if bad:
+        raise ValueError(f"boost_actions factors must be positive numbers, got {bad}")
+    named = {f for fams in item_families for f in fams}
+    missing = sorted(set(boost_actions) - named)
+    if missing:
+        raise ValueError(f"boost_actions names action families {missing} that no training item's descriptions "
+                         f"name; these do: {sorted(named)}")
+    return np.array([max([float(boost_actions[f]) for f in fams if f in boost_actions], default=1.0)
+                     for fams in item_families], dtype=np.float64)
 
 
 def weighted_order(p: np.ndarray, seed: int, epoch: int) -> list[int]:

@@ -33,7 +33,7 @@ from core.models.io import NORMALIZATION, load_normalization, load_trained_vae  
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, read_normalization,
                                save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
-from core.train.sampling import boosted_weights, rank_batches, weighted_order
+from core.train.sampling import action_factors, boosted_weights, rank_batches, weighted_order
 
 _log = logging.getLogger(__name__)
 
@@ -57,6 +57,9 @@ class VAETrainConfig:
     kl_weight: float = 1e-4
     root_weight: float = 4.0       # SmoothL1 weight of feature channels 0:4 relative to the others
     joint_weight: float = 1.0      # L1 on recovered joints, metres (local pose + global trajectory)
+    # squared error on the local pose, metres: an L1 loss lets a rare far reach go (a kick's ankle
+    # 9 std above its mean came back at the knee, whatever the boost); a square weighs it by its size
+    joint_mse_weight: float = 0.0
     vel_weight: float = 0.0        # L1 on per-frame global joint displacement, metres
     foot_weight: float = 0.0       # L1 on the feet's floor-plane displacement where the data has them planted
     hand_weight: float = 0.0       # L1 on the wrists' per-frame displacement relative to the root (a wave's swing)
@@ -65,6 +68,10 @@ class VAETrainConfig:
     # a "class/style" key multiplies in for that style's clips; empty = every clip once an epoch.
     # Needs clips that know their names (DatasetClips).
     boost: dict = field(default_factory=dict)
+    # {action family: factor} (core.data.action_families, e.g. {"kick": 6}): items whose descriptions
+    # name the family drawn that much more often, on top of `boost`. The CMU kicks, punches and throws
+    # are ~1 % of the joined set, and a VAE_s drawing every item alike gave none of them back.
+    boost_actions: dict = field(default_factory=dict)
     grad_clip: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 3.0
@@ -85,6 +92,11 @@ class VAETrainConfig:
                                                        for k, v in cfg.boost.items()):
             raise ValueError(f"train config: boost must map content classes to factors, e.g. "
                              f'{{"wave-both-hands": 3}}, got {cfg.boost!r}')
+        from core.data.action_families import CMU_FAMILIES
+        if not isinstance(cfg.boost_actions, dict) or not all(
+                k in CMU_FAMILIES and isinstance(v, (int, float)) for k, v in cfg.boost_actions.items()):
+            raise ValueError(f"train config: boost_actions must map action families ({', '.join(CMU_FAMILIES)}) "
+                             f'to factors, e.g. {{"kick": 6}}, got {cfg.boost_actions!r}')
         return cfg
 
 
@@ -125,6 +137,11 @@ class DatasetClips:
     def names(self) -> list[str]:
         """Item names in index order (a timed caption's item is "NAME@start-end")."""
         return [it["name"] for it in self.ds.items]
+
+    def families(self) -> list[list[str]]:
+        """Per item, the action families at least half of its clip's descriptions name."""
+        from core.data.action_families import cmu_families_of, descriptions
+        return [cmu_families_of(descriptions(self.root, n.split("@", 1)[0]))[0] for n in self.names]
 
     def __getitem__(self, i: int) -> np.ndarray:
         item = self.ds[i]
@@ -217,7 +234,7 @@ class VAELoss:
         kl = kl_divergence(mu, logvar)
         total = feat + self.cfg.kl_weight * kl
         terms = {"feat": feat, "root": root, "kl": kl}
-        if self.cfg.joint_weight > 0 or self.cfg.vel_weight > 0:
+        if self.cfg.joint_weight > 0 or self.cfg.vel_weight > 0 or self.cfg.joint_mse_weight > 0:
             pl, pg = self.joints(recon)
             with torch.no_grad():
                 tl, tg = self.joints(target)
@@ -227,6 +244,10 @@ class VAELoss:
             j_global = ((pg - tg).abs() * mj).sum() / denom
             terms.update(j_local=j_local, j_global=j_global)
             total = total + self.cfg.joint_weight * (j_local + j_global)
+            if self.cfg.joint_mse_weight > 0:
+                j_mse = ((pl - tl).pow(2) * mj).sum() / denom
+                terms["j_mse"] = j_mse
+                total = total + self.cfg.joint_mse_weight * j_mse
             mv = (mask[:, 1:] & mask[:, :-1])[..., None, None].to(recon.dtype)
             if self.cfg.vel_weight > 0:
                 dv = ((pg[:, 1:] - pg[:, :-1]) - (tg[:, 1:] - tg[:, :-1])).abs()
@@ -350,12 +371,15 @@ class VAETrainer:
         self.sampler = DistributedSampler(range(len(train_clips)), num_replicas=self.world, rank=self.rank,
                                           shuffle=True, seed=train_cfg.seed, drop_last=False)
         self.weights = None
-        if train_cfg.boost:
+        if train_cfg.boost or train_cfg.boost_actions:
             names = getattr(train_clips, "names", None)
             if names is None:
-                raise ValueError("train config: boost draws clips by content class, which needs named clips "
-                                 "(core.train.vae.DatasetClips)")
-            self.weights = boosted_weights(names, train_cfg.boost)
+                raise ValueError("train config: boost and boost_actions draw clips by content class or description, "
+                                 "which needs named clips (core.train.vae.DatasetClips)")
+            factors = None
+            if train_cfg.boost_actions:
+                factors = action_factors(train_clips.families(), train_cfg.boost_actions)
+            self.weights = boosted_weights(names, train_cfg.boost, factors)
         self.state = {"epoch": 0, "batch": 0, "step": 0, "train_seconds": 0.0, "history": [],
                       "level": level, "model_config": model_cfg.to_dict(), "train_config": asdict(train_cfg)}
         # Early stop on the val feature loss: the global joint error swings with the
@@ -531,14 +555,16 @@ def resize_tokens(state: dict, old: int, new: int) -> dict:
     """A VAE's weights for `new` latent tokens from a VAE with `old`: the per-token parameters
     (the posterior's mean and log-variance queries, the decoder's token positions) resampled
     linearly along the tokens, so a token starts as its time's neighbours did."""
-    def along(x: torch.Tensor) -> torch.Tensor:
-        return F.interpolate(x.T[None].float(), size=new, mode="linear", align_corners=True)[0].T.to(x.dtype)
-
     out = dict(state)
     q = state["dist_queries"]
-    out["dist_queries"] = torch.cat([along(q[:old]), along(q[old:])])
-    out["latent_pos"] = along(state["latent_pos"])
+    out["dist_queries"] = torch.cat([resample_tokens(q[:old], new), resample_tokens(q[old:], new)])
+    out["latent_pos"] = resample_tokens(state["latent_pos"], new)
     return out
+
+
+def resample_tokens(x: torch.Tensor, new: int) -> torch.Tensor:
+    """(Q, W) per-token rows -> (new, W), linearly along the tokens (ends kept)."""
+    return F.interpolate(x.T[None].float(), size=new, mode="linear", align_corners=True)[0].T.to(x.dtype)
 
 
 # --------------------------------------------------------------------------- CLI

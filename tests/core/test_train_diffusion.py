@@ -576,3 +576,37 @@ def test_init_from_adds_the_new_captions_words(run_and_data, tmp_path):
     assert torch.equal(grown[WORD_EMB_KEY][:-1], state[WORD_EMB_KEY]) and not grown[WORD_EMB_KEY][-1].any()
     with pytest.raises(ValueError, match="rows"):
         extend_word_bag(old_words[:-1], ["cartwheel"], state)
+
+
+def test_retoken_denoisers_resamples_a_level_with_another_token_count():
+    """A 16-token VAE_s under denoisers trained on 8: the specific denoiser's token positions are
+    resampled (ends kept), the weights load into a model of the new config, and a level that would
+    start from resampled positions without training is refused."""
+    from core.models.config import GuidedMotionConfig, preset
+    from core.models.guidedmotion import GuidedMotion
+    from core.train.diffusion import Trainable, retoken_denoisers
+
+    cfg = preset("tiny")
+    torch.manual_seed(0)
+    state = Trainable(GuidedMotion(cfg)).state_dict()
+    d = cfg.to_dict()
+    d["vae_specific"] = {**d["vae_specific"], "num_tokens": 16}
+    tokens = {"motion": d["vae_motion"]["num_tokens"], "action": d["vae_action"]["num_tokens"], "specific": 16}
+    new_d, new_state = retoken_denoisers("MODEL", d, state, tokens, {"motion", "action", "specific"})
+    pos, old = new_state["denoisers.specific.latent_pos"], state["denoisers.specific.latent_pos"]
+    assert pos.shape == (16, old.shape[1]) and torch.equal(pos[0], old[0]) and torch.allclose(pos[-1], old[-1])
+    assert new_d["denoiser_specific"]["num_tokens"] == 16
+    assert torch.equal(new_state["denoisers.action.latent_pos"], state["denoisers.action.latent_pos"])
+    model = GuidedMotion(GuidedMotionConfig.from_dict(new_d))
+    Trainable(model).load_state_dict(new_state)   # strict: every shape matches
+    assert d["denoiser_specific"]["num_tokens"] == cfg.denoiser_specific.num_tokens   # the input is not changed
+    with pytest.raises(SystemExit, match="specific denoiser"):
+        retoken_denoisers("MODEL", d, state, tokens, {"motion", "action"})
+    # a new action-level token count reaches the specific denoiser's positions of the action latent
+    d2 = {**cfg.to_dict(), "vae_action": {**cfg.to_dict()["vae_action"], "num_tokens": 6}}
+    t2 = {**tokens, "specific": cfg.denoiser_specific.num_tokens, "action": 6}
+    nd, ns = retoken_denoisers("MODEL", d2, state, t2, {"motion", "action", "specific"})
+    assert ns["denoisers.specific.prev_pos"].shape[0] == 6 and nd["denoiser_specific"]["prev_tokens"] == 6
+    Trainable(GuidedMotion(GuidedMotionConfig.from_dict(nd))).load_state_dict(ns)
+    with pytest.raises(SystemExit, match="specific denoiser"):
+        retoken_denoisers("MODEL", d2, state, t2, {"motion", "action"})

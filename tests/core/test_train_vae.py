@@ -44,7 +44,8 @@ def _trainer(out, clips, mean, std, resume=False, **train_kw):
                            "epochs": 100, "val_clips": 2, "latent_scale_clips": 4, "checkpoint_minutes": 1e6,
                            **train_kw})
     cfg = vae_preset("tiny", "action", dropout=0.1)  # dropout on: the RNG must be restored on resume
-    return VAETrainer(cfg, tc, clips, clips[:2], mean, std, out, resume=resume, log=lambda s: None)
+    val = clips[:2] if isinstance(clips, list) else [clips[0], clips[1]]   # DatasetClips has no slices
+    return VAETrainer(cfg, tc, clips, val, mean, std, out, resume=resume, log=lambda s: None)
 
 
 def test_resume_continues_identically(tmp_path, ref_clips):
@@ -557,3 +558,66 @@ def test_resize_tokens_resamples_the_per_token_parameters():
     x, mask = torch.randn(2, 40, small.cfg.nfeats), torch.ones(2, 40, dtype=torch.bool)
     mu, _ = big.encode(x, mask)
     assert mu.shape == (2, 2 * q, small.cfg.latent_dim) and big.decode(mu, mask).shape == x.shape
+
+
+def test_boost_actions_draws_items_whose_descriptions_name_the_action(tmp_path, hml3d_ref):
+    """boost_actions weighs items by what their descriptions name (core.data.action_families), read
+    from the folder's texts/: a kick item drawn 8 times as often, a jump-and-kick one by the larger
+    factor, not the product; a family no item names, or an unknown one, is refused."""
+    import shutil
+    from core.train.sampling import action_factors, boosted_weights
+    from core.train.vae import DatasetClips
+
+    assert np.allclose(action_factors([["kick"], [], ["jump", "kick"], ["walk backwards"]], {"kick": 8, "jump": 2}),
+                       [8, 1, 8, 1])
+    with pytest.raises(ValueError, match=r"\['throw'\] that no training item"):
+        action_factors([["kick"]], {"throw": 4})
+    with pytest.raises(ValueError, match="positive"):
+        action_factors([["kick"]], {"kick": -1})
+    with pytest.raises(ValueError, match="boost_actions must map action families"):
+        VAETrainConfig.from_dict({"boost_actions": {"kicks": 2}})
+
+    root = tmp_path / "data"
+    (root / "new_joint_vecs").mkdir(parents=True)
+    (root / "texts").mkdir()
+    for f in ("Mean.npy", "Std.npy"):
+        shutil.copy(hml3d_ref / f, root / f)
+    texts = {"cmu_01_01_h0": ["a person kicks with the right leg", "someone kicks high"],
+             "cmu_01_02_h0": ["a person walks forward", "a man walks"],
+             "cmu_01_03_h0": ["a man kicks a ball", "a person jumps"],   # half each: both families
+             "cmu_01_04_h0": ["a person does jumping jacks", "someone does jumping jacks"]}
+    x = np.load(hml3d_ref / "new_joint_vecs" / "012314.npy")
+    for n, ts in texts.items():
+        np.save(root / "new_joint_vecs" / f"{n}.npy", x[:80])
+        (root / "texts" / f"{n}.txt").write_text("".join(f"{t}#a/DET#0.0#0.0\n" for t in ts))
+    (root / "train.txt").write_text("\n".join(texts) + "\n")
+    clips = DatasetClips(root, "train")
+    assert clips.families() == [["kick"], [], ["jump", "kick"], []]
+    mean, std = load_normalization(root)
+    tr = _trainer(tmp_path / "run", clips, mean, std, boost_actions={"kick": 8.0})
+    assert np.allclose(tr.weights, np.array([8, 1, 8, 1]) / 18)
+    draws = [i for e in range(30) for b in tr.epoch_batches(e) for i in b]
+    assert np.mean([i in (0, 2) for i in draws]) > 0.8   # 16/18 expected; uniform draws would give 1/2
+    assert np.allclose(boosted_weights(clips.names, {}, [1, 1, 1, 3]), np.array([1, 1, 1, 3]) / 6)
+    with pytest.raises(ValueError, match="no training item"):
+        _trainer(tmp_path / "run2", clips, mean, std, boost_actions={"throw": 2.0})
+
+
+def test_joint_mse_weighs_one_far_miss_above_many_small_ones(ref_clips):
+    """joint_mse_weight: an ankle 80 cm short on 2 frames (a kick the decoder left at the knee) costs
+    more than 2 cm on every frame, though the two cost about the same in L1; off, no term."""
+    x, mask, mu, logvar, mean, std = _two_clips(ref_clips)
+    loss = VAELoss(VAETrainConfig(joint_weight=1.0, joint_mse_weight=10.0), mean, std)
+    _, same = loss(x, x, mask, mu, logvar)
+    assert float(same["j_mse"]) == 0.0
+    col = 4 + (8 - 1) * 3 + 1                      # the right ankle's height, root-relative
+    s = torch.as_tensor(std[col])
+    far, small = x.clone(), x.clone()
+    far[:, 30:32, col] -= 0.8 / s
+    small[..., col] -= 0.8 * 2 / 64 / s            # the same total L1, spread over the 64 frames
+    _, t_far = loss(far, x, mask, mu, logvar)
+    _, t_small = loss(small, x, mask, mu, logvar)
+    assert float(t_far["j_local"]) == pytest.approx(float(t_small["j_local"]), rel=1e-3)
+    assert float(t_far["j_mse"]) > 20 * float(t_small["j_mse"])
+    _, off = VAELoss(VAETrainConfig(joint_weight=1.0), mean, std)(far, x, mask, mu, logvar)
+    assert "j_mse" not in off

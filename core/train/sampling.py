@@ -65,6 +65,12 @@ def content_style(name: str) -> str | None:
     return parts[2] if len(parts) >= 4 else None
 
 
+def _check_factors(factors: Mapping[str, float], what: str) -> None:
+    bad = {k: v for k, v in factors.items() if not (float(v) > 0 and np.isfinite(float(v)))}
+    if bad:
+        raise ValueError(f"{what} factors must be positive numbers, got {bad}")
+
+
 def boosted_weights(names: Sequence[str], boost: Mapping[str, float],
                     item_factors: Sequence[float] | None = None) -> np.ndarray:
     """Per-item probabilities where an item of content class c weighs boost[c] (others 1), e.g.
@@ -81,9 +87,7 @@ def boosted_weights(names: Sequence[str], boost: Mapping[str, float],
         raise ValueError(f"boost names content class(es) {missing} that no training item has; "
                          f"the classes are {sorted(set(classes))}, each may take a style as "
                          f"'class/style', e.g. {sorted(set(styled) - set(classes))[:3]}")
-    bad = {c: f for c, f in boost.items() if not (float(f) > 0 and np.isfinite(float(f)))}
-    if bad:
-        raise ValueError(f"boost factors must be positive numbers, got {bad}")
+    _check_factors(boost, "boost")
     w = np.array([float(boost.get(c, 1.0)) * float(boost.get(cs, 1.0)) for c, cs in zip(classes, styled)],
                  dtype=np.float64)
     if item_factors is not None:
@@ -98,9 +102,7 @@ def action_factors(item_families: Sequence[Sequence[str]], boost_actions: Mappin
     """Per-item factors for a {family: factor} boost (e.g. {"kick": 6}): an item whose descriptions
     name families F weighs max(boost_actions[f] for f in F), others 1. The largest, not the product:
     a "jumps and kicks" item is not drawn 36 times as often. A family no item names is a typo."""
-    bad = {k: v for k, v in boost_actions.items() if not (float(v) > 0 and np.isfinite(float(v)))}
-    if bad:
-        raise ValueError(f"boost_actions factors must be positive numbers, got {bad}")
+    _check_factors(boost_actions, "boost_actions")
     named = {f for fams in item_families for f in fams}
     missing = sorted(set(boost_actions) - named)
     if missing:

@@ -67,3 +67,9 @@ def cmu_families_of(texts: list[str]) -> tuple[list[str], list[str]]:
         return [], []
     share = {f: sum(names_action(f, t) for t in texts) / len(texts) for f in CMU_FAMILIES}
     return [f for f, v in share.items() if v >= MIN_LABEL_SHARE], [f for f, v in share.items() if v > 0]
+
+
+def item_families(root, names) -> list[list[str]]:
+    """Per built item (an "@window" suffix read as its clip), the families at least half of its
+    descriptions name: what a stage's `boost_actions` draws more often."""
+    return [cmu_families_of(descriptions(root, n.split("@", 1)[0]))[0] for n in names]

@@ -32,7 +32,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +49,8 @@ from .common import (add_run_arguments, atomic_write_json, check_run_arguments, 
                      save_weights, seed_everything, stage_summary, write_manifest)
 from .loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
 from .losses import diffusion_loss
-from .sampling import content_class, rank_batches, sampling_weights, weighted_order
+from .sampling import (action_factors, boosted_weights, check_boosts, content_class, rank_batches,
+                       sampling_weights, weighted_order)
 
 _log = logging.getLogger(__name__)
 
@@ -80,10 +81,20 @@ class DiffusionTrainConfig:
     vocab_min_count: int = 0   # > 0: a word bag over the training captions' words seen this often
     log_every: int = 0         # progress line every N steps (0 = epoch lines only)
     export_minutes: float = 0.0  # final/ is refreshed at an epoch end at most this often (0 = every epoch)
+    # {content class: factor} (core.train.sampling.boosted_weights) multiplied into the draw weights:
+    # on the joined set the ~110 CMU subjects balanced against 23 Bandai classes take 68 % of the rows
+    # and the Bandai singles 19 %, and a model trained so lost half of the Bandai turns and raises
+    boost: dict = field(default_factory=dict)
+    # {action family: factor} (core.data.action_families), multiplied in too: items whose
+    # descriptions name the family drawn that much more often (the CMU spins, kicks and punches are
+    # ~1 % of the joined set's rows, and a specific denoiser fine-tuned on uniform draws drew none)
+    boost_actions: dict = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, d: dict) -> "DiffusionTrainConfig":
-        return from_dict(cls, d, "diffusion train config")
+        cfg = from_dict(cls, d, "diffusion train config")
+        check_boosts(cfg.boost, cfg.boost_actions, "diffusion train config")
+        return cfg
 
 
 def load_recipe(path, vae_cfgs) -> tuple[GuidedMotionConfig, DiffusionTrainConfig]:
@@ -433,6 +444,21 @@ def make_batch(cache: TrainingCache, idx: list[int], rng: np.random.Generator, d
     return lat, gb
 
 
+def draw_weights(names, tcfg: DiffusionTrainConfig, data_dir) -> np.ndarray | None:
+    """Per-item draw probabilities of the training items NAMES (None = every item once an epoch):
+    the class balance and the compositions' share, times `boost` on content classes and
+    `boost_actions` on the families the items' descriptions in DATA_DIR name (as the VAE stage's)."""
+    if tcfg.balance <= 0 and tcfg.comp_share <= 0 and not tcfg.boost and not tcfg.boost_actions:
+        return None
+    w = sampling_weights(names, tcfg.balance, tcfg.comp_share)
+    if tcfg.boost or tcfg.boost_actions:
+        from ..data.action_families import item_families
+
+        factors = action_factors(item_families(data_dir, names), tcfg.boost_actions) if tcfg.boost_actions else None
+        w = w * boosted_weights(names, tcfg.boost, factors)
+    return w / w.sum()
+
+
 class DiffusionTrainer:
     def __init__(self, cfg: GuidedMotionConfig, tcfg: DiffusionTrainConfig, model: GuidedMotion,
                  train: TrainingCache, val: TrainingCache | None, out_dir: Path, *, data_dir: Path,
@@ -470,8 +496,7 @@ class DiffusionTrainer:
         # EMA of every trainable tensor (buffers included, copied as they are).
         self.ema = ({k: v.detach().clone() for k, v in self.trainable.state_dict().items()}
                     if tcfg.ema > 0 else None)
-        self.weights = (sampling_weights(train.names, tcfg.balance, tcfg.comp_share)
-                        if tcfg.balance > 0 or tcfg.comp_share > 0 else None)
+        self.weights = draw_weights(train.names, tcfg, data_dir)
         self.loop = TrainLoop(self, name="diffusion", early_stop=EarlyStop(tcfg.patience, "total", "best_val", "val loss"))
         if resume:
             self._resume()

@@ -98,6 +98,21 @@ def boosted_weights(names: Sequence[str], boost: Mapping[str, float],
     return w / w.sum()
 
 
+def check_boosts(boost, boost_actions, what: str) -> None:
+    """A recipe's `boost` must map content classes and `boost_actions` known action families to
+    numbers (their signs, and whether an item has them, are checked where they are used)."""
+    from ..data.action_families import CMU_FAMILIES
+
+    if not isinstance(boost, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
+                                              for k, v in boost.items()):
+        raise ValueError(f'{what}: boost must map content classes to factors, e.g. {{"wave-both-hands": 3}}, '
+                         f"got {boost!r}")
+    if not isinstance(boost_actions, dict) or not all(
+            k in CMU_FAMILIES and isinstance(v, (int, float)) for k, v in boost_actions.items()):
+        raise ValueError(f"{what}: boost_actions must map action families ({', '.join(CMU_FAMILIES)}) "
+                         f'to factors, e.g. {{"kick": 6}}, got {boost_actions!r}')
+
+
 def action_factors(item_families: Sequence[Sequence[str]], boost_actions: Mapping[str, float]) -> np.ndarray:
     """Per-item factors for a {family: factor} boost (e.g. {"kick": 6}): an item whose descriptions
     name families F weighs max(boost_actions[f] for f in F), others 1. The largest, not the product:

@@ -33,7 +33,7 @@ from core.models.io import NORMALIZATION, load_normalization, load_trained_vae  
 from core.train.common import (add_run_arguments, atomic_write_json, check_run_arguments, read_normalization,
                                save_weights, seed_everything, write_manifest)
 from core.train.loop import EarlyStop, RunLog, TrainLoop, dist_info, resume_checkpoint, save_on_rank0
-from core.train.sampling import action_factors, boosted_weights, rank_batches, weighted_order
+from core.train.sampling import action_factors, boosted_weights, check_boosts, rank_batches, weighted_order
 
 _log = logging.getLogger(__name__)
 
@@ -88,15 +88,7 @@ class VAETrainConfig:
             raise ValueError(f"train config: lr_schedule must be 'constant' or 'cosine', got {cfg.lr_schedule!r}")
         if not 1 <= cfg.crop_min <= cfg.crop_max:
             raise ValueError(f"train config: need 1 <= crop_min ({cfg.crop_min}) <= crop_max ({cfg.crop_max})")
-        if not isinstance(cfg.boost, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
-                                                       for k, v in cfg.boost.items()):
-            raise ValueError(f"train config: boost must map content classes to factors, e.g. "
-                             f'{{"wave-both-hands": 3}}, got {cfg.boost!r}')
-        from core.data.action_families import CMU_FAMILIES
-        if not isinstance(cfg.boost_actions, dict) or not all(
-                k in CMU_FAMILIES and isinstance(v, (int, float)) for k, v in cfg.boost_actions.items()):
-            raise ValueError(f"train config: boost_actions must map action families ({', '.join(CMU_FAMILIES)}) "
-                             f'to factors, e.g. {{"kick": 6}}, got {cfg.boost_actions!r}')
+        check_boosts(cfg.boost, cfg.boost_actions, "train config")
         return cfg
 
 
@@ -140,8 +132,8 @@ class DatasetClips:
 
     def families(self) -> list[list[str]]:
         """Per item, the action families at least half of its clip's descriptions name."""
-        from core.data.action_families import cmu_families_of, descriptions
-        return [cmu_families_of(descriptions(self.root, n.split("@", 1)[0]))[0] for n in self.names]
+        from core.data.action_families import item_families
+        return item_families(self.root, self.names)
 
     def __getitem__(self, i: int) -> np.ndarray:
         item = self.ds[i]

@@ -610,3 +610,38 @@ def test_retoken_denoisers_resamples_a_level_with_another_token_count():
     Trainable(GuidedMotion(GuidedMotionConfig.from_dict(nd))).load_state_dict(ns)
     with pytest.raises(SystemExit, match="specific denoiser"):
         retoken_denoisers("MODEL", d2, state, t2, {"motion", "action"})
+
+
+def test_boosts_multiply_the_class_balanced_draws(tmp_path):
+    """A diffusion recipe's boost_actions draws the items whose descriptions (DATA/texts) name the
+    family that much more often, and boost the items of a content class, on top of the class
+    balance; without any of them every item is drawn once an epoch; an unknown family or class is
+    refused."""
+    from core.train.diffusion import DiffusionTrainConfig, draw_weights
+
+    texts = {"cmu_01_01_h0": ["a person kicks with the right leg", "someone kicks high"],
+             "cmu_01_02_h0": ["a person walks forward", "a man walks"],
+             "cmu_02_01_h0": ["a man spins around", "a person walks in a circle"],   # half: a spin
+             "dataset-1_walk_normal_001": ["a person walks"]}
+    (tmp_path / "texts").mkdir()
+    for n, ts in texts.items():
+        (tmp_path / "texts" / f"{n}.txt").write_text("".join(f"{t}#a/DET#0.0#0.0\n" for t in ts))
+    names = list(texts)
+    assert draw_weights(names, DiffusionTrainConfig(), tmp_path) is None
+    balanced = draw_weights(names, DiffusionTrainConfig(balance=0.5), tmp_path)
+    boosted = draw_weights(names, DiffusionTrainConfig.from_dict(
+        {"balance": 0.5, "boost_actions": {"kick": 4, "spin around": 2}}), tmp_path)
+    assert boosted.sum() == pytest.approx(1.0)
+    assert np.allclose(boosted / balanced / (boosted[1] / balanced[1]), [4, 1, 2, 1])
+    only = draw_weights(names, DiffusionTrainConfig(boost_actions={"kick": 3}), tmp_path)
+    assert np.allclose(only, np.array([3, 1, 1, 1]) / 6)
+    both = draw_weights(names, DiffusionTrainConfig(boost={"walk": 2}, boost_actions={"kick": 3}), tmp_path)
+    assert np.allclose(both, np.array([3, 1, 1, 2]) / 7)
+    with pytest.raises(ValueError, match="no training item has"):
+        draw_weights(names, DiffusionTrainConfig(boost={"walks": 2}), tmp_path)
+    with pytest.raises(ValueError, match="boost must map content classes"):
+        DiffusionTrainConfig.from_dict({"boost": ["walk"]})
+    with pytest.raises(ValueError, match="boost_actions must map action families"):
+        DiffusionTrainConfig.from_dict({"boost_actions": {"kicks": 2}})
+    with pytest.raises(ValueError, match="no training item"):
+        draw_weights(names, DiffusionTrainConfig(boost_actions={"throw": 2}), tmp_path)

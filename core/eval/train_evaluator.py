@@ -42,6 +42,20 @@ DATA_LICENCE = (
 )
 
 
+def _on_cmu(data) -> bool:
+    from core.train.export import trained_on_cmu
+
+    return trained_on_cmu(data)
+
+
+def evaluator_licence(data) -> str:
+    """The evaluator's LICENSE: the Bandai-Namco terms, plus the CMU credits and the descriptions'
+    terms when DATA holds the CMU build (the same lines as a model's)."""
+    from core.train.export import CMU_LICENSE
+
+    return DATA_LICENCE + (CMU_LICENSE if _on_cmu(data) else "")
+
+
 class SentenceCache:
     """Frozen sentence embeddings, computed once per distinct caption."""
 
@@ -263,10 +277,11 @@ class EvaluatorTrainer:
             "best_epoch": st["best"]["epoch"], "best": st["best"]["record"],
             "history": [_record(r) for r in st["history"]],
             "torch": torch.__version__, "python": platform.python_version(),
-            "licence": "CC BY-NC 4.0 (inherited from the Bandai-Namco data; see LICENSE)",
+            "licence": "CC BY-NC 4.0 (inherited from the Bandai-Namco data"
+                       + (" and the CMU descriptions' non-commercial terms" if _on_cmu(self.data) else "") + "; see LICENSE)",
         }
         atomic_write_json(self.out / "manifest.json", manifest)
-        (self.out / "LICENSE").write_text(DATA_LICENCE)
+        (self.out / "LICENSE").write_text(evaluator_licence(self.data))
         return manifest
 
 

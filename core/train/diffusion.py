@@ -692,6 +692,9 @@ def parse_args(argv):
     p.add_argument("--keep-words", action="store_true",
                    help="with --init-from: keep DIR's word bag as it is (default, when the GAT trains: the "
                         "training captions' words DIR has not seen are added, their embeddings starting at zero)")
+    p.add_argument("--grow", action="store_true",
+                   help="with --init-from: enlarge DIR's denoisers to the recipe's \"denoiser\" layers and ff "
+                        "(the added layers and units start as identity, so training starts from what DIR draws)")
     p.add_argument("--lr", type=float, default=None, help="peak lr (overrides the config's)")
     args = p.parse_args(argv)
     if args.train_levels is not None:
@@ -702,6 +705,8 @@ def parse_args(argv):
         if args.init_from is None:
             p.error("--train-levels needs --init-from (the levels it does not train come from there)")
         args.train_levels = [l for l in LEVELS if l in levels]
+    if args.grow and args.init_from is None:
+        p.error("--grow needs --init-from (it enlarges that model's denoisers)")
     if args.stage in {f"vae_{l}" for l in LEVELS} or not args.stage or "/" in args.stage or args.stage.startswith("."):
         p.error(f"--stage {args.stage!r}: give a plain folder name that is not a VAE stage's, e.g. diffusion_specific")
     return args
@@ -814,6 +819,54 @@ def retoken_denoisers(path, d: dict, state: dict, tokens: dict, trained: set) ->
     return d, state
 
 
+GROWABLE = ("layers", "ff")   # what --grow may enlarge; the width and heads stay DIR's
+
+
+def grow_denoisers(d: dict, state: dict, sizes: dict, seed: int = 0) -> tuple[dict, dict]:
+    """A config dict and weights with each denoiser enlarged to `sizes` (the recipe's "denoiser":
+    more layers, a wider feed-forward) and computing what it computed before: a new layer's
+    attention output and second feed-forward projection start at zero, so the pre-norm residual
+    block passes its input through; a layer's new feed-forward units have zero outgoing weights.
+    Every new parameter still gets a gradient, so the capacity is there from the first step."""
+    fixed = {k: sizes[k] for k in ("width", "heads") if k in sizes}
+    d, state = dict(d), dict(state)
+    gen = torch.Generator().manual_seed(seed)
+    for lvl in LEVELS:
+        old = d[f"denoiser_{lvl}"]
+        bad = [k for k, v in fixed.items() if v != old[k]]
+        if bad:
+            raise SystemExit(f"--grow: the recipe's denoiser {bad[0]} {fixed[bad[0]]} is not the {lvl} denoiser's "
+                             f"{old[bad[0]]}; --grow adds layers and feed-forward units, it does not widen")
+        new = {k: int(sizes.get(k, old[k])) for k in GROWABLE}
+        smaller = [k for k in GROWABLE if new[k] < old[k]]
+        if smaller:
+            raise SystemExit(f"--grow: the recipe's denoiser {smaller[0]} {new[smaller[0]]} is below the {lvl} "
+                             f"denoiser's {old[smaller[0]]}; --grow only enlarges")
+        w, f_old, f_new = old["width"], old["ff"], new["ff"]
+        pre = f"denoisers.{lvl}.encoder.layers."
+        for i in range(old["layers"]):
+            if f_new == f_old:
+                break
+            k = f"{pre}{i}."
+            lin1 = torch.empty(f_new - f_old, w)
+            torch.nn.init.kaiming_uniform_(lin1, a=5 ** 0.5, generator=gen)  # nn.Linear's own init
+            state[k + "linear1.weight"] = torch.cat([state[k + "linear1.weight"], lin1.to(state[k + "linear1.weight"])])
+            state[k + "linear1.bias"] = torch.cat([state[k + "linear1.bias"], state[k + "linear1.bias"].new_zeros(f_new - f_old)])
+            state[k + "linear2.weight"] = torch.cat([state[k + "linear2.weight"],
+                                                     state[k + "linear2.weight"].new_zeros(w, f_new - f_old)], 1)
+        for i in range(old["layers"], new["layers"]):
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed * 1000 + i)
+                layer = torch.nn.TransformerEncoderLayer(w, old["heads"], f_new, old["dropout"], activation="gelu",
+                                                         batch_first=True, norm_first=True)
+            for name in ("self_attn.out_proj.weight", "self_attn.out_proj.bias", "linear2.weight", "linear2.bias"):
+                torch.nn.init.zeros_(layer.get_parameter(name))
+            for name, v in layer.state_dict().items():
+                state[f"{pre}{i}.{name}"] = v.detach().clone()
+        d[f"denoiser_{lvl}"] = {**old, **new}
+    return d, state
+
+
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     check_run_arguments(args)  # before the caches are built
@@ -837,6 +890,10 @@ def main(argv=None) -> int:
     init_state = init_stage = None
     if args.init_from is not None:  # the model config is DIR's; the recipe gives the training settings
         cfg, init_state, init_stage = load_init(Path(args.init_from), vaes, args.train_levels)
+        if args.grow:
+            sizes = json.loads(Path(args.config).read_text()).get("denoiser", {})
+            d, init_state = grow_denoisers(cfg.to_dict(), init_state, sizes, seed=tcfg.seed)
+            cfg = GuidedMotionConfig.from_dict(d)
     if args.lr is not None:
         tcfg.lr = args.lr
     if args.seed is not None:

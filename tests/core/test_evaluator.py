@@ -401,3 +401,18 @@ def test_tab4_over_caption_draws_on_a_random_model(tmp_path, hml3d_ref, capsys):
     (data / "test.txt").write_text("clip000\nclip001\n")   # no multi-action clip left
     assert main(base + ["--draws", "2"]) == 2
     assert "complex (multi-action) clip" in capsys.readouterr().err
+
+
+def test_evaluator_licence_credits_cmu_when_trained_on_it(tmp_path):
+    """An evaluator trained on a folder that holds the CMU build carries the CMU credits and the
+    descriptions' terms beside the Bandai-Namco ones; one trained on Bandai-Namco alone does not."""
+    import json
+
+    both, bandai = tmp_path / "both", tmp_path / "bandai"
+    for d, settings in ((both, {"kind": "combined", "parts": [{"kind": "bandai"}, {"kind": "cmu"}]}),
+                        (bandai, {"kind": "bandai"})):
+        d.mkdir()
+        (d / "meta.json").write_text(json.dumps({"settings": settings}))
+    joined, alone = te.evaluator_licence(both), te.evaluator_licence(bandai)
+    assert alone == te.DATA_LICENCE and "CC BY-NC 4.0" in alone
+    assert joined.startswith(te.DATA_LICENCE) and "mocap.cs.cmu.edu" in joined and "HumanML3D" in joined

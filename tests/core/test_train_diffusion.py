@@ -612,6 +612,66 @@ def test_retoken_denoisers_resamples_a_level_with_another_token_count():
         retoken_denoisers("MODEL", d2, state, t2, {"motion", "action"})
 
 
+def test_grow_denoisers_keeps_what_the_model_computes():
+    """--grow: more layers and a wider feed-forward, the same outputs at the start (the added
+    blocks pass their input through), every new weight reached by the gradient; a recipe that
+    would widen or shrink a denoiser is refused."""
+    from core.models.config import GuidedMotionConfig, LEVELS, preset
+    from core.models.denoiser import Condition
+    from core.models.guidedmotion import GuidedMotion
+    from core.train.diffusion import Trainable, grow_denoisers
+
+    cfg = preset("tiny")
+    torch.manual_seed(0)
+    small = GuidedMotion(cfg).eval()
+    state = Trainable(small).state_dict()
+    old = cfg.denoiser_specific
+    sizes = {"width": old.width, "layers": old.layers + 2, "ff": 2 * old.ff}
+    d, grown_state = grow_denoisers(cfg.to_dict(), state, sizes)
+    big = GuidedMotion(GuidedMotionConfig.from_dict(d)).eval()
+    Trainable(big).load_state_dict(grown_state)   # strict: every shape matches
+    assert d == grow_denoisers(cfg.to_dict(), state, sizes)[0]
+    for lvl in LEVELS:
+        a, b = small.denoisers[lvl], big.denoisers[lvl]
+        assert (b.cfg.layers, b.cfg.ff) == (old.layers + 2, 2 * old.ff)
+        c = a.cfg
+        z = torch.randn(3, c.num_tokens, c.latent_dim)
+        cond = Condition(torch.randn(3, 4, c.width), torch.zeros(3, 4, dtype=torch.bool))
+        t = torch.tensor([5, 400, 900])
+        assert torch.allclose(a(z, t, cond), b(z, t, cond), atol=1e-6)
+        b.train()
+        b(z, t, cond).pow(2).sum().backward()
+        new_block = b.encoder.layers[c.layers]
+        assert new_block.self_attn.out_proj.weight.grad.abs().sum() > 0
+        assert new_block.linear2.weight.grad.abs().sum() > 0
+        assert b.encoder.layers[0].linear2.weight.grad[:, c.ff:].abs().sum() > 0   # the added units learn
+    with pytest.raises(SystemExit, match="does not widen"):
+        grow_denoisers(cfg.to_dict(), state, {**sizes, "width": 2 * old.width})
+    with pytest.raises(SystemExit, match="only enlarges"):
+        grow_denoisers(cfg.to_dict(), state, {"layers": old.layers - 1})
+
+
+def test_grow_from_a_folder_trains_the_larger_model(run_and_data, tmp_path):
+    """`diffusion --init-from DIR --grow` with a recipe of deeper denoisers: the stage's model has
+    the recipe's layers; --grow without --init-from is refused with what to give."""
+    from core.models.config import GuidedMotionConfig
+
+    r, data, first = _trained_and_exported(run_and_data, tmp_path)
+    recipe = json.loads((ROOT / "configs" / "diffusion_tiny.json").read_text())
+    layers = json.loads((first / "config.json").read_text())["denoiser_action"]["layers"]
+    recipe["denoiser"] = {"layers": layers + 1}
+    (tmp_path / "deeper.json").write_text(json.dumps(recipe))
+    args = ["diffusion", "--config", str(tmp_path / "deeper.json"), "--data", str(data), "--run", str(r),
+            "--threads", "1", "--stage", "deeper", "--max-steps", "1"]
+    from core.train.__main__ import main
+
+    assert main([*args, "--init-from", str(first), "--grow"]) == 0
+    cfg = GuidedMotionConfig.from_json(r / "deeper" / "final" / "config.json")
+    assert cfg.denoiser_action.layers == layers + 1
+    with pytest.raises(SystemExit):
+        main([*args, "--grow"])
+
+
 def test_boosts_multiply_the_class_balanced_draws(tmp_path):
     """A diffusion recipe's boost_actions draws the items whose descriptions (DATA/texts) name the
     family that much more often, and boost the items of a content class, on top of the class

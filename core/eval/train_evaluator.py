@@ -28,6 +28,7 @@ from core.eval import metrics
 from core.eval.evaluator import Evaluator, EvaluatorConfig, duplicate_mask, info_nce
 # One training loop and one checkpoint / manifest format for every trained part of the project.
 from core.train.common import atomic_write_json, data_hash, find_checkpoint, git_commit, save_checkpoint
+from core.train.export import CMU_LICENSE, trained_on_cmu
 from core.train.loop import TrainLoop, resume_checkpoint
 
 _log = logging.getLogger(__name__)
@@ -42,18 +43,10 @@ DATA_LICENCE = (
 )
 
 
-def _on_cmu(data) -> bool:
-    from core.train.export import trained_on_cmu
-
-    return trained_on_cmu(data)
-
-
 def evaluator_licence(data) -> str:
     """The evaluator's LICENSE: the Bandai-Namco terms, plus the CMU credits and the descriptions'
     terms when DATA holds the CMU build (the same lines as a model's)."""
-    from core.train.export import CMU_LICENSE
-
-    return DATA_LICENCE + (CMU_LICENSE if _on_cmu(data) else "")
+    return DATA_LICENCE + (CMU_LICENSE if trained_on_cmu(data) else "")
 
 
 class SentenceCache:
@@ -259,7 +252,8 @@ class EvaluatorTrainer:
             self.save()
         if st["best"] is None:
             return {}
-        tcfg = self.tcfg
+        tcfg, licence = self.tcfg, evaluator_licence(self.data)
+        cmu = licence != DATA_LICENCE   # the CMU lines were added
         manifest = {
             "what": "GuidedMotion evaluator: text-motion feature space for R-Precision/FID/MM-Dist/Diversity/MModality",
             "command": self.command or "core.eval.train_evaluator.train(...) from Python",
@@ -278,10 +272,10 @@ class EvaluatorTrainer:
             "history": [_record(r) for r in st["history"]],
             "torch": torch.__version__, "python": platform.python_version(),
             "licence": "CC BY-NC 4.0 (inherited from the Bandai-Namco data"
-                       + (" and the CMU descriptions' non-commercial terms" if _on_cmu(self.data) else "") + "; see LICENSE)",
+                       + (" and the CMU descriptions' non-commercial terms" if cmu else "") + "; see LICENSE)",
         }
         atomic_write_json(self.out / "manifest.json", manifest)
-        (self.out / "LICENSE").write_text(evaluator_licence(self.data))
+        (self.out / "LICENSE").write_text(licence)
         return manifest
 
 

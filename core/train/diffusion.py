@@ -844,9 +844,7 @@ def grow_denoisers(d: dict, state: dict, sizes: dict, seed: int = 0) -> tuple[di
                              f"denoiser's {old[smaller[0]]}; --grow only enlarges")
         w, f_old, f_new = old["width"], old["ff"], new["ff"]
         pre = f"denoisers.{lvl}.encoder.layers."
-        for i in range(old["layers"]):
-            if f_new == f_old:
-                break
+        for i in range(old["layers"] if f_new > f_old else 0):
             k = f"{pre}{i}."
             lin1 = torch.empty(f_new - f_old, w)
             torch.nn.init.kaiming_uniform_(lin1, a=5 ** 0.5, generator=gen)  # nn.Linear's own init
